@@ -1,0 +1,1 @@
+//! The caller's arena: one `&mut [u8]`, typed aligned sub-allocations, scoped release, plans.

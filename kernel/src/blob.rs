@@ -1,0 +1,1 @@
+//! The versioned weight blob: parsed in place and validated once (see `docs/formats.md`).

@@ -1,0 +1,1 @@
+//! Cameras, projection, homographies and depth-to-normal.

@@ -1,0 +1,37 @@
+//! ADR-MVS edge inference kernel.
+//!
+//! `#![no_std]`, no `alloc`: every byte the kernel touches comes from slices the caller passes
+//! in, chiefly one arena (see [`arena`]) whose size is known before the first run. Weights come
+//! from a validated, in-place parsed blob (see [`blob`]) in f32, f16 or int8.
+//!
+//! Module map:
+//! - [`arena`]: the caller's byte arena, typed aligned sub-allocation, memory plans.
+//! - [`weights`]: precision-agnostic weight views.
+//! - [`blob`]: the versioned weight-blob format, parsed and validated once.
+//! - [`ops`]: reference operators the network is built from.
+//! - [`geometry`]: cameras, projection, homographies, depth-to-normal.
+//! - [`math`]: no_std elementary functions with measured accuracy.
+//! - [`error`]: the error types.
+#![cfg_attr(not(test), no_std)]
+#![deny(missing_docs)]
+#![deny(unsafe_op_in_unsafe_fn)]
+
+// Declared first so its macros are in scope in every module below.
+#[macro_use]
+mod fmt;
+
+pub mod arena;
+pub mod blob;
+pub mod error;
+pub mod geometry;
+pub mod math;
+pub mod ops;
+pub mod weights;
+
+pub use error::{Error, Result};
+
+/// Version of this kernel crate.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Names of the operators the kernel implements, for tools that list them.
+pub const OPERATORS: &[&str] = ops::OPERATORS;

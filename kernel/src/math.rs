@@ -1,0 +1,1 @@
+//! no_std elementary functions with measured accuracy (see `docs/numerics.md`).

@@ -1,0 +1,1 @@
+//! shuffle (to be written).
