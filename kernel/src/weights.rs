@@ -75,7 +75,7 @@ impl<'a> Weights<'a> {
                 what: "int8 scales",
             });
         }
-        if data.len() % scales.len() != 0 {
+        if !data.len().is_multiple_of(scales.len()) {
             return Err(ShapeError::LengthMismatch {
                 what: "int8 weights (multiple of scale count)",
                 got: data.len(),
