@@ -70,6 +70,14 @@ pub enum ShapeError {
     },
     /// A size computation would overflow `usize`.
     Overflow,
+    /// A caller-provided scratch slice is shorter than the operator needs (query the
+    /// operator's `*_scratch_len` function for the size).
+    ScratchTooSmall {
+        /// Elements the operator needs.
+        need: usize,
+        /// Elements provided.
+        have: usize,
+    },
 }
 
 /// Weight-blob validation failures. `offset` fields are byte offsets into the blob.
@@ -160,6 +168,9 @@ impl fmt::Display for ShapeError {
             ShapeError::ZeroDimension { what } => write!(f, "{what} must be at least 1"),
             ShapeError::Unsupported { what, got } => write!(f, "{what} = {got} is not supported"),
             ShapeError::Overflow => write!(f, "size computation overflows usize"),
+            ShapeError::ScratchTooSmall { need, have } => {
+                write!(f, "scratch too small: need {need} elements, have {have}")
+            }
         }
     }
 }

@@ -1,1 +1,126 @@
-//! attention (to be written).
+//! The Discrepancy Perception Module's per-pixel `C x C` channel attention
+//! (network-facts A1).
+//!
+//! Inputs are three channel-first `(C, N)` tensors `q`, `k`, `v` (`N` = pixels). For each pixel
+//! `s`, with `q_s, k_s, v_s` its channel vectors:
+//!
+//! ```text
+//! A_s[i, j]   = softmax_j( q_s[i] * k_s[j] / sqrt(C) )        (row-wise softmax, C x C)
+//! shared_s[i] = sum_j A_s[i, j] * v_s[j]
+//! f_dif_s[i]  = v_s[i] - shared_s[i]
+//! ```
+//!
+//! Streaming: `A_s` is never stored. Row `i`'s logits are `a * k_s[j]` with `a = q_s[i] /
+//! sqrt(C)`, so their maximum is `a * max(k_s)` for `a >= 0` and `a * min(k_s)` for `a < 0`
+//! (rounding is monotone, so this is exactly the largest rounded logit). One pass over `j` then
+//! accumulates `sum e_j` and `sum e_j v_j` with `e_j = exp(a k_j - max) <= 1`. The only scratch
+//! is `k_s` and `v_s` gathered contiguously: [`attention_scratch_len`] `= 2 C` elements. The
+//! scratch is written before it is read, so its previous contents never matter.
+//!
+//! Non-finite inputs never panic; they make the affected pixel's outputs NaN or infinite as the
+//! IEEE arithmetic of the formula dictates.
+
+use crate::error::{Result, ShapeError};
+use crate::math;
+
+/// Operator name for registries.
+pub const NAME: &str = "channel_attention";
+
+/// Scratch elements (f32) [`channel_attention`] needs for `c` channels: `2 c`
+/// (saturating, so it never overflows; a saturated value can never be satisfied).
+pub const fn attention_scratch_len(c: usize) -> usize {
+    c.saturating_mul(2)
+}
+
+/// Per-pixel channel attention: writes `f_dif = v - A v` and, if given, `shared = A v`.
+///
+/// `q`, `k`, `v`, `f_dif` and `shared` are all `c x n`, channel-first. `k` and `v` may be the
+/// same slice (the DPM uses K = V). `scratch` needs at least [`attention_scratch_len`]`(c)`
+/// elements. `n = 0` is accepted and does nothing. Outputs are fully overwritten.
+///
+/// # Errors
+/// `Shape(ZeroDimension)` if `c == 0`; `Shape(LengthMismatch)` if any tensor has the wrong
+/// length; `Shape(ScratchTooSmall)` if `scratch` is short; `Shape(Overflow)` if `c * n`
+/// overflows. On error no output is touched.
+#[allow(clippy::too_many_arguments)]
+pub fn channel_attention(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    c: usize,
+    n: usize,
+    f_dif: &mut [f32],
+    mut shared: Option<&mut [f32]>,
+    scratch: &mut [f32],
+) -> Result<()> {
+    if c == 0 {
+        return Err(ShapeError::ZeroDimension {
+            what: "channel_attention channels",
+        }
+        .into());
+    }
+    let total = c.checked_mul(n).ok_or(ShapeError::Overflow)?;
+    check_len("channel_attention q", q.len(), total)?;
+    check_len("channel_attention k", k.len(), total)?;
+    check_len("channel_attention v", v.len(), total)?;
+    check_len("channel_attention f_dif", f_dif.len(), total)?;
+    if let Some(s) = shared.as_deref() {
+        check_len("channel_attention shared", s.len(), total)?;
+    }
+    let need = attention_scratch_len(c);
+    if scratch.len() < need {
+        return Err(ShapeError::ScratchTooSmall {
+            need,
+            have: scratch.len(),
+        }
+        .into());
+    }
+    let (k_s, rest) = scratch.split_at_mut(c);
+    let v_s = &mut rest[..c];
+    let scale = math::rsqrt(c as f32);
+
+    // All indices below are `ch * n + s` with `ch < c`, `s < n`: in bounds of the validated
+    // `c * n` slices.
+    for s in 0..n {
+        let mut k_max = f32::NEG_INFINITY;
+        let mut k_min = f32::INFINITY;
+        for ch in 0..c {
+            let kv = k[ch * n + s];
+            k_s[ch] = kv;
+            v_s[ch] = v[ch * n + s];
+            // NaN in k makes every logit of the pixel NaN anyway, so skipping it here is fine.
+            k_max = if kv > k_max { kv } else { k_max };
+            k_min = if kv < k_min { kv } else { k_min };
+        }
+        for i in 0..c {
+            let a = q[i * n + s] * scale;
+            let m = if a >= 0.0 { a * k_max } else { a * k_min };
+            let mut sum = 0.0f32;
+            let mut acc = 0.0f32;
+            for (&kj, &vj) in k_s.iter().zip(v_s.iter()) {
+                let e = math::exp(a * kj - m);
+                sum += e;
+                acc += e * vj;
+            }
+            // sum >= 1 (the maximal logit contributes exp(0) = 1) unless inputs are non-finite.
+            let sh = acc / sum;
+            f_dif[i * n + s] = v_s[i] - sh;
+            if let Some(out) = shared.as_deref_mut() {
+                out[i * n + s] = sh;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), ShapeError> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(ShapeError::LengthMismatch {
+            what,
+            got,
+            expected,
+        })
+    }
+}
