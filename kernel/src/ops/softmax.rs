@@ -98,14 +98,16 @@ pub fn softmax_depth(logits: &[f32], d: usize, n: usize, prob: &mut [f32]) -> Re
     check_len("softmax prob", prob.len(), total)?;
     for j in 0..n {
         let m = pixel_max(logits, d, n, j);
-        let mut sum = 0.0f32;
+        // Compensated: a plain f32 sum of 48 terms is off by up to ~3e-6 relative, which
+        // scales every probability and so the regressed depth (1.5 mm at 500 m).
+        let mut sum = Neumaier::default();
         for l in 0..d {
             let e = math::exp(logits[l * n + j] - m);
             prob[l * n + j] = e;
-            sum += e;
+            sum.add(e);
         }
         // sum >= 1 for finite logits (the maximum contributes exp(0) = 1).
-        let inv = 1.0 / sum;
+        let inv = 1.0 / sum.value();
         for l in 0..d {
             prob[l * n + j] *= inv;
         }
@@ -122,13 +124,13 @@ pub fn softmax_depth_inplace(x: &mut [f32], d: usize, n: usize) -> Result<()> {
     check_len("softmax volume", x.len(), total)?;
     for j in 0..n {
         let m = pixel_max(x, d, n, j);
-        let mut sum = 0.0f32;
+        let mut sum = Neumaier::default();
         for l in 0..d {
             let e = math::exp(x[l * n + j] - m);
             x[l * n + j] = e;
-            sum += e;
+            sum.add(e);
         }
-        let inv = 1.0 / sum;
+        let inv = 1.0 / sum.value();
         for l in 0..d {
             x[l * n + j] *= inv;
         }
