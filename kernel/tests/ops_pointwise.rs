@@ -67,7 +67,8 @@ fn activations_match_f64_at_awkward_lengths() {
 fn activation_free_functions_are_the_enum() {
     let mut rng = Rng::new(2);
     let x = rng.vec(37, -8.0, 8.0);
-    let fns: [(Activation, fn(&mut [f32])); 5] = [
+    type InPlace = fn(&mut [f32]);
+    let fns: [(Activation, InPlace); 5] = [
         (Activation::Relu, activation::relu_inplace),
         (Activation::Sigmoid, activation::sigmoid_inplace),
         (Activation::Softplus, activation::softplus_inplace),
