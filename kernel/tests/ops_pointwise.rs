@@ -463,10 +463,12 @@ fn random_garbage_sizes_never_panic() {
         let c = rng.below(40);
         let n = rng.below(40);
         let c2 = rng.below(40);
-        let la = rng.below(1700);
-        let lb = rng.below(1700);
-        let lw = rng.below(1700);
-        let lg = rng.below(45);
+        // Half the time the right length, so the compute paths run too.
+        let la = pick(&mut rng, c * n);
+        let out_right = if rng.below(2) == 0 { c * n } else { c2 * n };
+        let lb = pick(&mut rng, out_right);
+        let lw = pick(&mut rng, c * c2);
+        let lg = pick(&mut rng, c).min(45);
         let _ = layer_norm(
             &buf[..la],
             c,
@@ -484,9 +486,17 @@ fn random_garbage_sizes_never_panic() {
         let bias = if rng.below(2) == 0 {
             None
         } else {
-            Some(&buf[..rng.below(45)])
+            Some(&buf[..pick(&mut rng, c2).min(45)])
         };
         let _ = linear(&buf[..la], c, n, w, bias, c2, &mut out[..lb]);
         let _ = Activation::ALL[rng.below(5)].apply_into(&buf[..la], &mut out[..lb]);
+    }
+}
+
+fn pick(rng: &mut Rng, right: usize) -> usize {
+    if rng.below(2) == 0 {
+        right
+    } else {
+        rng.below(1700)
     }
 }
