@@ -7,8 +7,8 @@
 //!
 //! - `exp`, `ln`, `log1p`, `sqrt`, `tanh`, `erfc`: `libm` (the musl / FreeBSD port). These are
 //!   pure f32 algorithms (no f64 inside, so no soft-float cost on a single-precision FPU) with
-//!   errors of about one ulp. `micromath`'s `exp` and `ln` are off by about 1e-3 relative and
-//!   its `sqrt` by several per cent, which is far outside what softmax, depth regression and
+//!   errors of about one ulp. `micromath`'s `exp` is off by 2.4e-3 relative, its `ln` by up to 0.12
+//!   absolute and its `sqrt` by 6 per cent, which is far outside what softmax, depth regression and
 //!   layer norm tolerate and larger than the golden-vector tolerances against the PyTorch twin,
 //!   so micromath is not used for any of them.
 //! - `sigmoid`, `softplus`, `gelu`: composed here from the above in forms that stay accurate in
@@ -104,7 +104,8 @@ pub fn softplus(x: f32) -> f32 {
 ///
 /// Computed as `0.5 * x * erfc(-x / sqrt(2))`, which equals PyTorch's
 /// `0.5 * x * (1 + erf(x / sqrt(2)))` but keeps relative accuracy for negative `x` (where
-/// `1 + erf` cancels). The two differ by at most a few 1e-8 absolute. `gelu(-inf) = -0`,
+/// `1 + erf` cancels). Both are within 5e-7 absolute of the exact value on [-10, 10]
+/// (`docs/numerics.md`). `gelu(-inf) = -0`,
 /// `gelu(+inf) = +inf`.
 #[inline]
 pub fn gelu(x: f32) -> f32 {
