@@ -107,6 +107,11 @@ pub enum CameraError {
     NonFinite,
     /// The intrinsics cannot be inverted (zero or tiny focal length).
     SingularIntrinsics,
+    /// The rotation is not a proper rotation: `R^T R` is not the identity or `det R` is not
+    /// `+1` (a reflection), beyond the tolerance.
+    NotRotation,
+    /// A full intrinsic matrix is not a skew-free pinhole `[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`.
+    NotPinhole,
 }
 
 impl From<ShapeError> for Error {
@@ -183,6 +188,13 @@ impl fmt::Display for CameraError {
         match self {
             CameraError::NonFinite => write!(f, "camera has a NaN or infinite entry"),
             CameraError::SingularIntrinsics => write!(f, "camera intrinsics are singular"),
+            CameraError::NotRotation => {
+                write!(f, "camera rotation is not orthonormal with determinant +1")
+            }
+            CameraError::NotPinhole => write!(
+                f,
+                "intrinsic matrix is not [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (skew unsupported)"
+            ),
         }
     }
 }

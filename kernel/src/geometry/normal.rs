@@ -1,0 +1,203 @@
+//! Depth-to-normal: GoMVS's `depth2normal`, the closed form of GeoNet (network-facts 1.10, 3).
+//!
+//! Per pixel, the points `X = d K^-1 [x, y, 1]^T` of a 5x5 neighbourhood with dilation 2
+//! (offsets -4, -2, 0, 2, 4 in each axis) are fitted with the plane `n . X = 1` by least
+//! squares: `M = A^T A`; if `det M >= 1e-5`, `n = M^-1 A^T 1`, otherwise `n = A^T 1` (GoMVS's
+//! identity fallback). `n` is then normalised. Taps outside the map are zero points, which add
+//! nothing to `A^T A` or `A^T 1` (the zero padding of the reference), and so do pixels of depth
+//! zero. The raw result faces away from the camera (`n . r > 0`).
+//!
+//! Numerics: the fit runs in f32 in **sheared** coordinates `X' = T X` with
+//! `T = [[1, 0, -a], [0, 1, -b], [0, 0, 1]]`, `(a, b, 1)` the centre pixel's ray. Then
+//! `x' = d (x_j - x_c) / fx` is computed without cancellation, and `x'` is nearly uncorrelated
+//! with `z`, which keeps `M' = T M T^T` well conditioned at aerial scale (the window spans
+//! about a metre laterally at hundreds of metres depth). Mathematically nothing changes:
+//! `det T = 1`, so `det M' = det M` and the 1e-5 threshold is the same test, and
+//! `n = T^T n'` (or `T^-1 A'^T 1` in the fallback) is the same solution.
+//! `tests/geometry_normal.rs` measures the result against a naive f64 oracle.
+
+use super::camera::Intrinsics;
+use crate::error::{Error, ShapeError};
+
+/// Half-width of the neighbourhood in taps (5x5 taps).
+const TAP_RADIUS: isize = 2;
+/// Pixel spacing between taps (dilation).
+const DILATION: isize = 2;
+/// GoMVS's determinant threshold for the least-squares solve.
+pub const DET_THRESHOLD: f32 = 1e-5;
+
+/// Which way the unit normals point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum NormalOrientation {
+    /// As GoMVS's `depth2normal` returns them for positive depths: away from the camera
+    /// (`n . r > 0`; `+z` for a fronto-parallel plane). Enforced by sign, so negative depths
+    /// give the same orientation.
+    AwayFromCamera,
+    /// Flipped to face the camera (`n . r < 0`; `-z` for a fronto-parallel plane), the
+    /// Omnidata convention of the monocular normal prior (network-facts A12). The network
+    /// feeds this form to the MFE.
+    TowardCamera,
+}
+
+/// Fill `normals` (`3 x height x width`, channel-first: all x, then all y, then all z) with
+/// the unit normal of the depth map `depth` (`height x width`, row-major) seen by a camera
+/// with `intrinsics` at the same resolution.
+///
+/// For a tile, pass the intrinsics of the tile window ([`Intrinsics::cropped`]) so the rays are
+/// the whole image's; the 4-pixel zero padding then applies at the tile border, so a tile
+/// needs a halo of at least 4 pixels to match the whole-image result in its core.
+///
+/// A pixel whose neighbourhood has no usable point (all depths zero, or any NaN/infinite depth
+/// in it) gets the zero vector `(0, 0, 0)`, as a `normalize` with an epsilon would give; the
+/// output never holds NaN.
+///
+/// # Errors
+/// `Shape(ZeroDimension)` if `height` or `width` is 0; `Shape(Overflow)` if `3 * height *
+/// width` overflows; `Shape(LengthMismatch)` if `depth` or `normals` has the wrong length.
+pub fn depth_to_normal(
+    depth: &[f32],
+    height: usize,
+    width: usize,
+    intrinsics: &Intrinsics,
+    orientation: NormalOrientation,
+    normals: &mut [f32],
+) -> Result<(), Error> {
+    if height == 0 {
+        return Err(ShapeError::ZeroDimension { what: "height" }.into());
+    }
+    if width == 0 {
+        return Err(ShapeError::ZeroDimension { what: "width" }.into());
+    }
+    let plane = height.checked_mul(width).ok_or(ShapeError::Overflow)?;
+    let out_len = plane.checked_mul(3).ok_or(ShapeError::Overflow)?;
+    if depth.len() != plane {
+        return Err(ShapeError::LengthMismatch {
+            what: "depth",
+            got: depth.len(),
+            expected: plane,
+        }
+        .into());
+    }
+    if normals.len() != out_len {
+        return Err(ShapeError::LengthMismatch {
+            what: "normals",
+            got: normals.len(),
+            expected: out_len,
+        }
+        .into());
+    }
+    // plane * 3 fits in usize, so height and width fit in isize (both < isize::MAX).
+    let (nx, rest) = normals.split_at_mut(plane);
+    let (ny, nz) = rest.split_at_mut(plane);
+    let inv_fx = 1.0 / intrinsics.fx();
+    let inv_fy = 1.0 / intrinsics.fy();
+    let flip = orientation == NormalOrientation::TowardCamera;
+
+    for y in 0..height {
+        for x in 0..width {
+            let i = y * width + x;
+            let Some(n) = pixel_normal(depth, height, width, x, y, intrinsics, inv_fx, inv_fy)
+            else {
+                nx[i] = 0.0;
+                ny[i] = 0.0;
+                nz[i] = 0.0;
+                continue;
+            };
+            // Orient by the centre ray r = (a, b, 1): away means n . r > 0.
+            let a = (x as f32 - intrinsics.cx()) * inv_fx;
+            let b = (y as f32 - intrinsics.cy()) * inv_fy;
+            let away = n[0] * a + n[1] * b + n[2] > 0.0;
+            let sign = if away == flip { -1.0 } else { 1.0 };
+            nx[i] = sign * n[0];
+            ny[i] = sign * n[1];
+            nz[i] = sign * n[2];
+        }
+    }
+    Ok(())
+}
+
+/// The unit normal at `(x, y)` (away from the camera, before any flip), or `None` when it is
+/// undefined (no usable point, or non-finite arithmetic).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn pixel_normal(
+    depth: &[f32],
+    height: usize,
+    width: usize,
+    x: usize,
+    y: usize,
+    intrinsics: &Intrinsics,
+    inv_fx: f32,
+    inv_fy: f32,
+) -> Option<[f32; 3]> {
+    // Sums over the neighbourhood, sheared frame: m = A'^T A' (symmetric), s = A'^T 1.
+    let (mut mxx, mut mxy, mut mxz, mut myy, mut myz, mut mzz) = (0.0f32, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut sx, mut sy, mut sz) = (0.0f32, 0.0, 0.0);
+    for ty in -TAP_RADIUS..=TAP_RADIUS {
+        let dy = ty * DILATION;
+        let row = y as isize + dy;
+        if row < 0 || row >= height as isize {
+            continue;
+        }
+        for tx in -TAP_RADIUS..=TAP_RADIUS {
+            let dx = tx * DILATION;
+            let col = x as isize + dx;
+            if col < 0 || col >= width as isize {
+                continue;
+            }
+            // In bounds: 0 <= row < height, 0 <= col < width, and depth.len() == height * width.
+            let d = depth[row as usize * width + col as usize];
+            if d == 0.0 {
+                continue;
+            }
+            let px = d * (dx as f32 * inv_fx);
+            let py = d * (dy as f32 * inv_fy);
+            let pz = d;
+            mxx += px * px;
+            mxy += px * py;
+            mxz += px * pz;
+            myy += py * py;
+            myz += py * pz;
+            mzz += pz * pz;
+            sx += px;
+            sy += py;
+            sz += pz;
+        }
+    }
+    // Cofactors of the symmetric M'.
+    let c00 = myy * mzz - myz * myz;
+    let c01 = mxz * myz - mxy * mzz;
+    let c02 = mxy * myz - mxz * myy;
+    let c11 = mxx * mzz - mxz * mxz;
+    let c12 = mxy * mxz - mxx * myz;
+    let c22 = mxx * myy - mxy * mxy;
+    let det = mxx * c00 + mxy * c01 + mxz * c02;
+
+    let a = (x as f32 - intrinsics.cx()) * inv_fx;
+    let b = (y as f32 - intrinsics.cy()) * inv_fy;
+    let n = if det >= DET_THRESHOLD {
+        // n' = M'^-1 s' (adjugate / det; the common 1/det drops out in the normalisation, but
+        // keeping it keeps magnitudes near 1/depth, far from overflow).
+        let inv_det = 1.0 / det;
+        let px = (c00 * sx + c01 * sy + c02 * sz) * inv_det;
+        let py = (c01 * sx + c11 * sy + c12 * sz) * inv_det;
+        let pz = (c02 * sx + c12 * sy + c22 * sz) * inv_det;
+        // n = T^T n'.
+        [px, py, pz - a * px - b * py]
+    } else {
+        // n = A^T 1 = T^-1 s'.
+        [sx + a * sz, sy + b * sz, sz]
+    };
+    let norm2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
+    if !(norm2.is_finite() && norm2 > 0.0) {
+        return None;
+    }
+    let inv = 1.0 / libm::sqrtf(norm2);
+    let unit = [n[0] * inv, n[1] * inv, n[2] * inv];
+    if unit.iter().all(|v| v.is_finite()) {
+        Some(unit)
+    } else {
+        None
+    }
+}
