@@ -15,6 +15,13 @@
 //! `det T = 1`, so `det M' = det M` and the 1e-5 threshold is the same test, and
 //! `n = T^T n'` (or `T^-1 A'^T 1` in the fallback) is the same solution.
 //! `tests/geometry_normal.rs` measures the result against a naive f64 oracle.
+//!
+//! Rank-deficient neighbourhoods: when the usable taps are collinear in the image (a single
+//! point, one row, a 1-pixel strip between zero regions) the points lie in a plane through
+//! the camera centre and `det M = 0` exactly, so the exact algorithm takes the identity
+//! fallback. The reference's rounded determinant can land either side of 1e-5 there; the
+//! kernel follows the exact-arithmetic result by also requiring
+//! `det M > 1e-4 * M00 M11 M22` before solving.
 
 use super::camera::Intrinsics;
 use crate::error::{Error, ShapeError};
@@ -25,6 +32,10 @@ const TAP_RADIUS: isize = 2;
 const DILATION: isize = 2;
 /// GoMVS's determinant threshold for the least-squares solve.
 pub const DET_THRESHOLD: f32 = 1e-5;
+/// Below this `det M / (M00 M11 M22)` (scale free, in `[0, 1]`) the neighbourhood is treated
+/// as rank deficient. Any non-collinear set of taps sits orders of magnitude above it; exactly
+/// collinear ones (where `det M = 0` exactly) sit at f32 rounding level, ~1e-7.
+const DEGENERATE_RATIO: f32 = 1e-4;
 
 /// Which way the unit normals point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -131,9 +142,89 @@ fn pixel_normal(
     inv_fx: f32,
     inv_fy: f32,
 ) -> Option<[f32; 3]> {
-    // Sums over the neighbourhood, sheared frame: m = A'^T A' (symmetric), s = A'^T 1.
-    let (mut mxx, mut mxy, mut mxz, mut myy, mut myz, mut mzz) = (0.0f32, 0.0, 0.0, 0.0, 0.0, 0.0);
+    // Pass 1: A^T 1 in the frame sheared by the centre ray, s' = T_c A^T 1.
     let (mut sx, mut sy, mut sz) = (0.0f32, 0.0, 0.0);
+    for_each_point(depth, height, width, x, y, |dx, dy, d| {
+        sx += d * (dx * inv_fx);
+        sy += d * (dy * inv_fy);
+        sz += d;
+    });
+    let a = (x as f32 - intrinsics.cx()) * inv_fx;
+    let b = (y as f32 - intrinsics.cy()) * inv_fy;
+    // The fallback solution n = A^T 1 = T_c^-1 s'.
+    let fallback = [sx + a * sz, sy + b * sz, sz];
+
+    // Pass 2: moments in the frame sheared further by the centroid's ray offset (alpha,
+    // beta), so the lateral coordinates sum to zero and decorrelate from z even where the
+    // window is cut by the border or by zero depths.
+    let (alpha, beta) = if sz != 0.0 && sz.is_finite() {
+        (sx / sz, sy / sz)
+    } else {
+        (0.0, 0.0)
+    };
+    let (mut mxx, mut mxy, mut mxz, mut myy, mut myz, mut mzz) = (0.0f32, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut tx, mut ty) = (0.0f32, 0.0);
+    for_each_point(depth, height, width, x, y, |dx, dy, d| {
+        let px = d * (dx * inv_fx - alpha);
+        let py = d * (dy * inv_fy - beta);
+        mxx += px * px;
+        mxy += px * py;
+        mxz += px * d;
+        myy += py * py;
+        myz += py * d;
+        mzz += d * d;
+        tx += px;
+        ty += py;
+    });
+    // Cofactors of the symmetric M''.
+    let c00 = myy * mzz - myz * myz;
+    let c01 = mxz * myz - mxy * mzz;
+    let c02 = mxy * myz - mxz * myy;
+    let c11 = mxx * mzz - mxz * mxz;
+    let c12 = mxy * mxz - mxx * myz;
+    let c22 = mxx * myy - mxy * mxy;
+    let det = mxx * c00 + mxy * c01 + mxz * c02;
+
+    // det <= mxx * myy * mzz for any Gram matrix (Hadamard); a ratio near rounding level
+    // means the points are collinear in the image (e.g. a 1-pixel strip between zero regions),
+    // where det M is exactly 0 and GoMVS's threshold test is decided by rounding noise.
+    let well_posed = det > DEGENERATE_RATIO * (mxx * myy * mzz);
+    let n = if det >= DET_THRESHOLD && well_posed {
+        // n'' = M''^-1 s'' (adjugate / det; 1/det keeps magnitudes near 1/depth).
+        let inv_det = 1.0 / det;
+        let px = (c00 * tx + c01 * ty + c02 * sz) * inv_det;
+        let py = (c01 * tx + c11 * ty + c12 * sz) * inv_det;
+        let pz = (c02 * tx + c12 * ty + c22 * sz) * inv_det;
+        // n = T^T n'' with T the total shear by the ray (a + alpha, b + beta).
+        [px, py, pz - (a + alpha) * px - (b + beta) * py]
+    } else {
+        fallback
+    };
+    let norm2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
+    if !(norm2.is_finite() && norm2 > 0.0) {
+        return None;
+    }
+    let inv = 1.0 / libm::sqrtf(norm2);
+    let unit = [n[0] * inv, n[1] * inv, n[2] * inv];
+    if unit.iter().all(|v| v.is_finite()) {
+        Some(unit)
+    } else {
+        None
+    }
+}
+
+/// Call `f(dx, dy, depth)` for every in-bounds, nonzero-depth tap of the 5x5 dilation-2
+/// neighbourhood of `(x, y)`, with the tap's pixel offsets. Zero depths are skipped because
+/// zero points add nothing to any sum (exactly like the reference's zero padding).
+#[inline(always)]
+fn for_each_point(
+    depth: &[f32],
+    height: usize,
+    width: usize,
+    x: usize,
+    y: usize,
+    mut f: impl FnMut(f32, f32, f32),
+) {
     for ty in -TAP_RADIUS..=TAP_RADIUS {
         let dy = ty * DILATION;
         let row = y as isize + dy;
@@ -146,58 +237,11 @@ fn pixel_normal(
             if col < 0 || col >= width as isize {
                 continue;
             }
-            // In bounds: 0 <= row < height, 0 <= col < width, and depth.len() == height * width.
+            // In bounds: 0 <= row < height, 0 <= col < width, depth.len() == height * width.
             let d = depth[row as usize * width + col as usize];
-            if d == 0.0 {
-                continue;
+            if d != 0.0 {
+                f(dx as f32, dy as f32, d);
             }
-            let px = d * (dx as f32 * inv_fx);
-            let py = d * (dy as f32 * inv_fy);
-            let pz = d;
-            mxx += px * px;
-            mxy += px * py;
-            mxz += px * pz;
-            myy += py * py;
-            myz += py * pz;
-            mzz += pz * pz;
-            sx += px;
-            sy += py;
-            sz += pz;
         }
-    }
-    // Cofactors of the symmetric M'.
-    let c00 = myy * mzz - myz * myz;
-    let c01 = mxz * myz - mxy * mzz;
-    let c02 = mxy * myz - mxz * myy;
-    let c11 = mxx * mzz - mxz * mxz;
-    let c12 = mxy * mxz - mxx * myz;
-    let c22 = mxx * myy - mxy * mxy;
-    let det = mxx * c00 + mxy * c01 + mxz * c02;
-
-    let a = (x as f32 - intrinsics.cx()) * inv_fx;
-    let b = (y as f32 - intrinsics.cy()) * inv_fy;
-    let n = if det >= DET_THRESHOLD {
-        // n' = M'^-1 s' (adjugate / det; the common 1/det drops out in the normalisation, but
-        // keeping it keeps magnitudes near 1/depth, far from overflow).
-        let inv_det = 1.0 / det;
-        let px = (c00 * sx + c01 * sy + c02 * sz) * inv_det;
-        let py = (c01 * sx + c11 * sy + c12 * sz) * inv_det;
-        let pz = (c02 * sx + c12 * sy + c22 * sz) * inv_det;
-        // n = T^T n'.
-        [px, py, pz - a * px - b * py]
-    } else {
-        // n = A^T 1 = T^-1 s'.
-        [sx + a * sz, sy + b * sz, sz]
-    };
-    let norm2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
-    if !(norm2.is_finite() && norm2 > 0.0) {
-        return None;
-    }
-    let inv = 1.0 / libm::sqrtf(norm2);
-    let unit = [n[0] * inv, n[1] * inv, n[2] * inv];
-    if unit.iter().all(|v| v.is_finite()) {
-        Some(unit)
-    } else {
-        None
     }
 }
