@@ -8,12 +8,15 @@
 //! zero. The raw result faces away from the camera (`n . r > 0`).
 //!
 //! Numerics: the fit runs in f32 in **sheared** coordinates `X' = T X` with
-//! `T = [[1, 0, -a], [0, 1, -b], [0, 0, 1]]`, `(a, b, 1)` the centre pixel's ray. Then
-//! `x' = d (x_j - x_c) / fx` is computed without cancellation, and `x'` is nearly uncorrelated
-//! with `z`, which keeps `M' = T M T^T` well conditioned at aerial scale (the window spans
-//! about a metre laterally at hundreds of metres depth). Mathematically nothing changes:
-//! `det T = 1`, so `det M' = det M` and the 1e-5 threshold is the same test, and
-//! `n = T^T n'` (or `T^-1 A'^T 1` in the fallback) is the same solution.
+//! `T = [[1, 0, -a], [0, 1, -b], [0, 0, 1]]`, where `(a, b, 1)` is the ray through the
+//! neighbourhood's centroid (the centre pixel's ray plus the centroid offset found in a first
+//! pass over the taps). Then `x' = d ((x_j - x_c) / fx - alpha)` is computed without
+//! cancellation and the lateral coordinates sum to zero, so they are nearly uncorrelated with
+//! `z` even where the border or zero depths cut the window. That keeps `M' = T M T^T` well
+//! conditioned at aerial scale, where the window spans about a metre laterally at hundreds of
+//! metres depth: a naive f32 `A^T A` loses 0.6-1.8 degrees there, the sheared one ~0.01.
+//! Mathematically nothing changes: `det T = 1`, so `det M' = det M` and the 1e-5 threshold is
+//! the same test, and `n = T^T n'` (or `A^T 1` in the fallback) is the same solution.
 //! `tests/geometry_normal.rs` measures the result against a naive f64 oracle.
 //!
 //! Rank-deficient neighbourhoods: when the usable taps are collinear in the image (a single
