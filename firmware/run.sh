@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Build the board example and run it under QEMU (mps2-an500, Cortex-M7). Installs nothing:
+# needs the thumbv7em-none-eabihf Rust target and qemu-system-arm (Debian: qemu-system-arm).
+# Exits non-zero when a check fails, the program faults or panics, or it runs past the timeout.
+set -euo pipefail
+cd "$(dirname "$0")"
+
+TIMEOUT_S="${TIMEOUT_S:-60}"
+ELF=target/thumbv7em-none-eabihf/release/adr-mvs-firmware
+
+if ! command -v qemu-system-arm >/dev/null 2>&1; then
+    echo "run.sh: qemu-system-arm not found (Debian: apt-get install qemu-system-arm)" >&2
+    exit 2
+fi
+
+cargo build --release --quiet
+
+# Flash (code + read-only data) and RAM use of the image.
+if command -v arm-none-eabi-size >/dev/null 2>&1; then
+    arm-none-eabi-size -A "$ELF" | grep -E '^(section|\.vector_table|\.text|\.rodata|\.data|\.bss|\.uninit|\.psram) '
+elif command -v llvm-size >/dev/null 2>&1; then
+    llvm-size -A "$ELF" | grep -E '^(section|\.vector_table|\.text|\.rodata|\.data|\.bss|\.uninit|\.psram) '
+fi
+
+log="$(mktemp)"
+trap 'rm -f "$log"' EXIT
+set +e
+timeout "$TIMEOUT_S" qemu-system-arm -cpu cortex-m7 -machine mps2-an500 -nographic \
+    -semihosting-config enable=on,target=native -kernel "$ELF" </dev/null | tee "$log"
+status="${PIPESTATUS[0]}"
+set -e
+
+if [ "$status" -eq 124 ]; then
+    echo "run.sh: no exit within ${TIMEOUT_S}s (hang)" >&2
+    exit 124
+fi
+if [ "$status" -ne 0 ]; then
+    echo "run.sh: firmware exited with status $status" >&2
+    exit "$status"
+fi
+# A clean exit must also have printed the tally with no failures.
+if ! grep -Eq '^[0-9]+ passed, 0 failed$' "$log"; then
+    echo "run.sh: no '<N> passed, 0 failed' line" >&2
+    exit 1
+fi
