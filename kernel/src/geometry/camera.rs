@@ -202,6 +202,7 @@ impl Intrinsics {
 /// Invariant (checked by [`Camera::new`]): every entry is finite, the intrinsics satisfy
 /// [`Intrinsics`]'s invariant, and `R` is a proper rotation within [`ROTATION_TOLERANCE`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Camera {
     intrinsics: Intrinsics,
     rotation: Mat3d,
