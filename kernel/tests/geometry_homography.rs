@@ -376,3 +376,26 @@ fn absurd_pose_is_a_typed_error() {
         Err(Error::Camera(CameraError::NonFinite))
     );
 }
+
+/// Corner-aligned scaling commutes with the map: full-res pixel (2i, 2j) lands at 2 (u, v)
+/// where half-res pixel (i, j) lands at (u, v).
+#[test]
+fn half_resolution_map_is_the_full_map_halved() {
+    let full = aerial_views(1.0, [0.0; 3]);
+    let half = aerial_views(0.5, [0.0; 3]);
+    let hf = PairHomography::new(&full[0].camera(), &full[1].camera()).unwrap();
+    let hh = PairHomography::new(&half[0].camera(), &half[1].camera()).unwrap();
+    let mut rng = Rng::new(13);
+    for _ in 0..500 {
+        let (i, j) = (rng.below(2688) as f32, rng.below(2688) as f32);
+        let d = rng.range(420.0, 680.0);
+        let [uf, vf] = hf.map(2.0 * i, 2.0 * j, d).unwrap();
+        let [uh, vh] = hh.map(i, j, d).unwrap();
+        assert!(
+            (uf / 2.0 - uh).abs() < 2e-3 && (vf / 2.0 - vh).abs() < 2e-3,
+            "({i},{j})@{d}: full/2 ({}, {}) half ({uh}, {vh})",
+            uf / 2.0,
+            vf / 2.0
+        );
+    }
+}
