@@ -227,7 +227,9 @@ fn depth_to_normal(depth: &[f32], h: usize, w: usize, k: [f32; 4]) -> (Vec<V3>, 
                 ];
                 [0, 1, 2].map(|i| (inv[i][0] * s[0] + inv[i][1] * s[1] + inv[i][2] * s[2]) / det)
             } else {
-                fallbacks += 1;
+                if !taps.is_empty() {
+                    fallbacks += 1;
+                }
                 s
             };
             let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
@@ -260,8 +262,8 @@ fn normal_cases(src: &mut String) {
         let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         v.map(|x| x / l)
     };
-    // Aerial: a 35-degree slope, one with a 2x3 hole of zero depth; small scale (depths ~0.1,
-    // where GoMVS's det threshold takes the identity fallback).
+    // Aerial: a 35-degree slope, the same with a 2x3 hole of zero depth, and a sparse one;
+    // small scale (depths ~0.1, where GoMVS's det threshold takes the identity fallback).
     let aerial_k = [1375.0f32, 1375.0, 3.5, -2.0];
     let slope = unit([0.3, -0.45, 0.85]);
     let d_slope = plane(h, w, aerial_k, slope, 550.0 * slope[2]);
@@ -271,11 +273,22 @@ fn normal_cases(src: &mut String) {
             d_hole[y * w + x] = 0.0;
         }
     }
+    // Depth only at (even, even) pixels: dilation-2 taps never mix parities, so every other
+    // pixel sees only zeros and its normal is undefined (the zero vector).
+    let mut d_sparse = d_slope.clone();
+    for y in 0..h {
+        for x in 0..w {
+            if x % 2 == 1 || y % 2 == 1 {
+                d_sparse[y * w + x] = 0.0;
+            }
+        }
+    }
     let small_k = [100.0f32, 100.0, 4.0, 4.0];
     let d_small = plane(h, w, small_k, unit([0.0, 0.2, 1.0]), 0.1);
     let maps = [
         ("slope", aerial_k, d_slope),
         ("hole", aerial_k, d_hole),
+        ("sparse", aerial_k, d_sparse),
         ("fallback", small_k, d_small),
     ];
     writeln!(
