@@ -96,6 +96,122 @@ pub enum BlobError {
         /// Version this kernel reads.
         expected: u16,
     },
+    /// The blob's start address is not aligned enough for zero-copy f32 views.
+    MisalignedBase {
+        /// Alignment required (bytes).
+        required: usize,
+        /// The address modulo `required`.
+        got: usize,
+    },
+    /// The slice is longer than the blob's declared length.
+    TrailingBytes {
+        /// Bytes given.
+        got: usize,
+        /// Declared blob length.
+        expected: usize,
+    },
+    /// The CRC-32 stored in the header does not match the blob's contents.
+    ChecksumMismatch {
+        /// CRC computed over the blob.
+        got: u32,
+        /// CRC stored in the header.
+        expected: u32,
+    },
+    /// A reserved field or reserved padding is not zero.
+    NonZeroReserved {
+        /// Byte offset of the offending field.
+        offset: usize,
+    },
+    /// A model-config value is out of range.
+    BadConfig {
+        /// Which config field.
+        field: &'static str,
+    },
+    /// The data-area offset in the header is not where the format puts it.
+    BadDataOffset {
+        /// Offset found.
+        got: usize,
+        /// Offset the tensor count implies.
+        expected: usize,
+    },
+    /// A tensor name is empty, not UTF-8, or not NUL-padded.
+    BadName {
+        /// Tensor index in the table.
+        index: usize,
+    },
+    /// A tensor name repeats an earlier one.
+    DuplicateName {
+        /// Tensor index of the repeat.
+        index: usize,
+        /// Index of the first tensor with that name.
+        first: usize,
+    },
+    /// A tensor's dtype code is not one the format defines.
+    BadDType {
+        /// Tensor index.
+        index: usize,
+        /// Code found.
+        got: u8,
+    },
+    /// A tensor's rank is 0 or above the maximum, or a used dimension is zero.
+    BadShape {
+        /// Tensor index.
+        index: usize,
+    },
+    /// A tensor's element count or byte length overflows.
+    SizeOverflow {
+        /// Tensor index.
+        index: usize,
+    },
+    /// A tensor's data length differs from product(shape) * dtype size.
+    ShapeMismatch {
+        /// Tensor index.
+        index: usize,
+        /// Byte length stored.
+        got: usize,
+        /// Byte length the shape and dtype imply.
+        expected: usize,
+    },
+    /// A tensor's scale count is wrong: int8 needs one per output channel (shape[0]), other
+    /// dtypes none.
+    ScaleCount {
+        /// Tensor index.
+        index: usize,
+        /// Count stored.
+        got: usize,
+        /// Count required.
+        expected: usize,
+    },
+    /// A tensor's data or scale region lies (partly) outside the data area.
+    TensorOutOfBounds {
+        /// Tensor index.
+        index: usize,
+    },
+    /// A tensor's data or scale offset is not a multiple of the data alignment.
+    Misaligned {
+        /// Tensor index.
+        index: usize,
+        /// The offending offset.
+        offset: usize,
+    },
+    /// Two regions (data or scales) overlap.
+    Overlap {
+        /// Tensor owning the earlier-listed region.
+        a: usize,
+        /// Tensor owning the later-listed region (equal to `a` if a tensor's data and scales
+        /// overlap).
+        b: usize,
+    },
+    /// An int8 scale is NaN, infinite, zero or negative.
+    BadScale {
+        /// Tensor index.
+        index: usize,
+    },
+    /// An f32 or f16 weight is NaN or infinite.
+    NonFiniteWeight {
+        /// Tensor index.
+        index: usize,
+    },
 }
 
 /// Camera validation failures.
@@ -173,6 +289,65 @@ impl fmt::Display for BlobError {
             BlobError::BadMagic { got } => write!(f, "bad magic {got:02x?}"),
             BlobError::UnsupportedVersion { got, expected } => {
                 write!(f, "format version {got}, this kernel reads {expected}")
+            }
+            BlobError::MisalignedBase { required, got } => write!(
+                f,
+                "blob start address is {got} mod {required}, must be {required}-byte aligned"
+            ),
+            BlobError::TrailingBytes { got, expected } => {
+                write!(f, "{got} bytes given, blob declares {expected}")
+            }
+            BlobError::ChecksumMismatch { got, expected } => {
+                write!(
+                    f,
+                    "CRC-32 {got:#010x} does not match stored {expected:#010x}"
+                )
+            }
+            BlobError::NonZeroReserved { offset } => {
+                write!(f, "reserved field at byte {offset} is not zero")
+            }
+            BlobError::BadConfig { field } => write!(f, "config field {field} out of range"),
+            BlobError::BadDataOffset { got, expected } => {
+                write!(f, "data area at byte {got}, format puts it at {expected}")
+            }
+            BlobError::BadName { index } => {
+                write!(f, "tensor {index}: name empty, not UTF-8 or not NUL-padded")
+            }
+            BlobError::DuplicateName { index, first } => {
+                write!(f, "tensor {index}: name repeats tensor {first}")
+            }
+            BlobError::BadDType { index, got } => {
+                write!(f, "tensor {index}: unknown dtype code {got}")
+            }
+            BlobError::BadShape { index } => {
+                write!(f, "tensor {index}: rank not in 1..=5 or a zero dimension")
+            }
+            BlobError::SizeOverflow { index } => write!(f, "tensor {index}: size overflows"),
+            BlobError::ShapeMismatch {
+                index,
+                got,
+                expected,
+            } => write!(
+                f,
+                "tensor {index}: {got} data bytes, shape and dtype need {expected}"
+            ),
+            BlobError::ScaleCount {
+                index,
+                got,
+                expected,
+            } => write!(f, "tensor {index}: {got} scales, expected {expected}"),
+            BlobError::TensorOutOfBounds { index } => {
+                write!(f, "tensor {index}: data or scales outside the data area")
+            }
+            BlobError::Misaligned { index, offset } => {
+                write!(f, "tensor {index}: offset {offset} is not 16-byte aligned")
+            }
+            BlobError::Overlap { a, b } => write!(f, "regions of tensors {a} and {b} overlap"),
+            BlobError::BadScale { index } => {
+                write!(f, "tensor {index}: a scale is not finite and positive")
+            }
+            BlobError::NonFiniteWeight { index } => {
+                write!(f, "tensor {index}: a weight is NaN or infinite")
             }
         }
     }
