@@ -532,9 +532,6 @@ fn validate_entry(
     }
     let total = b.len();
     let data = check_region(index, e.data_offset, e.data_len, data_start, total)?;
-    // In bounds: `check_region` just verified `data.start..data.end` lies inside `b`.
-    let data_bytes = b.get(data.start..data.end).ok_or(short(b, data.end))?;
-
     let scales = if dtype == DType::I8 {
         let channels = used[0]; // rank >= 1 was checked above
         if e.scale_count != channels {
@@ -544,20 +541,10 @@ fn validate_entry(
                 expected: channels,
             });
         }
-        // channels <= elements, and elements fit in usize with room for * 1; * 4 may not.
         let len = channels
             .checked_mul(4)
             .ok_or(BlobError::SizeOverflow { index })?;
-        let r = check_region(index, e.scale_offset, len, data_start, total)?;
-        let scale_bytes = b.get(r.start..r.end).ok_or(short(b, r.end))?;
-        let all_good = scale_bytes.chunks_exact(4).all(|c| {
-            let s = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-            s.is_finite() && s > 0.0
-        });
-        if !all_good {
-            return Err(BlobError::BadScale { index });
-        }
-        Some(r)
+        Some(check_region(index, e.scale_offset, len, data_start, total)?)
     } else {
         if e.scale_count != 0 {
             return Err(BlobError::ScaleCount {
@@ -571,22 +558,52 @@ fn validate_entry(
                 offset: at + entry::SCALE_OFFSET,
             });
         }
-        let finite = match dtype {
-            DType::F32 => data_bytes
-                .chunks_exact(4)
-                .all(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite()),
-            // Exponent all ones = infinity or NaN.
-            DType::F16 => data_bytes
-                .chunks_exact(2)
-                .all(|c| u16::from_le_bytes([c[0], c[1]]) & 0x7C00 != 0x7C00),
-            DType::I8 => true,
-        };
-        if !finite {
-            return Err(BlobError::NonFiniteWeight { index });
-        }
         None
     };
     Ok((data, scales))
+}
+
+/// Check the values of entry `index`, whose structure `validate_entry` accepted: f32 / f16
+/// weights finite, int8 scales finite and positive.
+fn check_values(b: &[u8], index: usize) -> Result<(), BlobError> {
+    let e = read_entry(b, index).ok_or(short(b, TABLE_OFFSET))?;
+    // Regions were bounds-checked by `validate_entry`; `get` keeps this total anyway.
+    let region = |off: usize, len: usize| {
+        off.checked_add(len)
+            .and_then(|end| b.get(off..end))
+            .ok_or(BlobError::TensorOutOfBounds { index })
+    };
+    let data = region(e.data_offset, e.data_len)?;
+    let finite = match dtype_from_code(e.dtype) {
+        Some(DType::F32) => data
+            .chunks_exact(4)
+            .all(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite()),
+        // Exponent all ones = infinity or NaN.
+        Some(DType::F16) => data
+            .chunks_exact(2)
+            .all(|c| u16::from_le_bytes([c[0], c[1]]) & 0x7C00 != 0x7C00),
+        Some(DType::I8) => {
+            let scales = region(e.scale_offset, e.scale_count.saturating_mul(4))?;
+            let good = scales.chunks_exact(4).all(|c| {
+                let s = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+                s.is_finite() && s > 0.0
+            });
+            if !good {
+                return Err(BlobError::BadScale { index });
+            }
+            true
+        }
+        None => {
+            return Err(BlobError::BadDType {
+                index,
+                got: e.dtype,
+            })
+        }
+    };
+    if !finite {
+        return Err(BlobError::NonFiniteWeight { index });
+    }
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -742,6 +759,11 @@ impl<'a> Blob<'a> {
                     }
                 }
             }
+        }
+        // Values last, so a region pointing at the wrong bytes is reported as the structural
+        // problem it is (overlap, bounds), not as whatever those bytes decode to.
+        for i in 0..count {
+            check_values(bytes, i)?;
         }
         Ok(Blob {
             bytes,
