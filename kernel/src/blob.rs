@@ -61,6 +61,9 @@ pub const BASE_ALIGN: usize = 4;
 pub const MAX_CHANNELS: usize = 1024;
 /// Largest depth-candidate count a config may declare for a stage.
 pub const MAX_CANDIDATES: usize = 256;
+/// Largest int8 scale a blob may hold: `f32::MAX / 128`, so that every dequantised weight
+/// `q * scale` (with `q` in `-128..=127`) is finite.
+pub const MAX_SCALE: f32 = f32::MAX / 128.0;
 
 /// Field offsets inside a tensor-table entry.
 pub mod entry {
@@ -564,7 +567,7 @@ fn validate_entry(
 }
 
 /// Check the values of entry `index`, whose structure `validate_entry` accepted: f32 / f16
-/// weights finite, int8 scales finite and positive.
+/// weights finite, int8 scales in `(0, MAX_SCALE]`.
 fn check_values(b: &[u8], index: usize) -> Result<(), BlobError> {
     let e = read_entry(b, index).ok_or(short(b, TABLE_OFFSET))?;
     // Regions were bounds-checked by `validate_entry`; `get` keeps this total anyway.
@@ -586,7 +589,7 @@ fn check_values(b: &[u8], index: usize) -> Result<(), BlobError> {
             let scales = region(e.scale_offset, e.scale_count.saturating_mul(4))?;
             let good = scales.chunks_exact(4).all(|c| {
                 let s = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-                s.is_finite() && s > 0.0
+                s > 0.0 && s <= MAX_SCALE // false for NaN; rules out infinity
             });
             if !good {
                 return Err(BlobError::BadScale { index });

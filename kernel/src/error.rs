@@ -202,7 +202,8 @@ pub enum BlobError {
         /// overlap).
         b: usize,
     },
-    /// An int8 scale is NaN, infinite, zero or negative.
+    /// An int8 scale is NaN, zero, negative, or above `blob::MAX_SCALE` (`f32::MAX / 128`,
+    /// beyond which `q * scale` can overflow to infinity).
     BadScale {
         /// Tensor index.
         index: usize,
@@ -344,7 +345,7 @@ impl fmt::Display for BlobError {
             }
             BlobError::Overlap { a, b } => write!(f, "regions of tensors {a} and {b} overlap"),
             BlobError::BadScale { index } => {
-                write!(f, "tensor {index}: a scale is not finite and positive")
+                write!(f, "tensor {index}: a scale is not in (0, f32::MAX / 128]")
             }
             BlobError::NonFiniteWeight { index } => {
                 write!(f, "tensor {index}: a weight is NaN or infinite")

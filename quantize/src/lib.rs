@@ -91,6 +91,14 @@ pub enum WriteError {
         /// Index of the first such value.
         index: usize,
     },
+    /// An int8 channel's scale would exceed the kernel's `MAX_SCALE` (`f32::MAX / 128`):
+    /// its largest magnitude is within 1 % of `f32::MAX`.
+    ScaleOverflow {
+        /// Tensor name.
+        name: String,
+        /// Output channel.
+        channel: usize,
+    },
     /// The blob would exceed the format's 4 GiB limit (u32 offsets and dimensions).
     TooLarge,
 }
@@ -118,6 +126,12 @@ impl fmt::Display for WriteError {
             }
             WriteError::F16Overflow { name, index } => {
                 write!(f, "tensor {name:?}: value {index} overflows f16")
+            }
+            WriteError::ScaleOverflow { name, channel } => {
+                write!(
+                    f,
+                    "tensor {name:?}: channel {channel} too large for an int8 scale"
+                )
             }
             WriteError::TooLarge => write!(f, "blob would exceed 4 GiB"),
         }
@@ -238,6 +252,12 @@ fn encode(t: &TensorSpec<'_>) -> Result<(Vec<u8>, Vec<u8>), WriteError> {
         }
         DType::I8 => {
             let (q, s) = quantize_int8(t.data, t.shape[0])?;
+            if let Some(channel) = s.iter().position(|&v| v > blob::MAX_SCALE) {
+                return Err(WriteError::ScaleOverflow {
+                    name: t.name.to_string(),
+                    channel,
+                });
+            }
             (
                 q.iter().map(|&v| v as u8).collect(),
                 s.iter().flat_map(|v| v.to_le_bytes()).collect(),

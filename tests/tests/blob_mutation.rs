@@ -300,7 +300,18 @@ fn data_at(b: &[u8], i: usize, k: usize, size: usize) -> usize {
 
 #[test]
 fn nan_and_bad_scales_and_weights() {
-    for v in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0, -0.0, -1.0] {
+    // Above f32::MAX / 128, q * scale can overflow (found by the fuzzer).
+    let over = f32::from_bits((f32::MAX / 128.0).to_bits() + 1);
+    for v in [
+        f32::NAN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        0.0,
+        -0.0,
+        -1.0,
+        over,
+        f32::MAX,
+    ] {
         for k in 0..4 {
             let r = edited(|m| {
                 let at = scale_at(m, I8_W, k);
@@ -328,6 +339,17 @@ fn nan_and_bad_scales_and_weights() {
         });
         assert_eq!(r, Err(BlobError::NonFiniteWeight { index: F16_W }));
     }
+    // The largest allowed scale with q = -128 (not written by the quantiser, but legal) stays
+    // finite, and so does everything the walk reads.
+    assert_eq!(
+        edited(|m| {
+            let at = scale_at(m, I8_W, 1);
+            m[at..at + 4].copy_from_slice(&(f32::MAX / 128.0).to_le_bytes());
+            let d = data_at(m, I8_W, 27, 1); // first weight of channel 1
+            m[d] = 0x80;
+        }),
+        Ok(())
+    );
     // Subnormal and tiny values are finite: accepted.
     assert_eq!(
         edited(|m| {

@@ -232,6 +232,18 @@ fn writer_rejects_bad_specs() {
             index: 2
         }
     );
+    let huge = [0.0, f32::MAX, 0.0, 1.0];
+    assert_eq!(
+        one(TensorSpec::new("a", &[2, 2], &huge, DType::I8)),
+        WriteError::ScaleOverflow {
+            name: "a".into(),
+            channel: 0
+        }
+    );
+    // The same values are fine as f32 (and near-max channels just under the limit as int8).
+    assert!(write_blob(&cfg, &[TensorSpec::new("a", &[2, 2], &huge, DType::F32)]).is_ok());
+    let near = [f32::MAX / 2.0, 1.0];
+    assert!(write_blob(&cfg, &[TensorSpec::new("a", &[1, 2], &near, DType::I8)]).is_ok());
     let t = TensorSpec::new("dup", &[4], &d4, DType::F32);
     assert_eq!(
         write_blob(&cfg, &[t, t]).unwrap_err(),
