@@ -83,7 +83,7 @@ pub mod entry {
     pub const DATA_LEN: usize = 76;
     /// Scale offset from the blob start, u32 (int8 only, else zero).
     pub const SCALE_OFFSET: usize = 80;
-    /// Number of f32 scales, u32 (int8: shape[0], else zero).
+    /// Number of f32 scales, u32 (int8: `shape[0]`, else zero).
     pub const SCALE_COUNT: usize = 84;
     /// Reserved, 8 bytes, zero.
     pub const RESERVED1: usize = 88;

@@ -172,7 +172,7 @@ pub enum BlobError {
         /// Byte length the shape and dtype imply.
         expected: usize,
     },
-    /// A tensor's scale count is wrong: int8 needs one per output channel (shape[0]), other
+    /// A tensor's scale count is wrong: int8 needs one per output channel (`shape[0]`), other
     /// dtypes none.
     ScaleCount {
         /// Tensor index.

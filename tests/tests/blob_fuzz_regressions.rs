@@ -51,3 +51,13 @@ fn fuzz_seed_is_current() {
     let buf = AlignedBuf::new(&got);
     walk_blob(&Blob::parse(buf.bytes()).unwrap());
 }
+
+/// `include_blob!` gives a 16-aligned `&'static [u8]` that parses in place.
+#[test]
+fn include_blob_is_aligned_and_parses() {
+    static SEED: &[u8] = adr_mvs_kernel::include_blob!("../../fuzz/seeds/valid.blob");
+    assert_eq!(SEED.as_ptr() as usize % 16, 0);
+    let blob = Blob::parse(SEED).unwrap();
+    assert_eq!(blob.len(), 7);
+    walk_blob(&blob);
+}
