@@ -37,8 +37,8 @@
 //! Invariants (all maintained by safe code; the module contains no `unsafe`):
 //! 1. `rest` is exactly the bytes not yet handed out; every returned slice is a disjoint prefix
 //!    split off `rest`, so no two live allocations alias.
-//! 2. `used + rest.len() == capacity` for the arena a child was made from, at every point
-//!    (`used` counts alignment padding as consumed).
+//! 2. `used + rest.len() == capacity` for every arena in a chain of scopes, at every point
+//!    (`used` counts alignment padding as consumed; a child starts at its parent's `used`).
 //! 3. Alignment padding is computed from the real address of `rest`, so a buffer is aligned in
 //!    memory, not merely at an aligned offset.
 //! 4. The peak counter is shared along a chain of scopes with the root arena, so
