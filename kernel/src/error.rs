@@ -70,6 +70,16 @@ pub enum ShapeError {
     },
     /// A size computation would overflow `usize`.
     Overflow,
+    /// A (dilated) kernel spans more samples than the (padded) input along one axis, so the
+    /// operator would have no output.
+    KernelExceedsInput {
+        /// Which axis.
+        what: &'static str,
+        /// Samples the dilated kernel spans: `dilation * (kernel - 1) + 1`.
+        span: usize,
+        /// Samples available along the axis, padding included.
+        input: usize,
+    },
 }
 
 /// Weight-blob validation failures. `offset` fields are byte offsets into the blob.
@@ -160,6 +170,10 @@ impl fmt::Display for ShapeError {
             ShapeError::ZeroDimension { what } => write!(f, "{what} must be at least 1"),
             ShapeError::Unsupported { what, got } => write!(f, "{what} = {got} is not supported"),
             ShapeError::Overflow => write!(f, "size computation overflows usize"),
+            ShapeError::KernelExceedsInput { what, span, input } => write!(
+                f,
+                "{what}: kernel spans {span} samples but the padded input has only {input}"
+            ),
         }
     }
 }
