@@ -185,6 +185,22 @@ fn network_shaped_layers() {
         &mut rng,
     );
     check_case(Conv2dParams::new(16, 32, 7, 9, 1, 1, 0), true, &mut rng);
+    // 1x1 over a plane larger than the fast path's block (1517 pixels), grouped and not.
+    check_case(Conv2dParams::new(5, 3, 37, 41, 1, 1, 0), true, &mut rng);
+    check_case(
+        Conv2dParams::new(6, 4, 37, 41, 1, 1, 0)
+            .with_groups(2)
+            .with_activation(Activation::Relu),
+        false,
+        &mut rng,
+    );
+    // Wide stride-2 rows (the paired loads) at odd and even widths.
+    check_case(Conv2dParams::new(3, 2, 9, 101, 5, 2, 2), true, &mut rng);
+    check_case(
+        Conv2dParams::new(3, 2, 9, 100, 3, 2, 1).with_pad_mode(PadMode::Replicate),
+        true,
+        &mut rng,
+    );
 }
 
 #[test]

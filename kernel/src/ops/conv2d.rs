@@ -435,6 +435,10 @@ pub fn conv2d(
     out: &mut [f32],
 ) -> Result<()> {
     let g = p.validate(input, &weights, bias, out)?;
+    let unit = |k: usize, s: usize, pad: usize| k == 1 && s == 1 && pad == 0;
+    if unit(p.kernel_h, p.stride_h, p.pad_h) && unit(p.kernel_w, p.stride_w, p.pad_w) {
+        return pointwise(&p, &g, input, &weights, bias, out);
+    }
     let (h, w) = (p.in_height, p.in_width);
     let plane = h * w;
     let out_plane = g.out_h * g.out_w;
@@ -462,6 +466,47 @@ pub fn conv2d(
                 }
             }
             for v in out_row.iter_mut() {
+                *v = p.activation.apply(*v);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Output elements a pointwise convolution accumulates at a time (one L1-resident block).
+const POINTWISE_BLOCK: usize = 1024;
+
+/// A 1x1, stride-1, unpadded convolution is a per-pixel channel mix: accumulate whole
+/// contiguous blocks of each input plane, so rows of any width run at full vector speed.
+fn pointwise(
+    p: &Conv2dParams,
+    g: &Geometry,
+    input: &[f32],
+    weights: &Weights<'_>,
+    bias: Option<&[f32]>,
+    out: &mut [f32],
+) -> Result<()> {
+    // Output size equals input size here (k = 1, s = 1, p = 0).
+    let plane = p.in_height * p.in_width;
+    for (o, out_map) in out.chunks_exact_mut(plane).enumerate() {
+        let Some(row) = weights.row(o * g.row_len, g.row_len) else {
+            return Err(NOT_ONE_ROW.into()); // ruled out by `validate`
+        };
+        let first_in = (o / g.out_per_group) * g.in_per_group;
+        let b = bias.map_or(0.0, |b| b[o]);
+        for (k, block) in out_map.chunks_mut(POINTWISE_BLOCK).enumerate() {
+            let start = k * POINTWISE_BLOCK;
+            block.fill(b);
+            for cl in 0..g.in_per_group {
+                let tap = row.at(cl);
+                // Channel first_in + cl < C_in; start + block.len() <= plane.
+                let base = (first_in + cl) * plane + start;
+                let src = &input[base..base + block.len()];
+                for (d, &x) in block.iter_mut().zip(src) {
+                    *d += tap * x;
+                }
+            }
+            for v in block.iter_mut() {
                 *v = p.activation.apply(*v);
             }
         }
@@ -499,6 +544,18 @@ fn add_scaled_row(
         if s == 1 {
             for (d, &x) in dst.iter_mut().zip(&in_row[start..]) {
                 *d += tap * x;
+            }
+        } else if s == 2 {
+            // Pairs keep the loop in a shape the vectoriser handles (interleaved loads); the
+            // last sample may lack a partner and is added on its own.
+            let pairs = dst.len().min((w - start) / 2);
+            let (paired, rest) = dst.split_at_mut(pairs);
+            for (d, pair) in paired.iter_mut().zip(in_row[start..].chunks_exact(2)) {
+                *d += tap * pair[0];
+            }
+            for (i, d) in rest.iter_mut().enumerate() {
+                // Column start + 2 (pairs + i) < w: it is an in-image column of this run.
+                *d += tap * in_row[start + 2 * (pairs + i)];
             }
         } else {
             for (d, &x) in dst.iter_mut().zip(in_row[start..].iter().step_by(s)) {
