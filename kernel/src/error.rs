@@ -78,6 +78,16 @@ pub enum ShapeError {
         /// Elements provided.
         have: usize,
     },
+    /// A (dilated) kernel spans more samples than the (padded) input along one axis, so the
+    /// operator would have no output.
+    KernelExceedsInput {
+        /// Which axis.
+        what: &'static str,
+        /// Samples the dilated kernel spans: `dilation * (kernel - 1) + 1`.
+        span: usize,
+        /// Samples available along the axis, padding included.
+        input: usize,
+    },
 }
 
 /// Weight-blob validation failures. `offset` fields are byte offsets into the blob.
@@ -293,6 +303,10 @@ impl fmt::Display for ShapeError {
             ShapeError::ScratchTooSmall { need, have } => {
                 write!(f, "scratch too small: need {need} elements, have {have}")
             }
+            ShapeError::KernelExceedsInput { what, span, input } => write!(
+                f,
+                "{what}: kernel spans {span} samples but the padded input has only {input}"
+            ),
         }
     }
 }

@@ -13,5 +13,28 @@ pub mod sample;
 pub mod shuffle;
 pub mod softmax;
 
-/// Operator names, as listed by `adr-mvs ops`.
-pub const OPERATORS: &[&str] = &[];
+/// Operator names, as listed by `adr-mvs ops`, with the function that implements each.
+pub const OPERATORS: &[&str] = &[
+    "conv2d",           // conv2d::conv2d (fast) / conv2d::conv2d_reference
+    "conv3d",           // conv3d::conv3d, kernels (1,1,1) and (3,1,1)
+    "pixel_shuffle",    // shuffle::pixel_shuffle, 2-D and per depth slice
+    "resize_nearest",   // resize::resize_nearest
+    "resize_bilinear",  // resize::resize_bilinear, align_corners false / true
+    "sample_bilinear",  // sample::sample_bilinear{,_grid}, zeros padding
+    "sample_trilinear", // sample::sample_trilinear{,_grid}, zeros padding
+    "interp_depth",     // interp::interp_depth{,_strided}, zero outside
+    "relu",             // activation::*
+    "sigmoid",
+    "softplus",
+    "tanh",
+    "gelu",
+    "layer_norm",         // norm::layer_norm
+    "linear",             // linear::linear, per-pixel
+    "channel_attention",  // attention::channel_attention, per-pixel C x C
+    "softmax_depth",      // softmax::softmax_depth
+    "depth_regression",   // softmax::depth_regression
+    "confidence",         // softmax::confidence, max prob or 4-neighbour sum
+    "softmax_regression", // softmax::softmax_regression, fused
+    "homography",         // geometry::PairHomography
+    "depth_to_normal",    // geometry::depth_to_normal
+];
