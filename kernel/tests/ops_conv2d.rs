@@ -204,6 +204,39 @@ fn network_shaped_layers() {
 }
 
 #[test]
+fn tiled_strategy_shapes() {
+    // Horizontal stride 1 with at least 16 interior columns takes the fast path's tiled
+    // strategy: cover exact-fit, shifted last tile, borders, dilation, both paddings, groups,
+    // vertical stride 2, and a layer too wide for the stack tap buffer (the row fallback).
+    let mut rng = Rng::new(0x7113);
+    let mut cases = vec![
+        Conv2dParams::new(3, 5, 4, 18, 3, 1, 1),
+        Conv2dParams::new(3, 5, 5, 19, 3, 1, 1).with_pad_mode(PadMode::Replicate),
+        Conv2dParams::new(2, 3, 3, 18, 3, 1, 0),
+        Conv2dParams::new(4, 2, 6, 33, 5, 1, 2),
+        Conv2dParams::new(5, 5, 7, 40, 5, 1, 2)
+            .with_groups(5)
+            .with_pad_mode(PadMode::Replicate),
+        Conv2dParams::new(6, 4, 3, 37, 3, 1, 2)
+            .with_dilation(2)
+            .with_groups(2),
+        Conv2dParams::new(3, 2, 4, 20, 1, 1, 1).with_activation(Activation::Relu),
+        Conv2dParams::new(70, 2, 3, 40, 3, 1, 1),
+        Conv2dParams::new(64, 1, 2, 17, 3, 1, 1),
+    ];
+    let mut strided = Conv2dParams::new(3, 4, 9, 35, 3, 1, 1);
+    strided.stride_h = 2;
+    cases.push(strided);
+    let mut wide = Conv2dParams::new(2, 3, 5, 24, 3, 1, 1).with_pad_mode(PadMode::Replicate);
+    wide.pad_w = 4;
+    wide.kernel_w = 7;
+    cases.push(wide);
+    for (i, p) in cases.into_iter().enumerate() {
+        check_case(p, i.is_multiple_of(2), &mut rng);
+    }
+}
+
+#[test]
 fn identity_kernel_reproduces_input() {
     let mut rng = Rng::new(3);
     let (c, h, w) = (3, 5, 7);
@@ -496,7 +529,7 @@ fn garbage_parameters_never_panic() {
             in_channels: pick(&mut rng, 6),
             out_channels: pick(&mut rng, 6),
             in_height: pick(&mut rng, 9),
-            in_width: pick(&mut rng, 9),
+            in_width: pick(&mut rng, 24),
             kernel_h: pick(&mut rng, 6),
             kernel_w: pick(&mut rng, 6),
             stride_h: pick(&mut rng, 3),

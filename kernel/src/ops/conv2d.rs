@@ -420,10 +420,17 @@ pub fn conv2d_reference(
 /// Convolution, fast path: same contract and result (to f32 rounding) as
 /// [`conv2d_reference`].
 ///
-/// Works one output row at a time: the row is seeded with the bias, then for every
-/// (input channel, ky, kx) tap the matching input row is scaled and added in one contiguous
-/// run over the columns whose sample lies inside the image (the compiler vectorises it);
-/// only the few border columns take the per-sample padding path.
+/// Three strategies, picked from the shape (all exercised by the same tests):
+/// - 1x1, stride 1, no padding: a per-pixel channel mix over contiguous plane blocks.
+/// - horizontal stride 1 with at least [`TILE`] interior columns and at most
+///   [`MAX_TILED_TAPS`] weights per output channel: the channel's weights are dequantised once
+///   into a stack buffer, and [`TILE`] adjacent outputs accumulate in registers over every tap
+///   (the compiler vectorises the fixed-size tile); only the few border columns, whose taps
+///   reach into the padding, are computed one by one.
+/// - otherwise, row by row: the output row is seeded with the bias, then for every
+///   (input channel, ky, kx) tap the matching input row is scaled and added in one contiguous
+///   (or stride-2 paired) run over the columns whose sample lies inside the image; only the
+///   border columns take the padding rule.
 ///
 /// # Errors
 /// As [`conv2d_reference`].
@@ -438,6 +445,12 @@ pub fn conv2d(
     let unit = |k: usize, s: usize, pad: usize| k == 1 && s == 1 && pad == 0;
     if unit(p.kernel_h, p.stride_h, p.pad_h) && unit(p.kernel_w, p.stride_w, p.pad_w) {
         return pointwise(&p, &g, input, &weights, bias, out);
+    }
+    if p.stride_w == 1 && g.row_len <= MAX_TILED_TAPS {
+        let cols = interior_columns(&p, g.out_w);
+        if cols.1 - cols.0 >= TILE {
+            return tiled(&p, &g, cols, input, &weights, bias, out);
+        }
     }
     let (h, w) = (p.in_height, p.in_width);
     let plane = h * w;
@@ -467,6 +480,113 @@ pub fn conv2d(
             }
             for v in out_row.iter_mut() {
                 *v = p.activation.apply(*v);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Adjacent outputs the tiled strategy of [`conv2d`] accumulates in registers.
+pub const TILE: usize = 16;
+
+/// Most weights per output channel (`C_in / groups * kh * kw`) the tiled strategy of
+/// [`conv2d`] dequantises onto the stack (2.25 KiB); larger layers take the row strategy.
+pub const MAX_TILED_TAPS: usize = 576;
+
+/// For horizontal stride 1: the output columns `[lo, hi)` whose every kernel column samples
+/// inside the image (`pad <= ox` and `ox + (kw - 1) d - pad < W`).
+fn interior_columns(p: &Conv2dParams, out_w: usize) -> (usize, usize) {
+    let span = (p.kernel_w - 1) * p.dilation_w; // <= W + 2 pad: validated
+    let lo = p.pad_w.min(out_w);
+    let hi = (p.in_width + p.pad_w)
+        .saturating_sub(span)
+        .min(out_w)
+        .max(lo);
+    (lo, hi)
+}
+
+/// The tiled strategy of [`conv2d`] (stride 1 horizontally, `cols.1 - cols.0 >= TILE`,
+/// `row_len <= MAX_TILED_TAPS`).
+fn tiled(
+    p: &Conv2dParams,
+    g: &Geometry,
+    (lo, hi): (usize, usize),
+    input: &[f32],
+    weights: &Weights<'_>,
+    bias: Option<&[f32]>,
+    out: &mut [f32],
+) -> Result<()> {
+    let (h, w) = (p.in_height, p.in_width);
+    let (kh, kw, dil) = (p.kernel_h, p.kernel_w, p.dilation_w);
+    let plane = h * w;
+    let mut buf = [0.0f32; MAX_TILED_TAPS];
+    let taps = buf.get_mut(..g.row_len).ok_or(NOT_ONE_ROW)?; // row_len <= MAX: checked
+    for (o, out_map) in out.chunks_exact_mut(g.out_h * g.out_w).enumerate() {
+        let Some(row) = weights.row(o * g.row_len, g.row_len) else {
+            return Err(NOT_ONE_ROW.into()); // ruled out by `validate`
+        };
+        for (j, t) in taps.iter_mut().enumerate() {
+            *t = row.at(j);
+        }
+        let first_in = (o / g.out_per_group) * g.in_per_group;
+        let b = bias.map_or(0.0, |b| b[o]);
+        for (oy, out_row) in out_map.chunks_exact_mut(g.out_w).enumerate() {
+            // Interior tiles; the last one is shifted left to end at `hi` (it recomputes a few
+            // columns with the same arithmetic, so the values are unchanged).
+            let mut next = lo;
+            while next < hi {
+                let start = next.min(hi - TILE);
+                let mut acc = [b; TILE];
+                for cl in 0..g.in_per_group {
+                    let base = (first_in + cl) * plane;
+                    for ky in 0..kh {
+                        let py = oy * p.stride_h + ky * p.dilation_h;
+                        let Some(iy) = source_index(py, p.pad_h, h, p.pad_mode) else {
+                            continue;
+                        };
+                        let in_row = &input[base + iy * w..base + (iy + 1) * w];
+                        let tap_row = &taps[(cl * kh + ky) * kw..(cl * kh + ky + 1) * kw];
+                        for (kx, &t) in tap_row.iter().enumerate() {
+                            // start >= lo >= pad and start + TILE - 1 + kx d - pad < W by the
+                            // choice of [lo, hi): the run is inside the row.
+                            let a = start + kx * dil - p.pad_w;
+                            let Some(src) = in_row.get(a..a + TILE) else {
+                                continue;
+                            };
+                            let Ok(src) = <&[f32; TILE]>::try_from(src) else {
+                                continue;
+                            };
+                            for (acc, &x) in acc.iter_mut().zip(src) {
+                                *acc += t * x;
+                            }
+                        }
+                    }
+                }
+                for (d, a) in out_row[start..start + TILE].iter_mut().zip(acc) {
+                    *d = p.activation.apply(a);
+                }
+                next = start + TILE;
+            }
+            // Border columns, one by one with the padding rule.
+            for ox in (0..lo).chain(hi..g.out_w) {
+                let mut acc = b;
+                for cl in 0..g.in_per_group {
+                    let base = (first_in + cl) * plane;
+                    for ky in 0..kh {
+                        let py = oy * p.stride_h + ky * p.dilation_h;
+                        let Some(iy) = source_index(py, p.pad_h, h, p.pad_mode) else {
+                            continue;
+                        };
+                        for kx in 0..kw {
+                            let Some(ix) = source_index(ox + kx * dil, p.pad_w, w, p.pad_mode)
+                            else {
+                                continue;
+                            };
+                            acc += taps[(cl * kh + ky) * kw + kx] * input[base + iy * w + ix];
+                        }
+                    }
+                }
+                out_row[ox] = p.activation.apply(acc);
             }
         }
     }
