@@ -224,6 +224,18 @@ fn tiled_strategy_shapes() {
         Conv2dParams::new(70, 2, 3, 40, 3, 1, 1),
         Conv2dParams::new(64, 1, 2, 17, 3, 1, 1),
     ];
+    // Horizontal stride 2 (the de-interleaving tile): odd/even widths, borders, dilation.
+    cases.extend([
+        Conv2dParams::new(3, 2, 5, 35, 3, 2, 1),
+        Conv2dParams::new(3, 2, 5, 36, 3, 2, 1).with_pad_mode(PadMode::Replicate),
+        Conv2dParams::new(2, 3, 6, 38, 5, 2, 2),
+        Conv2dParams::new(2, 3, 6, 41, 5, 2, 2).with_pad_mode(PadMode::Replicate),
+        Conv2dParams::new(4, 4, 3, 45, 3, 2, 2)
+            .with_dilation(2)
+            .with_groups(4),
+        Conv2dParams::new(3, 5, 4, 33, 1, 2, 0),
+        Conv2dParams::new(2, 2, 4, 40, 3, 2, 0).with_activation(Activation::Relu),
+    ]);
     let mut strided = Conv2dParams::new(3, 4, 9, 35, 3, 1, 1);
     strided.stride_h = 2;
     cases.push(strided);

@@ -422,7 +422,7 @@ pub fn conv2d_reference(
 ///
 /// Three strategies, picked from the shape (all exercised by the same tests):
 /// - 1x1, stride 1, no padding: a per-pixel channel mix over contiguous plane blocks.
-/// - horizontal stride 1 with at least [`TILE`] interior columns and at most
+/// - horizontal stride 1 or 2 with at least [`TILE`] interior columns and at most
 ///   [`MAX_TILED_TAPS`] weights per output channel: the channel's weights are dequantised once
 ///   into a stack buffer, and [`TILE`] adjacent outputs accumulate in registers over every tap
 ///   (the compiler vectorises the fixed-size tile); only the few border columns, whose taps
@@ -446,10 +446,14 @@ pub fn conv2d(
     if unit(p.kernel_h, p.stride_h, p.pad_h) && unit(p.kernel_w, p.stride_w, p.pad_w) {
         return pointwise(&p, &g, input, &weights, bias, out);
     }
-    if p.stride_w == 1 && g.row_len <= MAX_TILED_TAPS {
+    if (p.stride_w == 1 || p.stride_w == 2) && g.row_len <= MAX_TILED_TAPS {
         let cols = interior_columns(&p, g.out_w);
         if cols.1 - cols.0 >= TILE {
-            return tiled(&p, &g, cols, input, &weights, bias, out);
+            return if p.stride_w == 1 {
+                tiled::<1>(&p, &g, cols, input, &weights, bias, out)
+            } else {
+                tiled::<2>(&p, &g, cols, input, &weights, bias, out)
+            };
         }
     }
     let (h, w) = (p.in_height, p.in_width);
@@ -493,21 +497,23 @@ pub const TILE: usize = 16;
 /// [`conv2d`] dequantises onto the stack (2.25 KiB); larger layers take the row strategy.
 pub const MAX_TILED_TAPS: usize = 576;
 
-/// For horizontal stride 1: the output columns `[lo, hi)` whose every kernel column samples
-/// inside the image (`pad <= ox` and `ox + (kw - 1) d - pad < W`).
+/// The output columns `[lo, hi)` whose every kernel column samples inside the image
+/// (`pad <= ox s` and `ox s + (kw - 1) d - pad < W`).
 fn interior_columns(p: &Conv2dParams, out_w: usize) -> (usize, usize) {
+    let s = p.stride_w;
     let span = (p.kernel_w - 1) * p.dilation_w; // <= W + 2 pad: validated
-    let lo = p.pad_w.min(out_w);
+    let lo = p.pad_w.div_ceil(s).min(out_w);
     let hi = (p.in_width + p.pad_w)
         .saturating_sub(span)
+        .div_ceil(s)
         .min(out_w)
         .max(lo);
     (lo, hi)
 }
 
-/// The tiled strategy of [`conv2d`] (stride 1 horizontally, `cols.1 - cols.0 >= TILE`,
-/// `row_len <= MAX_TILED_TAPS`).
-fn tiled(
+/// The tiled strategy of [`conv2d`] for horizontal stride `S` (`p.stride_w == S`,
+/// `cols.1 - cols.0 >= TILE`, `row_len <= MAX_TILED_TAPS`).
+fn tiled<const S: usize>(
     p: &Conv2dParams,
     g: &Geometry,
     (lo, hi): (usize, usize),
@@ -547,17 +553,16 @@ fn tiled(
                         let in_row = &input[base + iy * w..base + (iy + 1) * w];
                         let tap_row = &taps[(cl * kh + ky) * kw..(cl * kh + ky + 1) * kw];
                         for (kx, &t) in tap_row.iter().enumerate() {
-                            // start >= lo >= pad and start + TILE - 1 + kx d - pad < W by the
-                            // choice of [lo, hi): the run is inside the row.
-                            let a = start + kx * dil - p.pad_w;
-                            let Some(src) = in_row.get(a..a + TILE) else {
+                            // start S >= lo S >= pad and (start + TILE - 1) S + kx d - pad < W
+                            // by the choice of [lo, hi): the run is inside the row.
+                            let a = start * S + kx * dil - p.pad_w;
+                            let Some(src) = in_row.get(a..a + (TILE - 1) * S + 1) else {
                                 continue;
                             };
-                            let Ok(src) = <&[f32; TILE]>::try_from(src) else {
-                                continue;
-                            };
-                            for (acc, &x) in acc.iter_mut().zip(src) {
-                                *acc += t * x;
+                            // Constant trip count and slice length: no bounds checks remain,
+                            // and the loop vectorises (with de-interleaving loads for S = 2).
+                            for (j, acc) in acc.iter_mut().enumerate() {
+                                *acc += t * src[j * S];
                             }
                         }
                     }
@@ -578,8 +583,8 @@ fn tiled(
                             continue;
                         };
                         for kx in 0..kw {
-                            let Some(ix) = source_index(ox + kx * dil, p.pad_w, w, p.pad_mode)
-                            else {
+                            let px = ox * S + kx * dil;
+                            let Some(ix) = source_index(px, p.pad_w, w, p.pad_mode) else {
                                 continue;
                             };
                             acc += taps[(cl * kh + ky) * kw + kx] * input[base + iy * w + ix];
