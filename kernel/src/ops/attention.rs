@@ -20,6 +20,7 @@
 //! Non-finite inputs never panic; they make the affected pixel's outputs NaN or infinite as the
 //! IEEE arithmetic of the formula dictates.
 
+use super::check_len;
 use crate::error::{Result, ShapeError};
 use crate::math;
 
@@ -111,16 +112,4 @@ pub fn channel_attention(
         }
     }
     Ok(())
-}
-
-fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), ShapeError> {
-    if got == expected {
-        Ok(())
-    } else {
-        Err(ShapeError::LengthMismatch {
-            what,
-            got,
-            expected,
-        })
-    }
 }

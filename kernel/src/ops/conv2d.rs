@@ -14,6 +14,7 @@
 //! defines the result, and [`conv2d`], a row-blocked path that the compiler vectorises. They
 //! agree to f32 rounding (the summation order differs), and each is deterministic.
 
+use super::{check_len, checked_product};
 use crate::error::{Error, Result, ShapeError};
 use crate::weights::{Row, Weights};
 
@@ -329,28 +330,6 @@ fn axis_output(
         .into());
     }
     Ok((padded - span) / stride + 1)
-}
-
-/// Product of `factors`, or `Overflow`.
-pub(crate) fn checked_product(factors: &[usize]) -> Result<usize> {
-    factors
-        .iter()
-        .try_fold(1usize, |acc, &f| acc.checked_mul(f))
-        .ok_or(Error::Shape(ShapeError::Overflow))
-}
-
-/// `LengthMismatch` unless `got == expected`.
-pub(crate) fn check_len(what: &'static str, got: usize, expected: usize) -> Result<()> {
-    if got == expected {
-        Ok(())
-    } else {
-        Err(ShapeError::LengthMismatch {
-            what,
-            got,
-            expected,
-        }
-        .into())
-    }
 }
 
 /// Map a coordinate in the padded frame to an input index: `None` for a zero-padded sample.

@@ -6,7 +6,8 @@
 //! `[out, in, kd, 1, 1]`, output depth `D + 2 pad_d - kd + 1`, output `(C_out, D_out, H, W)`.
 //! Any `kd >= 1` is accepted.
 
-use super::conv2d::{check_len, checked_product, Activation};
+use super::conv2d::Activation;
+use super::{check_len, checked_product};
 use crate::error::{Result, ShapeError};
 use crate::weights::Weights;
 

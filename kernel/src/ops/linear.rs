@@ -9,6 +9,7 @@
 //! added for each input channel, so the inner loop is a contiguous `axpy` over the `N` pixels
 //! and every weight is dequantised once per call. Accumulation is f32 in input-channel order.
 
+use super::check_len;
 use crate::error::{Result, ShapeError};
 use crate::weights::Weights;
 
@@ -82,16 +83,4 @@ pub fn linear(
         }
     }
     Ok(())
-}
-
-fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), ShapeError> {
-    if got == expected {
-        Ok(())
-    } else {
-        Err(ShapeError::LengthMismatch {
-            what,
-            got,
-            expected,
-        })
-    }
 }

@@ -13,6 +13,35 @@ pub mod sample;
 pub mod shuffle;
 pub mod softmax;
 
+use crate::error::{Error, Result, ShapeError};
+
+// Shape checks shared by every operator's validation.
+
+/// Product of `factors`, or `Overflow`.
+pub(crate) fn checked_product(factors: &[usize]) -> Result<usize> {
+    factors
+        .iter()
+        .try_fold(1usize, |acc, &f| acc.checked_mul(f))
+        .ok_or(Error::Shape(ShapeError::Overflow))
+}
+
+/// `LengthMismatch` unless `got == expected`.
+pub(crate) fn check_len(
+    what: &'static str,
+    got: usize,
+    expected: usize,
+) -> core::result::Result<(), ShapeError> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(ShapeError::LengthMismatch {
+            what,
+            got,
+            expected,
+        })
+    }
+}
+
 /// Operator names, as listed by `adr-mvs ops`, with the function that implements each.
 pub const OPERATORS: &[&str] = &[
     "conv2d",           // conv2d::conv2d (fast) / conv2d::conv2d_reference

@@ -12,7 +12,7 @@
 //! - bilinear, [`Alignment::Corners`] (`align_corners=True`): `src = dst (in - 1) / (out - 1)`,
 //!   and `src = 0` when `out == 1`.
 
-use super::conv2d::{check_len, checked_product};
+use super::{check_len, checked_product};
 use crate::error::{Result, ShapeError};
 
 /// Shape of one resize.
@@ -87,7 +87,7 @@ impl ResizeParams {
     fn validate(&self, input: &[f32], out: &[f32]) -> Result<()> {
         let (n_in, n_out) = self.lens()?;
         check_len("resize input", input.len(), n_in)?;
-        check_len("resize output", out.len(), n_out)
+        Ok(check_len("resize output", out.len(), n_out)?)
     }
 }
 

@@ -11,8 +11,8 @@
 //! coordinate is exactly an integer needs no neighbour along that axis, so a 1-pixel axis is
 //! fine (where PyTorch's normalisation would divide by zero).
 
-use super::conv2d::{check_len, checked_product};
 use super::interp::LinearTaps;
+use super::{check_len, checked_product};
 use crate::error::{Result, ShapeError};
 
 /// Shape of a `(C, H, W)` map.

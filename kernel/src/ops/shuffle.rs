@@ -6,7 +6,7 @@
 //! up-convolution does (network-facts 1.6.1); the 2-D form is the same call with `depth = 1`
 //! (the memory layouts coincide).
 
-use super::conv2d::{check_len, checked_product};
+use super::{check_len, checked_product};
 use crate::error::{Result, ShapeError};
 
 /// Shape of one pixel shuffle, described by its output channel count and input sizes.

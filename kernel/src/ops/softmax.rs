@@ -21,6 +21,7 @@
 //! growing with `D` and with the depth's magnitude; see `docs/numerics.md` for measured
 //! depth errors (48 hypotheses over 100 m: well below 1e-3 m).
 
+use super::check_len;
 use crate::error::{Result, ShapeError};
 use crate::math;
 
@@ -330,16 +331,4 @@ fn volume_len(d: usize, n: usize) -> Result<usize, ShapeError> {
         });
     }
     d.checked_mul(n).ok_or(ShapeError::Overflow)
-}
-
-fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), ShapeError> {
-    if got == expected {
-        Ok(())
-    } else {
-        Err(ShapeError::LengthMismatch {
-            what,
-            got,
-            expected,
-        })
-    }
 }
