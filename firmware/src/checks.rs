@@ -1,20 +1,24 @@
 //! The checks, one function each, listed in [`CHECKS`]. Each compares what the kernel computes
 //! on the board with what `build.rs` computed on the host in f64 (module `cases`).
 //!
-//! To add a check: write `fn name(scratch: &mut Scratch<'_>, report: &mut Report)` and append
-//! it to [`CHECKS`]. Take buffers from `scratch`; record results with `report`.
+//! To add a check: write `fn name(arena: &mut Arena<'_>, report: &mut Report)`, give it a
+//! `const` [`ArenaPlan`] if it takes buffers (and add the plan to `main`'s arena sizing), and
+//! append it to [`CHECKS`]. Record results with `report`.
 
-use crate::cases;
+use crate::cases::{self, ChainCase};
+use crate::chain::{self, ChainWeights, Stage};
 use crate::report::{worse, Report};
-use crate::scratch::Scratch;
-use adr_mvs_kernel::error::{CameraError, Error};
+use adr_mvs_kernel::arena::{Arena, ArenaPlan, ARENA_ALIGN};
+use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
+use adr_mvs_kernel::error::{BlobError, CameraError, Error};
 use adr_mvs_kernel::geometry::{
     depth_to_normal, Camera, DepthRange, Intrinsics, NormalOrientation, PairHomography,
 };
-use adr_mvs_kernel::weights::Weights;
+use adr_mvs_kernel::include_blob;
+use adr_mvs_kernel::weights::{DType, Weights};
 
-/// A check: run something on the board, record one or more lines.
-pub type Check = fn(&mut Scratch<'_>, &mut Report);
+/// A check: run something on the board (buffers from `arena`), record one or more lines.
+pub type Check = fn(&mut Arena<'_>, &mut Report);
 
 /// Every check, in run order.
 pub const CHECKS: &[(&str, Check)] = &[
@@ -22,7 +26,20 @@ pub const CHECKS: &[(&str, Check)] = &[
     ("homography", homography),
     ("depth to normal", depth_to_normal_maps),
     ("weight dot products", weight_dots),
+    ("operator chain, f32 blob", |a, r| chain_check(a, r, 0)),
+    ("operator chain, f16 blob", |a, r| chain_check(a, r, 1)),
+    ("operator chain, int8 blob", |a, r| chain_check(a, r, 2)),
+    ("arena sizing", arena_sizing),
 ];
+
+/// Arena use of [`depth_to_normal_maps`]: one depth map and its normals.
+pub const NORMAL_PLAN: ArenaPlan = ArenaPlan::new()
+    .with::<f32>(cases::NORMAL_H * cases::NORMAL_W)
+    .with::<f32>(3 * cases::NORMAL_H * cases::NORMAL_W);
+
+/// Arena use of the corrupted-blob check: a RAM copy of the largest blob, 16-aligned.
+pub const BLOB_COPY_PLAN: ArenaPlan =
+    ArenaPlan::new().with_aligned::<u8>(cases::CHAIN_MAX_BLOB_LEN, ARENA_ALIGN);
 
 /// Source pixels may differ from the host's f64 by this much (host-measured f32 error at
 /// half-resolution aerial geometry: 8e-4 px).
@@ -32,6 +49,13 @@ const NORMAL_TOL_DEG: f64 = 0.05;
 /// Dot products may differ from the host's f64 by this fraction of sum |w_i x_i|
 /// (f32 accumulation over 37 terms).
 const DOT_TOL_REL: f64 = 1e-5;
+/// Chain tensors (conv, sampling, conv3d, softmax) may differ from the host's f64 by this
+/// fraction of the stage's largest |value| (f32 rounding carried through the chain).
+const CHAIN_TOL_REL: f64 = 1e-5;
+/// Regressed depths may differ from the host's f64 by this fraction of the depth.
+const DEPTH_TOL_REL: f64 = 1e-6;
+/// Normals of the regressed depth map may differ from the host's f64 by this angle.
+const CHAIN_NORMAL_TOL_DEG: f64 = 1e-3;
 
 fn camera(i: usize) -> Result<Camera, Error> {
     let [fx, fy, cx, cy] = cases::CAM_K[i];
@@ -45,7 +69,7 @@ fn camera(i: usize) -> Result<Camera, Error> {
 /// A validation result with the value dropped.
 type Outcome = Result<(), Error>;
 
-fn camera_validation(_: &mut Scratch<'_>, report: &mut Report) {
+fn camera_validation(_: &mut Arena<'_>, report: &mut Report) {
     let k = Intrinsics::new(1375.0, 1375.0, 192.0, 96.0);
     let reflection = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]];
     let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
@@ -97,7 +121,7 @@ fn camera_validation(_: &mut Scratch<'_>, report: &mut Report) {
     }
 }
 
-fn homography(_: &mut Scratch<'_>, report: &mut Report) {
+fn homography(_: &mut Arena<'_>, report: &mut Report) {
     let Ok(reference) = camera(0) else {
         report.check(
             "homography",
@@ -143,12 +167,17 @@ fn homography(_: &mut Scratch<'_>, report: &mut Report) {
     }
 }
 
-fn depth_to_normal_maps(scratch: &mut Scratch<'_>, report: &mut Report) {
+fn depth_to_normal_maps(arena: &mut Arena<'_>, report: &mut Report) {
     let (h, w) = (cases::NORMAL_H, cases::NORMAL_W);
-    let (Some(depth), Some(normals)) = (scratch.take_f32(h * w), scratch.take_f32(3 * h * w))
-    else {
-        report.check("normal", false, format_args!("arena too small"));
-        return;
+    let buffers = arena
+        .check(&NORMAL_PLAN)
+        .and_then(|()| Ok((arena.alloc::<f32>(h * w)?, arena.alloc::<f32>(3 * h * w)?)));
+    let (depth, normals) = match buffers {
+        Ok(b) => b,
+        Err(e) => {
+            report.check("normal", false, format_args!("{e:?}"));
+            return;
+        }
     };
     for (name, [fx, fy, cx, cy], map, want, fallbacks) in cases::NORMAL_CASES.iter() {
         depth.copy_from_slice(map);
@@ -205,7 +234,7 @@ fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
     libm::atan2(sin, cos).to_degrees()
 }
 
-fn weight_dots(_: &mut Scratch<'_>, report: &mut Report) {
+fn weight_dots(_: &mut Arena<'_>, report: &mut Report) {
     let (rows, cols) = (cases::W_ROWS, cases::W_COLS);
     let int8 = Weights::int8(&cases::W_I8, &cases::W_I8_SCALES);
     let sets = [
@@ -234,4 +263,222 @@ fn weight_dots(_: &mut Scratch<'_>, report: &mut Report) {
             format_args!("{name} weights, {rows} rows x {cols}"),
         );
     }
+}
+
+/// The chain's blobs, embedded 16-aligned in flash, in the order f32, f16, int8.
+fn chain_blob(index: usize) -> &'static [u8] {
+    match index {
+        0 => include_blob!(concat!(env!("OUT_DIR"), "/chain_f32.blob")),
+        1 => include_blob!(concat!(env!("OUT_DIR"), "/chain_f16.blob")),
+        _ => include_blob!(concat!(env!("OUT_DIR"), "/chain_i8.blob")),
+    }
+}
+
+/// The configuration `build.rs` stored in the chain blobs.
+fn chain_config() -> ModelConfig {
+    let (edge, feature_channels, drp_channels, unet_base_channels, candidates, ndr_channels) =
+        cases::CHAIN_CONFIG;
+    ModelConfig {
+        architecture: if edge {
+            Architecture::Edge
+        } else {
+            Architecture::Paper
+        },
+        feature_channels,
+        drp_channels,
+        unet_base_channels,
+        candidates,
+        ndr_channels,
+    }
+}
+
+/// Worst `|got - want|` over the largest `|want|` (NaN on a length mismatch).
+fn worst_rel_to_max(got: &[f32], want: &[f64]) -> f64 {
+    if got.len() != want.len() {
+        return f64::NAN;
+    }
+    let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-30);
+    got.iter().zip(want).fold(0.0, |worst, (&g, &w)| {
+        worse(worst, (f64::from(g) - w).abs() / scale)
+    })
+}
+
+/// Compare one stage's output with the host's expectation and record a line.
+fn chain_stage(report: &mut Report, case: &ChainCase, stage: Stage, got: &[f32]) {
+    let (worst, tol, unit) = match stage {
+        Stage::Depth => {
+            let worst = if got.len() == case.depth.len() {
+                got.iter().zip(case.depth).fold(0.0, |worst, (&g, &w)| {
+                    worse(worst, (f64::from(g) - w).abs() / w.abs())
+                })
+            } else {
+                f64::NAN
+            };
+            (worst, DEPTH_TOL_REL, "of depth")
+        }
+        Stage::Normals => {
+            let n = case.normals.len();
+            let worst = if got.len() == 3 * n {
+                // i < n and got.len() == 3 n: the three channel planes are in bounds.
+                case.normals
+                    .iter()
+                    .enumerate()
+                    .fold(0.0, |worst, (i, want)| {
+                        let g = [got[i], got[n + i], got[2 * n + i]].map(f64::from);
+                        worse(worst, angle_deg(g, *want))
+                    })
+            } else {
+                f64::NAN
+            };
+            (worst, CHAIN_NORMAL_TOL_DEG, "deg")
+        }
+        Stage::Conv1Relu => (worst_rel_to_max(got, case.conv1), CHAIN_TOL_REL, "of max"),
+        Stage::Conv2 => (worst_rel_to_max(got, case.conv2), CHAIN_TOL_REL, "of max"),
+        Stage::Warped => (worst_rel_to_max(got, case.warped), CHAIN_TOL_REL, "of max"),
+        Stage::Logits => (worst_rel_to_max(got, case.logits), CHAIN_TOL_REL, "of max"),
+        Stage::Prob => (worst_rel_to_max(got, case.prob), CHAIN_TOL_REL, "of max"),
+    };
+    report.within(
+        "chain",
+        worst,
+        tol,
+        unit,
+        format_args!("{} {}", case.dtype, stage.describe()),
+    );
+}
+
+/// One dtype's blob: parse it on the board, run the chain with its weights and compare every
+/// stage; then check that a RAM copy with one flipped byte is rejected with the exact CRCs.
+fn chain_check(arena: &mut Arena<'_>, report: &mut Report, index: usize) {
+    let case = &cases::CHAIN_CASES[index];
+    let bytes = chain_blob(index);
+    let want_dtype = [DType::F32, DType::F16, DType::I8][index];
+    let parsed = Blob::parse(bytes)
+        .map_err(Error::from)
+        .and_then(|b| Ok((b, ChainWeights::from_blob(&b)?)));
+    let (blob, weights) = match parsed {
+        Ok(p) => p,
+        Err(e) => {
+            report.check("blob", false, format_args!("{}: {e:?}", case.dtype));
+            return;
+        }
+    };
+    report.check(
+        "blob",
+        bytes.len() == case.blob_len
+            && blob.len() == 6
+            && blob.config() == chain_config()
+            && weights.dtype == want_dtype
+            && (bytes.as_ptr() as usize).is_multiple_of(16),
+        format_args!(
+            "{}: parsed in place, {} bytes at {:#010x}, {} tensors, weights {:?}, config {:?}",
+            case.dtype,
+            bytes.len(),
+            bytes.as_ptr() as usize,
+            blob.len(),
+            weights.dtype,
+            blob.config().candidates
+        ),
+    );
+
+    // The run gets an arena of exactly the plan's size: it must succeed in it, and its peak
+    // must equal the host's count.
+    {
+        let mut scope = arena.scope();
+        let result = scope
+            .alloc_aligned::<u8>(chain::PLAN.bytes(), ARENA_ALIGN)
+            .and_then(|buf| {
+                let mut run_arena = Arena::new(buf);
+                run_arena.check(&chain::PLAN)?;
+                chain::run(
+                    &mut run_arena,
+                    &weights,
+                    &cases::CHAIN_INPUT,
+                    |stage, got| chain_stage(report, case, stage, got),
+                )?;
+                Ok(run_arena.high_water())
+            });
+        report.check(
+            "chain",
+            result == Ok(cases::CHAIN_ARENA_NEED),
+            format_args!(
+                "{} run in an arena of exactly the plan's {} bytes: peak {result:?} (host count {})",
+                case.dtype,
+                chain::PLAN.bytes(),
+                cases::CHAIN_ARENA_NEED
+            ),
+        );
+    }
+
+    let mut scope = arena.scope();
+    let copy = scope
+        .check(&BLOB_COPY_PLAN)
+        .and_then(|()| scope.alloc_aligned::<u8>(bytes.len(), ARENA_ALIGN));
+    let got = match copy {
+        Ok(copy) => {
+            copy.copy_from_slice(bytes);
+            if let Some(b) = copy.get_mut(case.corrupt_at) {
+                *b ^= case.corrupt_xor;
+            }
+            Blob::parse(copy).map(|_| ())
+        }
+        Err(e) => {
+            report.check("blob", false, format_args!("copy: {e:?}"));
+            return;
+        }
+    };
+    let want = Err(BlobError::ChecksumMismatch {
+        got: case.crc_corrupt,
+        expected: case.crc_stored,
+    });
+    report.check(
+        "blob",
+        got == want,
+        format_args!(
+            "{}: byte {} ^ {:#04x} in a RAM copy -> {got:?} (want {want:?})",
+            case.dtype, case.corrupt_at, case.corrupt_xor
+        ),
+    );
+}
+
+/// The chain's const plan against the host's independent count, and an arena one byte short:
+/// `Arena::check` and the run itself must both report `ArenaTooSmall` with the exact bytes.
+fn arena_sizing(arena: &mut Arena<'_>, report: &mut Report) {
+    let need = cases::CHAIN_ARENA_NEED;
+    report.check(
+        "arena",
+        chain::PLAN.bytes() == need,
+        format_args!(
+            "chain plan {} bytes in {} buffers (host count {need})",
+            chain::PLAN.bytes(),
+            chain::PLAN.buffers()
+        ),
+    );
+    let buf = match arena.alloc_aligned::<u8>(need - 1, ARENA_ALIGN) {
+        Ok(b) => b,
+        Err(e) => {
+            report.check("arena", false, format_args!("{e:?}"));
+            return;
+        }
+    };
+    let mut short = Arena::new(buf);
+    let want = Err(Error::ArenaTooSmall {
+        need,
+        have: need - 1,
+    });
+    let got = short.check(&chain::PLAN);
+    report.check(
+        "arena",
+        got == want,
+        format_args!("check, one byte short -> {got:?} (want {want:?})"),
+    );
+    let weights = Blob::parse(chain_blob(0))
+        .map_err(Error::from)
+        .and_then(|b| ChainWeights::from_blob(&b));
+    let got = weights.and_then(|w| chain::run(&mut short, &w, &cases::CHAIN_INPUT, |_, _| {}));
+    report.check(
+        "arena",
+        got == want,
+        format_args!("run, one byte short -> {got:?} (want {want:?})"),
+    );
 }
