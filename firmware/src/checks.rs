@@ -55,7 +55,7 @@ const CHAIN_TOL_REL: f64 = 1e-5;
 /// Regressed depths may differ from the host's f64 by this fraction of the depth.
 const DEPTH_TOL_REL: f64 = 1e-6;
 /// Normals of the regressed depth map may differ from the host's f64 by this angle.
-const CHAIN_NORMAL_TOL_DEG: f64 = 1e-3;
+const CHAIN_NORMAL_TOL_DEG: f64 = 2e-4;
 
 fn camera(i: usize) -> Result<Camera, Error> {
     let [fx, fy, cx, cy] = cases::CAM_K[i];
