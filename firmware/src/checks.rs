@@ -52,6 +52,8 @@ const DOT_TOL_REL: f64 = 1e-5;
 /// Chain tensors (conv, sampling, conv3d, softmax) may differ from the host's f64 by this
 /// fraction of the stage's largest |value| (f32 rounding carried through the chain).
 const CHAIN_TOL_REL: f64 = 1e-5;
+/// Stages of the chain that hand their output to the comparison.
+const CHAIN_STAGES: usize = 7;
 /// Regressed depths may differ from the host's f64 by this fraction of the depth.
 const DEPTH_TOL_REL: f64 = 1e-6;
 /// Normals of the regressed depth map may differ from the host's f64 by this angle.
@@ -381,9 +383,10 @@ fn chain_check(arena: &mut Arena<'_>, report: &mut Report, index: usize) {
         ),
     );
 
-    // The run gets an arena of exactly the plan's size: it must succeed in it, and its peak
-    // must equal the host's count.
+    // The run gets an arena of exactly the plan's size: it must succeed in it, its peak must
+    // equal the host's count, and every stage must have reached its comparison.
     {
+        let mut stages = 0;
         let mut scope = arena.scope();
         let result = scope
             .alloc_aligned::<u8>(chain::PLAN.bytes(), ARENA_ALIGN)
@@ -394,15 +397,18 @@ fn chain_check(arena: &mut Arena<'_>, report: &mut Report, index: usize) {
                     &mut run_arena,
                     &weights,
                     &cases::CHAIN_INPUT,
-                    |stage, got| chain_stage(report, case, stage, got),
+                    |stage, got| {
+                        stages += 1;
+                        chain_stage(report, case, stage, got);
+                    },
                 )?;
                 Ok(run_arena.high_water())
             });
         report.check(
             "chain",
-            result == Ok(cases::CHAIN_ARENA_NEED),
+            result == Ok(cases::CHAIN_ARENA_NEED) && stages == CHAIN_STAGES,
             format_args!(
-                "{} run in an arena of exactly the plan's {} bytes: peak {result:?} (host count {})",
+                "{} run in an arena of exactly the plan's {} bytes: peak {result:?} (host count {}), {stages} of {CHAIN_STAGES} stages compared",
                 case.dtype,
                 chain::PLAN.bytes(),
                 cases::CHAIN_ARENA_NEED

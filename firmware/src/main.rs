@@ -73,6 +73,20 @@ extern "C" {
     static mut _stack_end: u32;
 }
 
+/// With `--features defmt` the kernel's errors and operator parameters are `defmt::Format`,
+/// so a board with a defmt transport logs them as `defmt::error!("{}", e)`. Checked at
+/// compile time only: there is no defmt transport under QEMU (docs/firmware.md).
+#[cfg(feature = "defmt")]
+#[allow(dead_code)]
+fn kernel_types_are_defmt_loggable() {
+    fn loggable<T: defmt::Format>() {}
+    loggable::<adr_mvs_kernel::Error>();
+    loggable::<adr_mvs_kernel::error::BlobError>();
+    loggable::<adr_mvs_kernel::ops::conv2d::Conv2dParams>();
+    loggable::<adr_mvs_kernel::ops::conv3d::Conv3dParams>();
+    loggable::<adr_mvs_kernel::weights::DType>();
+}
+
 #[entry]
 fn main() -> ! {
     zero_psram();
