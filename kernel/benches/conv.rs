@@ -2,7 +2,9 @@
 //! small tile). Run with `cargo bench -p adr-mvs-kernel --bench conv`.
 #![allow(missing_docs, clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use adr_mvs_kernel::ops::conv2d::{conv2d, conv2d_reference, Activation, Conv2dParams, PadMode};
+use adr_mvs_kernel::ops::conv2d::{
+    conv2d, conv2d_reference, Conv2dParams, FusedActivation, PadMode,
+};
 use adr_mvs_kernel::weights::Weights;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use half::f16;
@@ -29,7 +31,7 @@ fn cases() -> Vec<(&'static str, Conv2dParams)> {
     vec![
         (
             "3x3s1_8to8_64x96",
-            Conv2dParams::new(8, 8, 64, 96, 3, 1, 1).with_activation(Activation::Relu),
+            Conv2dParams::new(8, 8, 64, 96, 3, 1, 1).with_activation(FusedActivation::Relu),
         ),
         (
             "5x5s2_8to16_64x96",

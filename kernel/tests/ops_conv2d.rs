@@ -7,7 +7,9 @@ mod common;
 mod support;
 
 use adr_mvs_kernel::error::{Error, ShapeError};
-use adr_mvs_kernel::ops::conv2d::{conv2d, conv2d_reference, Activation, Conv2dParams, PadMode};
+use adr_mvs_kernel::ops::conv2d::{
+    conv2d, conv2d_reference, Conv2dParams, FusedActivation, PadMode,
+};
 use adr_mvs_kernel::weights::Weights;
 use common::{assert_close, Rng};
 use support::{Dt, WeightSet, ALL_DTYPES};
@@ -68,7 +70,7 @@ fn oracle(
                         }
                     }
                 }
-                if p.activation == Activation::Relu {
+                if p.activation == FusedActivation::Relu {
                     acc = acc.max(0.0);
                 }
                 out[(o * oh + oy) * ow + ox] = acc;
@@ -116,9 +118,9 @@ fn matches_oracle_across_awkward_shapes() {
                         let pad = [k / 2, 0, k, 1][n % 4];
                         let dil = if n % 5 == 4 { 2 } else { 1 };
                         let act = if n.is_multiple_of(3) {
-                            Activation::Relu
+                            FusedActivation::Relu
                         } else {
-                            Activation::Identity
+                            FusedActivation::Identity
                         };
                         let p = Conv2dParams::new(cin, cout, h, w, k, s, pad)
                             .with_groups(g)
@@ -174,7 +176,7 @@ fn network_shaped_layers() {
     // The FPN's layer kinds at a small odd size: 3->8 3/1/1, 8->16 5/2/2, depthwise 3x3, 1x1.
     let mut rng = Rng::new(11);
     check_case(
-        Conv2dParams::new(3, 8, 13, 17, 3, 1, 1).with_activation(Activation::Relu),
+        Conv2dParams::new(3, 8, 13, 17, 3, 1, 1).with_activation(FusedActivation::Relu),
         false,
         &mut rng,
     );
@@ -190,7 +192,7 @@ fn network_shaped_layers() {
     check_case(
         Conv2dParams::new(6, 4, 37, 41, 1, 1, 0)
             .with_groups(2)
-            .with_activation(Activation::Relu),
+            .with_activation(FusedActivation::Relu),
         false,
         &mut rng,
     );
@@ -220,7 +222,7 @@ fn tiled_strategy_shapes() {
         Conv2dParams::new(6, 4, 3, 37, 3, 1, 2)
             .with_dilation(2)
             .with_groups(2),
-        Conv2dParams::new(3, 2, 4, 20, 1, 1, 1).with_activation(Activation::Relu),
+        Conv2dParams::new(3, 2, 4, 20, 1, 1, 1).with_activation(FusedActivation::Relu),
         Conv2dParams::new(70, 2, 3, 40, 3, 1, 1),
         Conv2dParams::new(64, 1, 2, 17, 3, 1, 1),
     ];
@@ -234,7 +236,7 @@ fn tiled_strategy_shapes() {
             .with_dilation(2)
             .with_groups(4),
         Conv2dParams::new(3, 5, 4, 33, 1, 2, 0),
-        Conv2dParams::new(2, 2, 4, 40, 3, 2, 0).with_activation(Activation::Relu),
+        Conv2dParams::new(2, 2, 4, 40, 3, 2, 0).with_activation(FusedActivation::Relu),
     ]);
     let mut strided = Conv2dParams::new(3, 4, 9, 35, 3, 1, 1);
     strided.stride_h = 2;
@@ -289,7 +291,7 @@ fn box_filter_hand_checked() {
         f(p, &input, Weights::f32(&wts), None, &mut out).unwrap();
         assert_eq!(out, [4.0; 4], "{name} stride 2");
         // Fused ReLU clips negatives.
-        let p = Conv2dParams::new(1, 1, 3, 3, 3, 1, 1).with_activation(Activation::Relu);
+        let p = Conv2dParams::new(1, 1, 3, 3, 3, 1, 1).with_activation(FusedActivation::Relu);
         let mut out = [f32::NAN; 9];
         f(p, &input, Weights::f32(&wts), Some(&[-5.0]), &mut out).unwrap();
         assert_eq!(
@@ -556,7 +558,7 @@ fn garbage_parameters_never_panic() {
             } else {
                 PadMode::Replicate
             },
-            activation: Activation::Relu,
+            activation: FusedActivation::Relu,
         };
         // Mostly exact lengths (so the compute runs), sometimes garbage.
         let exact = |r: Result<usize, Error>, rng: &mut Rng| match (r, rng.below(4)) {

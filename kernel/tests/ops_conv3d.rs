@@ -6,7 +6,7 @@ mod common;
 mod support;
 
 use adr_mvs_kernel::error::{Error, ShapeError};
-use adr_mvs_kernel::ops::conv2d::Activation;
+use adr_mvs_kernel::ops::conv2d::FusedActivation;
 use adr_mvs_kernel::ops::conv3d::{conv3d, Conv3dParams};
 use adr_mvs_kernel::ops::shuffle::{pixel_shuffle, PixelShuffleParams};
 use adr_mvs_kernel::weights::Weights;
@@ -37,7 +37,7 @@ fn oracle(p: &Conv3dParams, input: &[f32], w: &[f64], bias: Option<&[f32]>) -> V
                             * fetch_depth(input, p, c, iz, pix);
                     }
                 }
-                if p.activation == Activation::Relu {
+                if p.activation == FusedActivation::Relu {
                     acc = acc.max(0.0);
                 }
                 out[(o * out_d + z) * plane + pix] = acc;
@@ -68,9 +68,9 @@ fn conv3d_matches_oracle() {
                 };
                 cases += 1;
                 let act = if cases % 2 == 0 {
-                    Activation::Relu
+                    FusedActivation::Relu
                 } else {
-                    Activation::Identity
+                    FusedActivation::Identity
                 };
                 let p = base.with_activation(act);
                 let input = rng.vec(cin * d * h * w, -1.0, 1.0);
@@ -230,7 +230,7 @@ fn conv3d_garbage_never_panics() {
             width: pick(4),
             kernel_d: pick(4),
             pad_d: pick(3).saturating_sub(1),
-            activation: Activation::Relu,
+            activation: FusedActivation::Relu,
         };
         let ni = p
             .in_channels

@@ -8,7 +8,7 @@
 //!   are the same as PyTorch's for both), any stride >= 1, any dilation >= 1, symmetric padding
 //!   `p` per axis filled by [`PadMode::Zero`] or [`PadMode::Replicate`] (edge clamp, PyTorch
 //!   `padding_mode="replicate"`), groups dividing both channel counts (depthwise:
-//!   `groups == in == out`), optional bias and an optional fused [`Activation`].
+//!   `groups == in == out`), optional bias and an optional fused [`FusedActivation`].
 //!
 //! Two entry points share one validation: [`conv2d_reference`], the plain scalar loop nest that
 //! defines the result, and [`conv2d`], a row-blocked path that the compiler vectorises. They
@@ -31,21 +31,21 @@ pub enum PadMode {
 /// Activation applied to each output value as it is written (after the bias).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub enum Activation {
+pub enum FusedActivation {
     /// No activation.
     Identity,
     /// `max(x, 0)`; NaN stays NaN, as in PyTorch.
     Relu,
 }
 
-impl Activation {
+impl FusedActivation {
     /// Apply the activation to one value.
     #[inline(always)]
     pub fn apply(self, v: f32) -> f32 {
         match self {
-            Activation::Identity => v,
+            FusedActivation::Identity => v,
             // Written as a comparison (not `max`) so NaN propagates like `torch.relu`.
-            Activation::Relu => {
+            FusedActivation::Relu => {
                 if v < 0.0 {
                     0.0
                 } else {
@@ -90,7 +90,7 @@ pub struct Conv2dParams {
     /// How the padding is filled.
     pub pad_mode: PadMode,
     /// Activation fused into the output write.
-    pub activation: Activation,
+    pub activation: FusedActivation,
 }
 
 impl Conv2dParams {
@@ -120,7 +120,7 @@ impl Conv2dParams {
             dilation_w: 1,
             groups: 1,
             pad_mode: PadMode::Zero,
-            activation: Activation::Identity,
+            activation: FusedActivation::Identity,
         }
     }
 
@@ -144,7 +144,7 @@ impl Conv2dParams {
     }
 
     /// The same convolution with `activation` fused into the output write.
-    pub const fn with_activation(mut self, activation: Activation) -> Self {
+    pub const fn with_activation(mut self, activation: FusedActivation) -> Self {
         self.activation = activation;
         self
     }

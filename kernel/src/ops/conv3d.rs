@@ -6,7 +6,7 @@
 //! `[out, in, kd, 1, 1]`, output depth `D + 2 pad_d - kd + 1`, output `(C_out, D_out, H, W)`.
 //! Any `kd >= 1` is accepted.
 
-use super::conv2d::Activation;
+use super::conv2d::FusedActivation;
 use super::{check_len, checked_product};
 use crate::error::{Result, ShapeError};
 use crate::weights::Weights;
@@ -30,7 +30,7 @@ pub struct Conv3dParams {
     /// Zero padding before and after along depth.
     pub pad_d: usize,
     /// Activation fused into the output write.
-    pub activation: Activation,
+    pub activation: FusedActivation,
 }
 
 impl Conv3dParams {
@@ -50,7 +50,7 @@ impl Conv3dParams {
             width,
             kernel_d: 1,
             pad_d: 0,
-            activation: Activation::Identity,
+            activation: FusedActivation::Identity,
         }
     }
 
@@ -70,7 +70,7 @@ impl Conv3dParams {
     }
 
     /// The same convolution with `activation` fused into the output write.
-    pub const fn with_activation(mut self, activation: Activation) -> Self {
+    pub const fn with_activation(mut self, activation: FusedActivation) -> Self {
         self.activation = activation;
         self
     }
