@@ -1,33 +1,48 @@
 //! `adr-mvs`: the host simulator's command line.
 
+use adr_mvs_host_sim::cli;
+use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
-const USAGE: &str = "usage: adr-mvs <command>\n\ncommands:\n  version   print versions\n  ops       list the kernel's operators\n";
+/// ADR-MVS host simulator: drives the no_std kernel over whole datasets on a desktop.
+#[derive(Debug, Parser)]
+#[command(name = "adr-mvs", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// List the kernel's operators.
+    Ops,
+    /// Write synthetic aerial scenes in the WHU layout.
+    Synth(cli::synth::SynthArgs),
+    /// Score predicted depth maps against ground truth.
+    Eval(cli::eval::EvalArgs),
+    /// Run a baseline (scaled mono prior or plane sweep) over a dataset.
+    Baseline(cli::baseline::BaselineArgs),
+}
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    match args.first().map(String::as_str) {
-        None | Some("version") | Some("--version") | Some("-V") => {
-            println!(
-                "adr-mvs {} (kernel {})",
-                env!("CARGO_PKG_VERSION"),
-                adr_mvs_kernel::VERSION
-            );
-            ExitCode::SUCCESS
-        }
-        Some("ops") => {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Ops => {
+            println!("adr-mvs kernel {} operators:", adr_mvs_kernel::VERSION);
             for op in adr_mvs_kernel::OPERATORS {
-                println!("{op}");
+                println!("  {op}");
             }
-            ExitCode::SUCCESS
+            Ok(())
         }
-        Some("help") | Some("--help") | Some("-h") => {
-            print!("{USAGE}");
-            ExitCode::SUCCESS
-        }
-        Some(other) => {
-            eprintln!("adr-mvs: unknown command `{other}`\n\n{USAGE}");
-            ExitCode::from(2)
+        Command::Synth(a) => cli::synth::run(a),
+        Command::Eval(a) => cli::eval::run(a),
+        Command::Baseline(a) => cli::baseline::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("adr-mvs: {e}");
+            ExitCode::FAILURE
         }
     }
 }

@@ -1,0 +1,5 @@
+//! Subcommands of `adr-mvs`. Each module owns its arguments (`clap::Args`) and a `run`.
+
+pub mod baseline;
+pub mod eval;
+pub mod synth;

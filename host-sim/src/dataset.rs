@@ -1,0 +1,1 @@
+//! WHU / LuoJia dataset layout: reading and writing images, cameras, depth, priors, view lists.

@@ -1,0 +1,1 @@
+//! PFM depth files as the REDNet family writes them.

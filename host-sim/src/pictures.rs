@@ -1,0 +1,1 @@
+//! Pictures: colourised depth, error maps, normal maps as PNG.

@@ -1,0 +1,1 @@
+//! PLY point clouds from a depth map and its camera.

@@ -1,0 +1,1 @@
+//! Synthetic aerial scenes: terrain, buildings, trees, roads, water; true-geometry rendering; priors.
