@@ -1,1 +1,196 @@
 //! PFM depth files as the REDNet family writes them.
+//!
+//! Layout: the ASCII header `Pf` (one channel; `PF`, three channels, is rejected: depth and
+//! confidence maps have one), whitespace, `width height`, whitespace, the scale (negative =
+//! little-endian samples, positive = big-endian), exactly one whitespace byte, then
+//! `width * height` f32 samples with the **bottom row first**. [`decode`] flips the rows so
+//! the map is top row first; [`encode`] writes `Pf\n{w} {h}\n-1\n` and little-endian samples.
+//! Every sample is stored bit for bit, NaN and infinities included.
+
+use crate::error::{Result, SimError};
+use std::path::Path;
+
+/// A single-channel float map (depth in metres, confidence, error), row-major, top row first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FloatMap {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `width * height` samples, row-major, top row first.
+    pub data: Vec<f32>,
+}
+
+impl FloatMap {
+    /// A map of `width x height` filled with `value`.
+    pub fn filled(width: usize, height: usize, value: f32) -> Self {
+        FloatMap {
+            width,
+            height,
+            data: vec![value; width * height],
+        }
+    }
+
+    /// The sample at column `x`, row `y`, if inside.
+    pub fn get(&self, x: usize, y: usize) -> Option<f32> {
+        if x < self.width && y < self.height {
+            self.data.get(y * self.width + x).copied()
+        } else {
+            None
+        }
+    }
+
+    /// Does `data` hold exactly `width * height` samples?
+    pub fn is_consistent(&self) -> bool {
+        self.width.checked_mul(self.height) == Some(self.data.len())
+    }
+}
+
+/// Encodes a map as a little-endian PFM (`Pf`, scale -1), bottom row first.
+pub fn encode(map: &FloatMap) -> Result<Vec<u8>> {
+    if !map.is_consistent() {
+        return Err(SimError::Usage(format!(
+            "PFM encode: {}x{} map holds {} samples",
+            map.width,
+            map.height,
+            map.data.len()
+        )));
+    }
+    let header = format!("Pf\n{} {}\n-1\n", map.width, map.height);
+    let mut out = Vec::with_capacity(header.len() + map.data.len() * 4);
+    out.extend_from_slice(header.as_bytes());
+    if map.width > 0 {
+        for row in map.data.chunks_exact(map.width).rev() {
+            for v in row {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Decodes PFM bytes; `path` names the source in errors.
+pub fn decode(bytes: &[u8], path: &Path) -> Result<FloatMap> {
+    let mut pos = 0usize;
+    let mut token = |what: &str| -> Result<String> {
+        while bytes.get(pos).is_some_and(u8::is_ascii_whitespace) {
+            pos += 1;
+        }
+        let start = pos;
+        while bytes.get(pos).is_some_and(|b| !b.is_ascii_whitespace()) {
+            pos += 1;
+            if pos - start > 32 {
+                return Err(SimError::format(
+                    path,
+                    format!("PFM header: {what} is too long"),
+                ));
+            }
+        }
+        if start == pos {
+            return Err(SimError::format(
+                path,
+                format!("PFM header: file ends before the {what}"),
+            ));
+        }
+        Ok(String::from_utf8_lossy(&bytes[start..pos]).into_owned())
+    };
+    let magic = token("magic")?;
+    match magic.as_str() {
+        "Pf" => {}
+        "PF" => {
+            return Err(SimError::format(
+                path,
+                "PFM header `PF` is a 3-channel (colour) map; expected `Pf` (1 channel)",
+            ))
+        }
+        other => {
+            return Err(SimError::format(
+                path,
+                format!("not a PFM file: header starts with `{other}`, expected `Pf`"),
+            ))
+        }
+    }
+    let width = parse_dim(&token("width")?, "width", path)?;
+    let height = parse_dim(&token("height")?, "height", path)?;
+    let scale_text = token("scale")?;
+    let scale: f64 = scale_text.parse().map_err(|_| {
+        SimError::format(
+            path,
+            format!("PFM header: scale `{scale_text}` is not a number"),
+        )
+    })?;
+    if scale == 0.0 || !scale.is_finite() {
+        return Err(SimError::format(
+            path,
+            format!("PFM header: scale {scale_text} must be non-zero and finite"),
+        ));
+    }
+    let little = scale < 0.0;
+    // Exactly one whitespace byte separates the header from the samples.
+    if !bytes.get(pos).is_some_and(u8::is_ascii_whitespace) {
+        return Err(SimError::format(
+            path,
+            "PFM header: file ends after the scale",
+        ));
+    }
+    pos += 1;
+    let samples = width
+        .checked_mul(height)
+        .ok_or_else(|| SimError::format(path, format!("PFM size {width}x{height} overflows")))?;
+    let payload = &bytes[pos..];
+    if Some(payload.len()) != samples.checked_mul(4) {
+        return Err(SimError::format(
+            path,
+            format!(
+                "PFM {width}x{height} needs {} data bytes, file has {}",
+                samples.saturating_mul(4),
+                payload.len()
+            ),
+        ));
+    }
+    let mut data = vec![0.0f32; samples];
+    if width > 0 {
+        for (dst_row, src_row) in data
+            .chunks_exact_mut(width)
+            .rev()
+            .zip(payload.chunks_exact(width * 4))
+        {
+            for (d, s) in dst_row.iter_mut().zip(src_row.chunks_exact(4)) {
+                let b = [s[0], s[1], s[2], s[3]];
+                *d = if little {
+                    f32::from_le_bytes(b)
+                } else {
+                    f32::from_be_bytes(b)
+                };
+            }
+        }
+    }
+    Ok(FloatMap {
+        width,
+        height,
+        data,
+    })
+}
+
+fn parse_dim(text: &str, what: &str, path: &Path) -> Result<usize> {
+    text.parse::<usize>().map_err(|_| {
+        SimError::format(
+            path,
+            format!("PFM header: {what} `{text}` is not a whole number"),
+        )
+    })
+}
+
+/// Reads a PFM file.
+pub fn read(path: impl AsRef<Path>) -> Result<FloatMap> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(|e| SimError::io(path, e))?;
+    decode(&bytes, path)
+}
+
+/// Writes a map as a little-endian PFM file.
+pub fn write(path: impl AsRef<Path>, map: &FloatMap) -> Result<()> {
+    let path = path.as_ref();
+    let bytes = encode(map)?;
+    std::fs::write(path, bytes).map_err(|e| SimError::io(path, e))
+}

@@ -1,1 +1,251 @@
-//! Pictures: colourised depth, error maps, normal maps as PNG.
+//! Pictures: colourised depth, error maps, normal maps and confidence maps as 8-bit RGB PNG.
+//!
+//! Colour map: viridis (perceptually uniform, readable in grey and by colour-blind viewers),
+//! evaluated from a degree-6 polynomial fit of the published viridis table (fit by Matt Zucker,
+//! max. error about 0.01 per channel). The fixed ranges: depth pictures map `[lo, hi]` (the
+//! callers pass the view's `[d_min, d_max]`) linearly to `[0, 1]`, near = dark; error pictures map
+//! `[0, scale]` metres; confidence pictures map `[0, 1]`. Invalid pixels (non-finite, or masked
+//! out) are black, which viridis never produces (its darkest colour is about (71, 1, 85)).
+
+use crate::error::{Result, SimError};
+use std::io::BufWriter;
+use std::path::Path;
+
+/// An 8-bit RGB picture, row-major, top row first.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RgbImage {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `3 * width * height` bytes, R G B per pixel.
+    pub data: Vec<u8>,
+}
+
+impl RgbImage {
+    /// The colour at column `x`, row `y`, if inside.
+    pub fn pixel(&self, x: usize, y: usize) -> Option<[u8; 3]> {
+        if x >= self.width || y >= self.height {
+            return None;
+        }
+        let i = 3 * (y * self.width + x);
+        self.data.get(i..i + 3).map(|p| [p[0], p[1], p[2]])
+    }
+}
+
+/// The colour of invalid pixels.
+pub const INVALID: [u8; 3] = [0, 0, 0];
+
+/// Polynomial coefficients c0..c6 (per channel R, G, B) of the viridis fit.
+const VIRIDIS: [[f64; 3]; 7] = [
+    [
+        0.277_727_327_223_417_7,
+        0.005_407_344_544_966_578,
+        0.334_099_805_335_306_1,
+    ],
+    [
+        0.105_093_043_108_577_4,
+        1.404_613_529_898_575,
+        1.384_590_162_594_685,
+    ],
+    [
+        -0.330_861_828_725_556_3,
+        0.214_847_559_468_213,
+        0.095_095_163_028_236_59,
+    ],
+    [
+        -4.634_230_498_983_486,
+        -5.799_100_973_351_585,
+        -19.332_440_956_279_87,
+    ],
+    [
+        6.228_269_936_347_081,
+        14.179_933_366_805_09,
+        56.690_552_600_681_05,
+    ],
+    [
+        4.776_384_997_670_288,
+        -13.745_145_377_746_01,
+        -65.353_032_633_372_34,
+    ],
+    [
+        -5.435_455_855_934_631,
+        4.645_852_612_178_535,
+        26.312_435_249_583_2,
+    ],
+];
+
+/// Viridis at `t` (clamped to `[0, 1]`), as 8-bit RGB. NaN maps to [`INVALID`].
+pub fn viridis(t: f64) -> [u8; 3] {
+    if t.is_nan() {
+        return INVALID;
+    }
+    let t = t.clamp(0.0, 1.0);
+    let mut rgb = [0u8; 3];
+    for (c, out) in rgb.iter_mut().enumerate() {
+        // Horner's rule, highest coefficient first.
+        let v = VIRIDIS.iter().rev().fold(0.0, |acc, k| acc * t + k[c]);
+        *out = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    }
+    rgb
+}
+
+fn check_len(what: &str, got: usize, width: usize, height: usize, per_pixel: usize) -> Result<()> {
+    let expected = width.saturating_mul(height).saturating_mul(per_pixel);
+    if got == expected {
+        Ok(())
+    } else {
+        Err(SimError::Usage(format!(
+            "{what} picture: {got} values for {width}x{height} (expected {expected})"
+        )))
+    }
+}
+
+fn map_pixels(
+    width: usize,
+    height: usize,
+    n: usize,
+    mut colour: impl FnMut(usize) -> [u8; 3],
+) -> RgbImage {
+    let mut data = Vec::with_capacity(3 * n);
+    for i in 0..n {
+        data.extend_from_slice(&colour(i));
+    }
+    RgbImage {
+        width,
+        height,
+        data,
+    }
+}
+
+/// Colourised depth: `[lo, hi]` metres -> viridis `[0, 1]` (values outside are clamped);
+/// non-finite and non-positive depths (0 = invalid in the WHU layout) are black.
+pub fn depth_picture(
+    depth: &[f32],
+    width: usize,
+    height: usize,
+    lo: f64,
+    hi: f64,
+) -> Result<RgbImage> {
+    check_len("depth", depth.len(), width, height, 1)?;
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    Ok(map_pixels(width, height, depth.len(), |i| {
+        let d = f64::from(depth[i]);
+        if !d.is_finite() || d <= 0.0 {
+            INVALID
+        } else {
+            viridis((d - lo) / span)
+        }
+    }))
+}
+
+/// Error picture: |pred - gt| on `[0, scale_m]` -> viridis; pixels where `valid(gt)` is false
+/// or the error is not finite are black.
+pub fn error_picture(
+    pred: &[f32],
+    gt: &[f32],
+    width: usize,
+    height: usize,
+    scale_m: f64,
+    valid: impl Fn(f32) -> bool,
+) -> Result<RgbImage> {
+    check_len("error (prediction)", pred.len(), width, height, 1)?;
+    check_len("error (ground truth)", gt.len(), width, height, 1)?;
+    let scale = if scale_m > 0.0 { scale_m } else { 1.0 };
+    Ok(map_pixels(width, height, pred.len(), |i| {
+        let err = (f64::from(pred[i]) - f64::from(gt[i])).abs();
+        if !valid(gt[i]) || !err.is_finite() {
+            INVALID
+        } else {
+            viridis(err / scale)
+        }
+    }))
+}
+
+/// Confidence picture: `[0, 1]` -> viridis; non-finite values are black.
+pub fn confidence_picture(conf: &[f32], width: usize, height: usize) -> Result<RgbImage> {
+    check_len("confidence", conf.len(), width, height, 1)?;
+    Ok(map_pixels(width, height, conf.len(), |i| {
+        let c = f64::from(conf[i]);
+        if c.is_finite() {
+            viridis(c)
+        } else {
+            INVALID
+        }
+    }))
+}
+
+/// Normal picture: interleaved `(nx, ny, nz)` per pixel, each `(n + 1) / 2` -> one 8-bit
+/// channel; pixels with a non-finite component are black.
+pub fn normal_picture(normals: &[f32], width: usize, height: usize) -> Result<RgbImage> {
+    check_len("normal", normals.len(), width, height, 3)?;
+    Ok(map_pixels(width, height, normals.len() / 3, |i| {
+        let n = &normals[3 * i..3 * i + 3];
+        if n.iter().any(|v| !v.is_finite()) {
+            return INVALID;
+        }
+        let ch = |v: f32| ((f64::from(v).clamp(-1.0, 1.0) + 1.0) * 0.5 * 255.0).round() as u8;
+        [ch(n[0]), ch(n[1]), ch(n[2])]
+    }))
+}
+
+/// Writes an RGB picture as an 8-bit PNG.
+pub fn write_png(path: impl AsRef<Path>, image: &RgbImage) -> Result<()> {
+    let path = path.as_ref();
+    check_len("PNG", image.data.len(), image.width, image.height, 3)?;
+    let (w, h) = png_dims(path, image.width, image.height)?;
+    let file = std::fs::File::create(path).map_err(|e| SimError::io(path, e))?;
+    let mut encoder = png::Encoder::new(BufWriter::new(file), w, h);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let png_err = |e: png::EncodingError| SimError::format(path, format!("PNG encode: {e}"));
+    let mut writer = encoder.write_header().map_err(png_err)?;
+    writer.write_image_data(&image.data).map_err(png_err)?;
+    writer.finish().map_err(png_err)
+}
+
+/// Reads an 8-bit RGB or RGBA PNG (alpha dropped) as an [`RgbImage`].
+pub fn read_png(path: impl AsRef<Path>) -> Result<RgbImage> {
+    let path = path.as_ref();
+    let file = std::fs::File::open(path).map_err(|e| SimError::io(path, e))?;
+    let decoder = png::Decoder::new(std::io::BufReader::new(file));
+    let png_err = |e: png::DecodingError| SimError::format(path, format!("PNG decode: {e}"));
+    let mut reader = decoder.read_info().map_err(png_err)?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| SimError::format(path, "PNG too large"))?;
+    let mut buf = vec![0u8; size];
+    let info = reader.next_frame(&mut buf).map_err(png_err)?;
+    let channels = match (info.color_type, info.bit_depth) {
+        (png::ColorType::Rgb, png::BitDepth::Eight) => 3,
+        (png::ColorType::Rgba, png::BitDepth::Eight) => 4,
+        (c, b) => {
+            return Err(SimError::format(
+                path,
+                format!("expected an 8-bit RGB PNG, found {c:?} at {b:?}"),
+            ))
+        }
+    };
+    let (width, height) = (info.width as usize, info.height as usize);
+    let mut data = Vec::with_capacity(3 * width * height);
+    for row in buf[..info.buffer_size()].chunks_exact(info.line_size) {
+        for px in row[..width * channels].chunks_exact(channels) {
+            data.extend_from_slice(&px[..3]);
+        }
+    }
+    Ok(RgbImage {
+        width,
+        height,
+        data,
+    })
+}
+
+fn png_dims(path: &Path, width: usize, height: usize) -> Result<(u32, u32)> {
+    match (u32::try_from(width), u32::try_from(height)) {
+        (Ok(w), Ok(h)) if w > 0 && h > 0 => Ok((w, h)),
+        _ => Err(SimError::format(
+            path,
+            format!("PNG size {width}x{height} must be positive and fit in 32 bits"),
+        )),
+    }
+}
