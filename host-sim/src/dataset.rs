@@ -1,1 +1,829 @@
 //! WHU / LuoJia dataset layout: reading and writing images, cameras, depth, priors, view lists.
+//!
+//! The layout (docs/dataset-format.md has the full description):
+//!
+//! ```text
+//! <root>/index.txt                          set names, one per line (optional: else the
+//!                                           sub-folders of Images/, sorted)
+//! <root>/pair.txt                           view selection, WHU convention (optional: else
+//!                                           every view is a reference, nearest views first)
+//! <root>/Images/<set>/<view>/<name>.png     RGB8 image
+//! <root>/Cams/<set>/<view>/<name>.txt       WHU camera text (camera.rs)
+//! <root>/Depths/<set>/<view>/<name>.png     GT depth, 16-bit gray, metres * 64, 0 = invalid
+//! <root>/MonoDepths/<set>/<view>/<name>.pfm mono depth prior, relative inverse-depth-like (ours)
+//! <root>/MonoNormals/<set>/<view>/<name>.png mono normal prior, 16-bit RGB, (n+1)/2 (ours)
+//! ```
+//!
+//! WHU-MVS names sets by area (`index.txt`) and views `0..4` (`pair.txt`); LuoJia-MVS uses
+//! `{train,test}/{Images,Cams,Depths}/<strip>_<view>/<cam>/000000.png`, which is the same
+//! layout with `<root>` = `train/` or `test/` and no `index.txt`/`pair.txt`.
+
+use crate::camera::{read_whu_camera, whu_to_host, HostCamera, WhuCamera};
+use crate::error::{Result, SimError};
+use std::fs;
+use std::io::{BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// GT depth PNG scale: stored value = metres * 64 (1/64 m steps), 0 = invalid.
+pub const DEPTH_PNG_SCALE: f64 = 64.0;
+
+/// Folder names under the dataset root.
+pub const IMAGES_DIR: &str = "Images";
+/// Camera text folder.
+pub const CAMS_DIR: &str = "Cams";
+/// GT depth folder.
+pub const DEPTHS_DIR: &str = "Depths";
+/// Mono depth prior folder (ours).
+pub const MONO_DEPTHS_DIR: &str = "MonoDepths";
+/// Mono normal prior folder (ours).
+pub const MONO_NORMALS_DIR: &str = "MonoNormals";
+
+/// Builds the file paths of one dataset root (see the module docs).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WhuLayout {
+    /// The dataset root (the folder holding `Images/`, `Cams/`, ...).
+    pub root: PathBuf,
+}
+
+impl WhuLayout {
+    /// A layout rooted at `root`.
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        WhuLayout { root: root.into() }
+    }
+
+    fn file(&self, dir: &str, set: &str, view: usize, name: &str, ext: &str) -> PathBuf {
+        self.root
+            .join(dir)
+            .join(set)
+            .join(view.to_string())
+            .join(format!("{name}.{ext}"))
+    }
+
+    /// `Images/<set>/<view>/<name>.png`.
+    pub fn image(&self, set: &str, view: usize, name: &str) -> PathBuf {
+        self.file(IMAGES_DIR, set, view, name, "png")
+    }
+    /// `Cams/<set>/<view>/<name>.txt`.
+    pub fn cam(&self, set: &str, view: usize, name: &str) -> PathBuf {
+        self.file(CAMS_DIR, set, view, name, "txt")
+    }
+    /// `Depths/<set>/<view>/<name>.png`.
+    pub fn depth(&self, set: &str, view: usize, name: &str) -> PathBuf {
+        self.file(DEPTHS_DIR, set, view, name, "png")
+    }
+    /// `MonoDepths/<set>/<view>/<name>.pfm`.
+    pub fn mono_depth(&self, set: &str, view: usize, name: &str) -> PathBuf {
+        self.file(MONO_DEPTHS_DIR, set, view, name, "pfm")
+    }
+    /// `MonoNormals/<set>/<view>/<name>.png`.
+    pub fn mono_normal(&self, set: &str, view: usize, name: &str) -> PathBuf {
+        self.file(MONO_NORMALS_DIR, set, view, name, "png")
+    }
+    /// `index.txt`.
+    pub fn index_file(&self) -> PathBuf {
+        self.root.join("index.txt")
+    }
+    /// `pair.txt`.
+    pub fn pair_file(&self) -> PathBuf {
+        self.root.join("pair.txt")
+    }
+}
+
+/// An 8-bit RGB image, row-major, interleaved `r g b`, top row first.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RgbImage {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `3 * width * height` bytes.
+    pub data: Vec<u8>,
+}
+
+/// A single-channel f32 map, row-major, top row first: GT depth in metres (0 = invalid), or
+/// the mono depth prior (relative, inverse-depth-like, larger = nearer).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthMap {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `width * height` values.
+    pub data: Vec<f32>,
+}
+
+/// A unit-normal map in the OpenCV camera frame (x right, y down, z forward), camera-facing
+/// (`n . ray < 0`), row-major, top row first. Decoded as `n = 2 v - 1` and not re-normalised,
+/// as GoMVS decodes its normal files (network-facts 1.9).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NormalMap {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `width * height` normals.
+    pub data: Vec<[f32; 3]>,
+}
+
+/// One view of the dataset: where its files are and its camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ViewRecord {
+    /// Set (area / strip) name: the folder under `Images/`.
+    pub set: String,
+    /// View (camera) index: the folder under the set.
+    pub view: usize,
+    /// File stem, e.g. `000000`.
+    pub name: String,
+    /// RGB image path.
+    pub image: PathBuf,
+    /// Camera text path.
+    pub cam: PathBuf,
+    /// GT depth path, if the file exists.
+    pub depth: Option<PathBuf>,
+    /// Mono depth prior path, if the file exists.
+    pub mono_depth: Option<PathBuf>,
+    /// Mono normal prior path, if the file exists.
+    pub mono_normal: Option<PathBuf>,
+    /// The camera as the file stores it.
+    pub whu: WhuCamera,
+    /// The kernel-side camera ([`whu_to_host`]).
+    pub camera: HostCamera,
+    /// Predefined minimum depth (metres) from the camera file.
+    pub d_min: f64,
+    /// Predefined maximum depth (metres) from the camera file.
+    pub d_max: f64,
+    /// Depth interval (metres) from the camera file.
+    pub interval: f64,
+    /// Image columns (from the PNG header).
+    pub width: usize,
+    /// Image rows (from the PNG header).
+    pub height: usize,
+}
+
+/// One MVS sample: a reference view and its source views, best first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// The view whose depth is estimated.
+    pub reference: ViewRecord,
+    /// The source views, in view-selection order.
+    pub sources: Vec<ViewRecord>,
+}
+
+/// One entry of a view-selection list: a reference view and its source views, best first.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ViewPairs {
+    /// Reference view index.
+    pub reference: usize,
+    /// Source view indices, best first.
+    pub sources: Vec<usize>,
+}
+
+/// A dataset opened for reading: every sample with its parsed cameras.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset {
+    /// Paths of the root.
+    pub layout: WhuLayout,
+    /// Samples in order: set (index order), pair entry, file name.
+    pub samples: Vec<Sample>,
+}
+
+impl Dataset {
+    /// Opens the dataset at `root` with `n_views` views per sample (reference included).
+    ///
+    /// Sets come from `index.txt` or else the sorted sub-folders of `Images/`; view selection
+    /// from `pair.txt` or else [`default_pairs`] over the set's numeric view folders. A sample is
+    /// made for every set, pair entry and `*.png` in the reference's image folder. Every camera
+    /// is parsed and converted, every image header read. Errors name the file: missing folders
+    /// or files, empty folders, garbled cameras or pair lists, too few source views.
+    pub fn open(root: &Path, n_views: usize) -> Result<Dataset> {
+        if n_views < 2 {
+            return Err(SimError::Usage(format!(
+                "a sample needs at least 2 views, asked for {n_views}"
+            )));
+        }
+        let layout = WhuLayout::new(root);
+        let images_dir = root.join(IMAGES_DIR);
+        if !images_dir.is_dir() {
+            let hint = if root.join("test").is_dir() || root.join("train").is_dir() {
+                " (for LuoJia-MVS point at its train/ or test/ folder)"
+            } else {
+                ""
+            };
+            return Err(SimError::missing(
+                &images_dir,
+                format!("the Images folder of a WHU-layout dataset{hint}"),
+            ));
+        }
+        let sets = if layout.index_file().is_file() {
+            read_index_file(&layout.index_file())?
+        } else {
+            sorted_subdirs(&images_dir)?
+        };
+        if sets.is_empty() {
+            return Err(SimError::missing(&images_dir, "at least one set folder"));
+        }
+        let pair_file = layout.pair_file();
+        let global_pairs = if pair_file.is_file() {
+            Some(read_pair_file(&pair_file)?)
+        } else {
+            None
+        };
+        let mut samples = Vec::new();
+        for set in &sets {
+            let set_dir = images_dir.join(set);
+            let pairs = match &global_pairs {
+                Some(p) => p.clone(),
+                None => {
+                    let views: Vec<usize> = sorted_subdirs(&set_dir)?
+                        .iter()
+                        .filter_map(|s| s.parse().ok())
+                        .collect();
+                    if views.is_empty() {
+                        return Err(SimError::missing(&set_dir, "numeric view folders"));
+                    }
+                    default_pairs(&views)
+                }
+            };
+            for entry in &pairs {
+                if entry.sources.len() + 1 < n_views {
+                    return Err(SimError::format(
+                        if global_pairs.is_some() {
+                            &pair_file
+                        } else {
+                            &set_dir
+                        },
+                        format!(
+                            "reference view {} has {} source views, {n_views}-view samples need {}",
+                            entry.reference,
+                            entry.sources.len(),
+                            n_views - 1
+                        ),
+                    ));
+                }
+                let ref_dir = set_dir.join(entry.reference.to_string());
+                let names = png_stems(&ref_dir)?;
+                for name in &names {
+                    let reference = load_view_record(&layout, set, entry.reference, name)?;
+                    let sources = entry.sources[..n_views - 1]
+                        .iter()
+                        .map(|&v| load_view_record(&layout, set, v, name))
+                        .collect::<Result<Vec<_>>>()?;
+                    samples.push(Sample { reference, sources });
+                }
+            }
+        }
+        Ok(Dataset { layout, samples })
+    }
+}
+
+/// Every view a reference, the others as sources ordered by index distance (then lower index).
+/// For views along a strip this is nearest-neighbour-first, WHU's convention.
+pub fn default_pairs(views: &[usize]) -> Vec<ViewPairs> {
+    views
+        .iter()
+        .map(|&r| {
+            let mut sources: Vec<usize> = views.iter().copied().filter(|&v| v != r).collect();
+            sources.sort_by_key(|&v| (v.abs_diff(r), v));
+            ViewPairs {
+                reference: r,
+                sources,
+            }
+        })
+        .collect()
+}
+
+/// Reads one view's camera and image header and finds its optional files.
+pub fn load_view_record(
+    layout: &WhuLayout,
+    set: &str,
+    view: usize,
+    name: &str,
+) -> Result<ViewRecord> {
+    let image = layout.image(set, view, name);
+    let cam = layout.cam(set, view, name);
+    if !image.is_file() {
+        return Err(SimError::missing(&image, "the view's image"));
+    }
+    if !cam.is_file() {
+        return Err(SimError::missing(&cam, "the view's camera file"));
+    }
+    let whu = read_whu_camera(&cam)?;
+    let camera = whu_to_host(&whu, &cam)?;
+    let (width, height) = png_size(&image)?;
+    let existing = |p: PathBuf| if p.is_file() { Some(p) } else { None };
+    Ok(ViewRecord {
+        set: set.to_string(),
+        view,
+        name: name.to_string(),
+        depth: existing(layout.depth(set, view, name)),
+        mono_depth: existing(layout.mono_depth(set, view, name)),
+        mono_normal: existing(layout.mono_normal(set, view, name)),
+        image,
+        cam,
+        d_min: whu.d_min,
+        d_max: whu.d_max,
+        interval: whu.interval,
+        whu,
+        camera,
+        width,
+        height,
+    })
+}
+
+impl ViewRecord {
+    /// Loads the RGB image ([`load_image`]).
+    pub fn load_image(&self) -> Result<RgbImage> {
+        let img = load_image(&self.image)?;
+        self.check_size(&self.image, img.width, img.height)?;
+        Ok(img)
+    }
+
+    /// Loads the GT depth in metres ([`load_depth_png`]); it must match the image size.
+    pub fn load_depth(&self) -> Result<DepthMap> {
+        let path = self.depth.as_ref().ok_or_else(|| {
+            SimError::missing(
+                WhuLayout::new(PathBuf::new()).depth(&self.set, self.view, &self.name),
+                "the view's GT depth",
+            )
+        })?;
+        let d = load_depth_png(path)?;
+        self.check_size(path, d.width, d.height)?;
+        Ok(d)
+    }
+
+    /// Loads the mono depth prior ([`load_mono_depth`]); it must match the image size.
+    pub fn load_mono_depth(&self) -> Result<DepthMap> {
+        let path = self.mono_depth.as_ref().ok_or_else(|| {
+            SimError::missing(
+                WhuLayout::new(PathBuf::new()).mono_depth(&self.set, self.view, &self.name),
+                "the view's mono depth prior",
+            )
+        })?;
+        let d = load_mono_depth(path)?;
+        self.check_size(path, d.width, d.height)?;
+        Ok(d)
+    }
+
+    /// Loads the mono normal prior ([`load_normal_png`]); it must match the image size.
+    pub fn load_mono_normal(&self) -> Result<NormalMap> {
+        let path = self.mono_normal.as_ref().ok_or_else(|| {
+            SimError::missing(
+                WhuLayout::new(PathBuf::new()).mono_normal(&self.set, self.view, &self.name),
+                "the view's mono normal prior",
+            )
+        })?;
+        let n = load_normal_png(path)?;
+        self.check_size(path, n.width, n.height)?;
+        Ok(n)
+    }
+
+    fn check_size(&self, path: &Path, width: usize, height: usize) -> Result<()> {
+        if (width, height) != (self.width, self.height) {
+            return Err(SimError::format(
+                path,
+                format!(
+                    "size {width}x{height} does not match the image {}x{} ({})",
+                    self.width,
+                    self.height,
+                    self.image.display()
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Text files
+
+/// Reads `index.txt`: whitespace-separated set names.
+pub fn read_index_file(path: &Path) -> Result<Vec<String>> {
+    let text = fs::read_to_string(path).map_err(|e| SimError::io(path, e))?;
+    let sets: Vec<String> = text.split_whitespace().map(str::to_string).collect();
+    if sets.is_empty() {
+        return Err(SimError::parse(path, 0, "index file names no set"));
+    }
+    Ok(sets)
+}
+
+/// Writes `index.txt`, one set name per line.
+pub fn write_index_file(path: &Path, sets: &[String]) -> Result<()> {
+    let mut text = sets.join("\n");
+    text.push('\n');
+    write_bytes(path, text.as_bytes())
+}
+
+/// Parses a WHU `pair.txt`: the number of entries `N`, then per entry the reference view, the
+/// number of sources `k` and `k` source views (best first). Whitespace-separated; errors carry
+/// the line of the offending word.
+pub fn parse_pair_file(text: &str, path: &Path) -> Result<Vec<ViewPairs>> {
+    let mut words = text
+        .lines()
+        .enumerate()
+        .flat_map(|(i, line)| line.split_whitespace().map(move |w| (i + 1, w)));
+    let mut last_line = 0;
+    let mut next = |what: &str| -> Result<usize> {
+        let (line, w) = words.next().ok_or_else(|| {
+            SimError::parse(path, last_line, format!("pair file ends before {what}"))
+        })?;
+        last_line = line;
+        w.parse::<usize>().map_err(|_| {
+            SimError::parse(
+                path,
+                line,
+                format!("{what}: {w:?} is not a view index/count"),
+            )
+        })
+    };
+    let n = next("the number of entries")?;
+    if n == 0 {
+        return Err(SimError::parse(path, 1, "pair file has 0 entries"));
+    }
+    let mut entries = Vec::with_capacity(n.min(1024));
+    for _ in 0..n {
+        let reference = next("a reference view")?;
+        let k = next("a source count")?;
+        let sources = (0..k)
+            .map(|_| next("a source view"))
+            .collect::<Result<Vec<_>>>()?;
+        entries.push(ViewPairs { reference, sources });
+    }
+    Ok(entries)
+}
+
+/// Reads a WHU `pair.txt` ([`parse_pair_file`]).
+pub fn read_pair_file(path: &Path) -> Result<Vec<ViewPairs>> {
+    let text = fs::read_to_string(path).map_err(|e| SimError::io(path, e))?;
+    parse_pair_file(&text, path)
+}
+
+/// Formats a WHU `pair.txt` ([`parse_pair_file`] reads it back).
+pub fn format_pair_file(entries: &[ViewPairs]) -> String {
+    let mut s = format!("{}\n", entries.len());
+    for e in entries {
+        s.push_str(&format!("{}\n{}", e.reference, e.sources.len()));
+        for v in &e.sources {
+            s.push_str(&format!(" {v}"));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+// ---------------------------------------------------------------------------------------------
+// PNG
+
+fn open_png(path: &Path) -> Result<png::Reader<BufReader<fs::File>>> {
+    let file = fs::File::open(path).map_err(|e| SimError::io(path, e))?;
+    png::Decoder::new(BufReader::new(file))
+        .read_info()
+        .map_err(|e| SimError::format(path, format!("not a readable PNG: {e}")))
+}
+
+/// The `(width, height)` of a PNG file, from its header.
+pub fn png_size(path: &Path) -> Result<(usize, usize)> {
+    let reader = open_png(path)?;
+    let info = reader.info();
+    Ok((info.width as usize, info.height as usize))
+}
+
+/// Decodes a PNG and checks its colour type and bit depth; returns (width, height, bytes).
+fn read_png(
+    path: &Path,
+    want: &[(png::ColorType, png::BitDepth)],
+    what: &str,
+) -> Result<(usize, usize, png::ColorType, Vec<u8>)> {
+    let mut reader = open_png(path)?;
+    let info = reader.info();
+    let (w, h, ct, bd) = (
+        info.width as usize,
+        info.height as usize,
+        info.color_type,
+        info.bit_depth,
+    );
+    if !want.contains(&(ct, bd)) {
+        return Err(SimError::format(
+            path,
+            format!("{what} must be {want:?}, found {ct:?} {bd:?}"),
+        ));
+    }
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| SimError::format(path, "PNG too large"))?;
+    let mut buf = vec![0u8; size];
+    let out = reader
+        .next_frame(&mut buf)
+        .map_err(|e| SimError::format(path, format!("corrupt PNG data: {e}")))?;
+    buf.truncate(out.buffer_size());
+    if w == 0 || h == 0 {
+        return Err(SimError::format(path, "PNG has zero size"));
+    }
+    Ok((w, h, ct, buf))
+}
+
+/// Loads an 8-bit RGB (or RGBA, alpha dropped) PNG.
+pub fn load_image(path: &Path) -> Result<RgbImage> {
+    use png::{BitDepth::Eight, ColorType};
+    let (width, height, ct, buf) = read_png(
+        path,
+        &[(ColorType::Rgb, Eight), (ColorType::Rgba, Eight)],
+        "an image",
+    )?;
+    let data = if ct == ColorType::Rgba {
+        buf.chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect()
+    } else {
+        buf
+    };
+    Ok(RgbImage {
+        width,
+        height,
+        data,
+    })
+}
+
+/// Loads a GT depth PNG: 16-bit gray, metres = value / 64, 0 stays 0 (invalid).
+pub fn load_depth_png(path: &Path) -> Result<DepthMap> {
+    let (width, height, _, buf) = read_png(
+        path,
+        &[(png::ColorType::Grayscale, png::BitDepth::Sixteen)],
+        "a depth PNG",
+    )?;
+    let data = buf
+        .chunks_exact(2)
+        .map(|b| (f64::from(u16::from_be_bytes([b[0], b[1]])) / DEPTH_PNG_SCALE) as f32)
+        .collect();
+    Ok(DepthMap {
+        width,
+        height,
+        data,
+    })
+}
+
+/// Loads a mono normal PNG: 16-bit RGB storing `(n + 1) / 2`; decoded `n = 2 v - 1`.
+pub fn load_normal_png(path: &Path) -> Result<NormalMap> {
+    let (width, height, _, buf) = read_png(
+        path,
+        &[(png::ColorType::Rgb, png::BitDepth::Sixteen)],
+        "a normal PNG",
+    )?;
+    let data = buf
+        .chunks_exact(6)
+        .map(|b| {
+            let c = |i: usize| {
+                let v = f32::from(u16::from_be_bytes([b[2 * i], b[2 * i + 1]])) / 65535.0;
+                2.0 * v - 1.0
+            };
+            [c(0), c(1), c(2)]
+        })
+        .collect();
+    Ok(NormalMap {
+        width,
+        height,
+        data,
+    })
+}
+
+fn write_png(
+    path: &Path,
+    width: usize,
+    height: usize,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) -> Result<()> {
+    let (w, h) = match (u32::try_from(width), u32::try_from(height)) {
+        (Ok(w), Ok(h)) if w > 0 && h > 0 => (w, h),
+        _ => {
+            return Err(SimError::format(
+                path,
+                format!("cannot write a {width}x{height} PNG"),
+            ))
+        }
+    };
+    if let Some(parent) = path.parent() {
+        fs::create_dir_all(parent).map_err(|e| SimError::io(parent, e))?;
+    }
+    let file = fs::File::create(path).map_err(|e| SimError::io(path, e))?;
+    let mut enc = png::Encoder::new(BufWriter::new(file), w, h);
+    enc.set_color(color);
+    enc.set_depth(depth);
+    enc.set_compression(png::Compression::Fast);
+    let png_err = |e: png::EncodingError| SimError::format(path, format!("PNG encoding: {e}"));
+    let mut writer = enc.write_header().map_err(png_err)?;
+    writer.write_image_data(data).map_err(png_err)?;
+    writer.finish().map_err(png_err)
+}
+
+/// Writes an 8-bit RGB PNG.
+pub fn write_image_png(path: &Path, img: &RgbImage) -> Result<()> {
+    if img.data.len() != 3 * img.width * img.height {
+        return Err(SimError::format(path, "image data does not match its size"));
+    }
+    write_png(
+        path,
+        img.width,
+        img.height,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        &img.data,
+    )
+}
+
+/// Quantises metres to the depth PNG code: `round(d * 64)`, 0 for invalid (non-finite or
+/// `<= 0`), saturated at 65535 (1023.98 m).
+pub fn depth_to_code(d: f32) -> u16 {
+    if !(d.is_finite() && d > 0.0) {
+        return 0;
+    }
+    (f64::from(d) * DEPTH_PNG_SCALE).round().clamp(1.0, 65535.0) as u16
+}
+
+/// Writes a GT depth PNG (16-bit gray, [`depth_to_code`]).
+pub fn write_depth_png(path: &Path, depth: &DepthMap) -> Result<()> {
+    if depth.data.len() != depth.width * depth.height {
+        return Err(SimError::format(path, "depth data does not match its size"));
+    }
+    let bytes: Vec<u8> = depth
+        .data
+        .iter()
+        .flat_map(|&d| depth_to_code(d).to_be_bytes())
+        .collect();
+    write_png(
+        path,
+        depth.width,
+        depth.height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &bytes,
+    )
+}
+
+/// Writes a normal PNG (16-bit RGB storing `(n + 1) / 2`, clamped to [0, 1]).
+pub fn write_normal_png(path: &Path, normals: &NormalMap) -> Result<()> {
+    if normals.data.len() != normals.width * normals.height {
+        return Err(SimError::format(
+            path,
+            "normal data does not match its size",
+        ));
+    }
+    let bytes: Vec<u8> = normals
+        .data
+        .iter()
+        .flat_map(|n| {
+            n.map(|c| {
+                let v = ((f64::from(c) + 1.0) * 0.5).clamp(0.0, 1.0);
+                ((v * 65535.0).round() as u16).to_be_bytes()
+            })
+        })
+        .flatten()
+        .collect();
+    write_png(
+        path,
+        normals.width,
+        normals.height,
+        png::ColorType::Rgb,
+        png::BitDepth::Sixteen,
+        &bytes,
+    )
+}
+
+// ---------------------------------------------------------------------------------------------
+// PFM (mono depth prior). One channel "Pf", negative scale = little-endian, rows bottom-up.
+
+/// Loads a one-channel PFM (`Pf`, either endianness), flipping rows so the top row is first.
+pub fn load_mono_depth(path: &Path) -> Result<DepthMap> {
+    let bytes = fs::read(path).map_err(|e| SimError::io(path, e))?;
+    // Header: three whitespace-separated tokens after "Pf", then exactly one whitespace byte.
+    let mut pos = 0usize;
+    let mut tokens = Vec::with_capacity(4);
+    while tokens.len() < 4 {
+        while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        let start = pos;
+        while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        if start == pos || pos - start > 32 {
+            return Err(SimError::format(path, "truncated or garbled PFM header"));
+        }
+        tokens.push(String::from_utf8_lossy(&bytes[start..pos]).into_owned());
+    }
+    pos += 1; // the single whitespace byte after the scale
+    if tokens[0] != "Pf" {
+        return Err(SimError::format(
+            path,
+            format!("PFM must be one-channel \"Pf\", found {:?}", tokens[0]),
+        ));
+    }
+    let parse_dim = |t: &str| t.parse::<usize>().ok().filter(|&v| v > 0 && v <= 1 << 16);
+    let (Some(width), Some(height)) = (parse_dim(&tokens[1]), parse_dim(&tokens[2])) else {
+        return Err(SimError::format(
+            path,
+            format!("bad PFM size {:?} x {:?}", tokens[1], tokens[2]),
+        ));
+    };
+    let scale: f64 = tokens[3]
+        .parse()
+        .ok()
+        .filter(|s: &f64| s.is_finite() && *s != 0.0)
+        .ok_or_else(|| SimError::format(path, format!("bad PFM scale {:?}", tokens[3])))?;
+    let n = width * height;
+    let body = bytes.get(pos..).unwrap_or(&[]);
+    if body.len() != 4 * n {
+        return Err(SimError::format(
+            path,
+            format!(
+                "PFM body has {} bytes, {width}x{height} needs {}",
+                body.len(),
+                4 * n
+            ),
+        ));
+    }
+    let mut data = vec![0f32; n];
+    for (row_from_bottom, chunk) in body.chunks_exact(4 * width).enumerate() {
+        let row = height - 1 - row_from_bottom;
+        for (x, b) in chunk.chunks_exact(4).enumerate() {
+            let b = [b[0], b[1], b[2], b[3]];
+            data[row * width + x] = if scale < 0.0 {
+                f32::from_le_bytes(b)
+            } else {
+                f32::from_be_bytes(b)
+            };
+        }
+    }
+    Ok(DepthMap {
+        width,
+        height,
+        data,
+    })
+}
+
+/// Writes a one-channel little-endian PFM (`Pf`, scale -1, rows bottom-up).
+pub fn write_mono_depth(path: &Path, map: &DepthMap) -> Result<()> {
+    if map.data.len() != map.width * map.height || map.width == 0 {
+        return Err(SimError::format(path, "map data does not match its size"));
+    }
+    let mut out = format!("Pf\n{} {}\n-1\n", map.width, map.height).into_bytes();
+    for row in map.data.chunks_exact(map.width).rev() {
+        for v in row {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    write_bytes(path, &out)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Folders
+
+/// Writes `bytes` to `path`, creating parent folders.
+pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Some(parent) = path.parent() {
+        fs::create_dir_all(parent).map_err(|e| SimError::io(parent, e))?;
+    }
+    let mut f = fs::File::create(path).map_err(|e| SimError::io(path, e))?;
+    f.write_all(bytes).map_err(|e| SimError::io(path, e))
+}
+
+fn sorted_subdirs(dir: &Path) -> Result<Vec<String>> {
+    let mut out = Vec::new();
+    for entry in fs::read_dir(dir).map_err(|e| SimError::io(dir, e))? {
+        let entry = entry.map_err(|e| SimError::io(dir, e))?;
+        if entry.path().is_dir() {
+            out.push(entry.file_name().to_string_lossy().into_owned());
+        }
+    }
+    out.sort_by_key(|a| natural_key(a));
+    Ok(out)
+}
+
+/// Sorts numeric names numerically ("2" before "10"), others after them by text.
+fn natural_key(s: &str) -> (u8, u64, String) {
+    match s.parse::<u64>() {
+        Ok(v) => (0, v, String::new()),
+        Err(_) => (1, 0, s.to_string()),
+    }
+}
+
+fn png_stems(dir: &Path) -> Result<Vec<String>> {
+    if !dir.is_dir() {
+        return Err(SimError::missing(dir, "the reference view's image folder"));
+    }
+    let mut out = Vec::new();
+    for entry in fs::read_dir(dir).map_err(|e| SimError::io(dir, e))? {
+        let entry = entry.map_err(|e| SimError::io(dir, e))?;
+        let p = entry.path();
+        if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
+            if let Some(stem) = p.file_stem() {
+                out.push(stem.to_string_lossy().into_owned());
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(SimError::missing(dir, "at least one .png image"));
+    }
+    out.sort();
+    Ok(out)
+}
