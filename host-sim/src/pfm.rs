@@ -5,50 +5,22 @@
 //! little-endian samples, positive = big-endian), exactly one whitespace byte, then
 //! `width * height` f32 samples with the **bottom row first**. [`decode`] flips the rows so
 //! the map is top row first; [`encode`] writes `Pf\n{w} {h}\n-1\n` and little-endian samples.
-//! Every sample is stored bit for bit, NaN and infinities included.
+//! Every sample is stored bit for bit, NaN and infinities included. Maps are
+//! [`DepthMap`]s (the dataset module's single-channel f32 map, top row first).
 
 use crate::error::{Result, SimError};
 use std::path::Path;
 
-/// A single-channel float map (depth in metres, confidence, error), row-major, top row first.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FloatMap {
-    /// Columns.
-    pub width: usize,
-    /// Rows.
-    pub height: usize,
-    /// `width * height` samples, row-major, top row first.
-    pub data: Vec<f32>,
-}
+pub use crate::dataset::DepthMap;
 
-impl FloatMap {
-    /// A map of `width x height` filled with `value`.
-    pub fn filled(width: usize, height: usize, value: f32) -> Self {
-        FloatMap {
-            width,
-            height,
-            data: vec![value; width * height],
-        }
-    }
-
-    /// The sample at column `x`, row `y`, if inside.
-    pub fn get(&self, x: usize, y: usize) -> Option<f32> {
-        if x < self.width && y < self.height {
-            self.data.get(y * self.width + x).copied()
-        } else {
-            None
-        }
-    }
-
-    /// Does `data` hold exactly `width * height` samples?
-    pub fn is_consistent(&self) -> bool {
-        self.width.checked_mul(self.height) == Some(self.data.len())
-    }
+/// Does `map.data` hold exactly `width * height` samples?
+pub fn is_consistent(map: &DepthMap) -> bool {
+    map.width.checked_mul(map.height) == Some(map.data.len())
 }
 
 /// Encodes a map as a little-endian PFM (`Pf`, scale -1), bottom row first.
-pub fn encode(map: &FloatMap) -> Result<Vec<u8>> {
-    if !map.is_consistent() {
+pub fn encode(map: &DepthMap) -> Result<Vec<u8>> {
+    if !is_consistent(map) {
         return Err(SimError::Usage(format!(
             "PFM encode: {}x{} map holds {} samples",
             map.width,
@@ -70,7 +42,7 @@ pub fn encode(map: &FloatMap) -> Result<Vec<u8>> {
 }
 
 /// Decodes PFM bytes; `path` names the source in errors.
-pub fn decode(bytes: &[u8], path: &Path) -> Result<FloatMap> {
+pub fn decode(bytes: &[u8], path: &Path) -> Result<DepthMap> {
     let mut pos = 0usize;
     let mut token = |what: &str| -> Result<String> {
         while bytes.get(pos).is_some_and(u8::is_ascii_whitespace) {
@@ -165,7 +137,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<FloatMap> {
             }
         }
     }
-    Ok(FloatMap {
+    Ok(DepthMap {
         width,
         height,
         data,
@@ -182,14 +154,14 @@ fn parse_dim(text: &str, what: &str, path: &Path) -> Result<usize> {
 }
 
 /// Reads a PFM file.
-pub fn read(path: impl AsRef<Path>) -> Result<FloatMap> {
+pub fn read(path: impl AsRef<Path>) -> Result<DepthMap> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|e| SimError::io(path, e))?;
     decode(&bytes, path)
 }
 
 /// Writes a map as a little-endian PFM file.
-pub fn write(path: impl AsRef<Path>, map: &FloatMap) -> Result<()> {
+pub fn write(path: impl AsRef<Path>, map: &DepthMap) -> Result<()> {
     let path = path.as_ref();
     let bytes = encode(map)?;
     std::fs::write(path, bytes).map_err(|e| SimError::io(path, e))

@@ -6,31 +6,20 @@
 //! callers pass the view's `[d_min, d_max]`) linearly to `[0, 1]`, near = dark; error pictures map
 //! `[0, scale]` metres; confidence pictures map `[0, 1]`. Invalid pixels (non-finite, or masked
 //! out) are black, which viridis never produces (its darkest colour is about (71, 1, 85)).
+//!
+//! Pictures are [`RgbImage`]s; write them with [`crate::dataset::write_image_png`].
 
 use crate::error::{Result, SimError};
-use std::io::BufWriter;
-use std::path::Path;
 
-/// An 8-bit RGB picture, row-major, top row first.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RgbImage {
-    /// Columns.
-    pub width: usize,
-    /// Rows.
-    pub height: usize,
-    /// `3 * width * height` bytes, R G B per pixel.
-    pub data: Vec<u8>,
-}
+pub use crate::dataset::RgbImage;
 
-impl RgbImage {
-    /// The colour at column `x`, row `y`, if inside.
-    pub fn pixel(&self, x: usize, y: usize) -> Option<[u8; 3]> {
-        if x >= self.width || y >= self.height {
-            return None;
-        }
-        let i = 3 * (y * self.width + x);
-        self.data.get(i..i + 3).map(|p| [p[0], p[1], p[2]])
+/// The colour at column `x`, row `y` of `image`, if inside.
+pub fn pixel(image: &RgbImage, x: usize, y: usize) -> Option<[u8; 3]> {
+    if x >= image.width || y >= image.height {
+        return None;
     }
+    let i = 3 * (y * image.width + x);
+    image.data.get(i..i + 3).map(|p| [p[0], p[1], p[2]])
 }
 
 /// The colour of invalid pixels.
@@ -187,65 +176,4 @@ pub fn normal_picture(normals: &[f32], width: usize, height: usize) -> Result<Rg
         let ch = |v: f32| ((f64::from(v).clamp(-1.0, 1.0) + 1.0) * 0.5 * 255.0).round() as u8;
         [ch(n[0]), ch(n[1]), ch(n[2])]
     }))
-}
-
-/// Writes an RGB picture as an 8-bit PNG.
-pub fn write_png(path: impl AsRef<Path>, image: &RgbImage) -> Result<()> {
-    let path = path.as_ref();
-    check_len("PNG", image.data.len(), image.width, image.height, 3)?;
-    let (w, h) = png_dims(path, image.width, image.height)?;
-    let file = std::fs::File::create(path).map_err(|e| SimError::io(path, e))?;
-    let mut encoder = png::Encoder::new(BufWriter::new(file), w, h);
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    let png_err = |e: png::EncodingError| SimError::format(path, format!("PNG encode: {e}"));
-    let mut writer = encoder.write_header().map_err(png_err)?;
-    writer.write_image_data(&image.data).map_err(png_err)?;
-    writer.finish().map_err(png_err)
-}
-
-/// Reads an 8-bit RGB or RGBA PNG (alpha dropped) as an [`RgbImage`].
-pub fn read_png(path: impl AsRef<Path>) -> Result<RgbImage> {
-    let path = path.as_ref();
-    let file = std::fs::File::open(path).map_err(|e| SimError::io(path, e))?;
-    let decoder = png::Decoder::new(std::io::BufReader::new(file));
-    let png_err = |e: png::DecodingError| SimError::format(path, format!("PNG decode: {e}"));
-    let mut reader = decoder.read_info().map_err(png_err)?;
-    let size = reader
-        .output_buffer_size()
-        .ok_or_else(|| SimError::format(path, "PNG too large"))?;
-    let mut buf = vec![0u8; size];
-    let info = reader.next_frame(&mut buf).map_err(png_err)?;
-    let channels = match (info.color_type, info.bit_depth) {
-        (png::ColorType::Rgb, png::BitDepth::Eight) => 3,
-        (png::ColorType::Rgba, png::BitDepth::Eight) => 4,
-        (c, b) => {
-            return Err(SimError::format(
-                path,
-                format!("expected an 8-bit RGB PNG, found {c:?} at {b:?}"),
-            ))
-        }
-    };
-    let (width, height) = (info.width as usize, info.height as usize);
-    let mut data = Vec::with_capacity(3 * width * height);
-    for row in buf[..info.buffer_size()].chunks_exact(info.line_size) {
-        for px in row[..width * channels].chunks_exact(channels) {
-            data.extend_from_slice(&px[..3]);
-        }
-    }
-    Ok(RgbImage {
-        width,
-        height,
-        data,
-    })
-}
-
-fn png_dims(path: &Path, width: usize, height: usize) -> Result<(u32, u32)> {
-    match (u32::try_from(width), u32::try_from(height)) {
-        (Ok(w), Ok(h)) if w > 0 && h > 0 => Ok((w, h)),
-        _ => Err(SimError::format(
-            path,
-            format!("PNG size {width}x{height} must be positive and fit in 32 bits"),
-        )),
-    }
 }

@@ -6,9 +6,9 @@
 //! `float` would round to centimetres or worse. Colours are 8-bit RGB (`uchar red green blue`).
 
 use crate::camera::HostCamera;
+use crate::dataset::{DepthMap, RgbImage};
 use crate::error::{Result, SimError};
-use crate::pfm::FloatMap;
-use crate::pictures::RgbImage;
+use crate::pfm::is_consistent;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
@@ -33,12 +33,12 @@ pub enum PlyFormat {
 /// Back-projects every pixel of `depth` for which `valid(depth)` holds into world coordinates.
 /// Colours come from `colours` (same size as the depth map) or are grey (128) without one.
 pub fn back_project(
-    depth: &FloatMap,
+    depth: &DepthMap,
     camera: &HostCamera,
     colours: Option<&RgbImage>,
     valid: impl Fn(f32) -> bool,
 ) -> Result<Vec<Point>> {
-    if !depth.is_consistent() {
+    if !is_consistent(depth) {
         return Err(SimError::Usage(format!(
             "point cloud: {}x{} depth map holds {} samples",
             depth.width,

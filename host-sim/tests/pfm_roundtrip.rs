@@ -1,15 +1,15 @@
 //! PFM encode/decode: round trips, row order, endianness and bad headers.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use adr_mvs_host_sim::pfm::{self, FloatMap};
+use adr_mvs_host_sim::pfm::{self, DepthMap};
 use adr_mvs_host_sim::SimError;
 use std::path::Path;
 
-fn map(width: usize, height: usize, seed: u32) -> FloatMap {
+fn map(width: usize, height: usize, seed: u32) -> DepthMap {
     let data = (0..width * height)
         .map(|i| (i as f32) * 0.37 + seed as f32 * 100.0 - 3.0)
         .collect();
-    FloatMap {
+    DepthMap {
         width,
         height,
         data,
@@ -115,7 +115,7 @@ fn missing_file_is_an_io_error_naming_it() {
 
 #[test]
 fn inconsistent_map_does_not_encode() {
-    let m = FloatMap {
+    let m = DepthMap {
         width: 3,
         height: 3,
         data: vec![0.0; 8],

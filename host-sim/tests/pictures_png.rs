@@ -1,9 +1,9 @@
 //! Pictures: the colour map, known pixels, and PNG files that decode back.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+use adr_mvs_host_sim::dataset::{load_image, write_image_png};
 use adr_mvs_host_sim::pictures::{
-    confidence_picture, depth_picture, error_picture, normal_picture, read_png, viridis, write_png,
-    INVALID,
+    confidence_picture, depth_picture, error_picture, normal_picture, pixel, viridis, INVALID,
 };
 
 fn near(what: &str, got: [u8; 3], want: [u8; 3], tol: i32) {
@@ -46,19 +46,19 @@ fn depth_picture_known_pixels_and_png_round_trip() {
     depth[3] = f32::NAN; // invalid
     depth[4] = 500.0; // clamped to d_max
     let pic = depth_picture(&depth, w, h, 100.0, 200.0).unwrap();
-    assert_eq!(pic.pixel(0, 0), Some(viridis(0.0)));
-    assert_eq!(pic.pixel(1, 0), Some(viridis(1.0)));
-    assert_eq!(pic.pixel(2, 0), Some(INVALID));
-    assert_eq!(pic.pixel(3, 0), Some(INVALID));
-    assert_eq!(pic.pixel(4, 0), Some(viridis(1.0)));
-    assert_eq!(pic.pixel(2, 2), Some(viridis(0.5)));
-    assert_eq!(pic.pixel(5, 0), None);
+    assert_eq!(pixel(&pic, 0, 0), Some(viridis(0.0)));
+    assert_eq!(pixel(&pic, 1, 0), Some(viridis(1.0)));
+    assert_eq!(pixel(&pic, 2, 0), Some(INVALID));
+    assert_eq!(pixel(&pic, 3, 0), Some(INVALID));
+    assert_eq!(pixel(&pic, 4, 0), Some(viridis(1.0)));
+    assert_eq!(pixel(&pic, 2, 2), Some(viridis(0.5)));
+    assert_eq!(pixel(&pic, 5, 0), None);
 
     let dir = std::env::temp_dir().join(format!("adr-pic-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("depth.png");
-    write_png(&path, &pic).unwrap();
-    let back = read_png(&path).unwrap();
+    write_image_png(&path, &pic).unwrap();
+    let back = load_image(&path).unwrap();
     assert_eq!(back, pic);
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -68,21 +68,21 @@ fn error_normal_and_confidence_pictures() {
     let gt = [100.0f32, 100.0, 0.0, 100.0];
     let pred = [100.0f32, 101.0, 100.0, f32::NAN];
     let pic = error_picture(&pred, &gt, 2, 2, 2.0, |g| g > 0.0).unwrap();
-    assert_eq!(pic.pixel(0, 0), Some(viridis(0.0)));
-    assert_eq!(pic.pixel(1, 0), Some(viridis(0.5)));
-    assert_eq!(pic.pixel(0, 1), Some(INVALID));
-    assert_eq!(pic.pixel(1, 1), Some(INVALID));
+    assert_eq!(pixel(&pic, 0, 0), Some(viridis(0.0)));
+    assert_eq!(pixel(&pic, 1, 0), Some(viridis(0.5)));
+    assert_eq!(pixel(&pic, 0, 1), Some(INVALID));
+    assert_eq!(pixel(&pic, 1, 1), Some(INVALID));
 
     let normals = [0.0f32, 0.0, 1.0, -1.0, 1.0, 0.0, f32::NAN, 0.0, 0.0];
     let pic = normal_picture(&normals, 3, 1).unwrap();
-    assert_eq!(pic.pixel(0, 0), Some([128, 128, 255]));
-    assert_eq!(pic.pixel(1, 0), Some([0, 255, 128]));
-    assert_eq!(pic.pixel(2, 0), Some(INVALID));
+    assert_eq!(pixel(&pic, 0, 0), Some([128, 128, 255]));
+    assert_eq!(pixel(&pic, 1, 0), Some([0, 255, 128]));
+    assert_eq!(pixel(&pic, 2, 0), Some(INVALID));
 
     let pic = confidence_picture(&[0.0, 1.0, f32::INFINITY], 3, 1).unwrap();
-    assert_eq!(pic.pixel(0, 0), Some(viridis(0.0)));
-    assert_eq!(pic.pixel(1, 0), Some(viridis(1.0)));
-    assert_eq!(pic.pixel(2, 0), Some(INVALID));
+    assert_eq!(pixel(&pic, 0, 0), Some(viridis(0.0)));
+    assert_eq!(pixel(&pic, 1, 0), Some(viridis(1.0)));
+    assert_eq!(pixel(&pic, 2, 0), Some(INVALID));
 }
 
 #[test]
@@ -90,5 +90,5 @@ fn wrong_lengths_are_errors() {
     assert!(depth_picture(&[1.0; 5], 2, 3, 0.0, 1.0).is_err());
     assert!(normal_picture(&[0.0; 6], 3, 1).is_err());
     assert!(error_picture(&[1.0; 4], &[1.0; 3], 2, 2, 1.0, |_| true).is_err());
-    assert!(read_png("/nonexistent/x.png").is_err());
+    assert!(load_image(std::path::Path::new("/nonexistent/x.png")).is_err());
 }

@@ -2,8 +2,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use adr_mvs_host_sim::camera::HostCamera;
-use adr_mvs_host_sim::pfm::FloatMap;
-use adr_mvs_host_sim::pictures::RgbImage;
+use adr_mvs_host_sim::dataset::{DepthMap, RgbImage};
 use adr_mvs_host_sim::pointcloud::{back_project, ply_header, write_ply, write_ply_to, PlyFormat};
 
 type M3 = [[f64; 3]; 3];
@@ -58,7 +57,11 @@ fn plane_depth(cam: &HostCamera, c: [f64; 3], u: f64, v: f64) -> f64 {
 fn plane_points_land_on_the_plane() {
     let (cam, c) = tilted_camera();
     let (w, h) = (12, 7);
-    let mut depth = FloatMap::filled(w, h, 0.0);
+    let mut depth = DepthMap {
+        width: w,
+        height: h,
+        data: vec![0.0; w * h],
+    };
     for v in 0..h {
         for u in 0..w {
             depth.data[v * w + u] = plane_depth(&cam, c, u as f64, v as f64) as f32;
@@ -101,7 +104,11 @@ fn plane_points_land_on_the_plane() {
 #[test]
 fn binary_and_ascii_files_have_the_right_header_and_count() {
     let (cam, c) = tilted_camera();
-    let mut depth = FloatMap::filled(4, 3, 0.0);
+    let mut depth = DepthMap {
+        width: 4,
+        height: 3,
+        data: vec![0.0; 4 * 3],
+    };
     for (i, d) in depth.data.iter_mut().enumerate().take(9) {
         *d = plane_depth(&cam, c, (i % 4) as f64, (i / 4) as f64) as f32;
     }
@@ -136,7 +143,11 @@ fn binary_and_ascii_files_have_the_right_header_and_count() {
 #[test]
 fn mismatched_colours_are_an_error() {
     let (cam, _) = tilted_camera();
-    let depth = FloatMap::filled(4, 3, 500.0);
+    let depth = DepthMap {
+        width: 4,
+        height: 3,
+        data: vec![500.0; 4 * 3],
+    };
     let colours = RgbImage {
         width: 3,
         height: 3,
