@@ -1,12 +1,256 @@
-//! `adr-mvs baseline`.
+//! `adr-mvs baseline`: runs the scaled mono prior or the plane sweep over a WHU-layout dataset
+//! and writes depth maps that `adr-mvs eval` reads.
+//!
+//! Outputs under `--out` (every reference view of the dataset):
+//! - `Depths/<set>/<view>/<name>.pfm`: depth in metres (the layout `eval --pred` reads);
+//! - `Confidence/<set>/<view>/<name>.pfm`: sweep confidence in `[0, 1]` (sweep only);
+//! - `Pictures/<set>/<view>/<name>_depth.png` (viridis over the view's `[d_min, d_max]`),
+//!   `_error.png` (|e - g| over `[0, 2 m]`, where GT exists), `_confidence.png` (sweep);
+//! - with `--ply`: `Points/<set>/<view>/<name>.ply`, the depth back-projected to world
+//!   coordinates, coloured by the image.
+//!
+//! When the dataset has GT depth, the metrics table of `eval` is printed at the end.
 
+use crate::baseline::prior::scale_prior;
+use crate::baseline::sweep::{plane_sweep, GrayView, SweepParams};
+use crate::baseline::to_gray;
+use crate::cli::eval::{evaluate, prediction_path, report_table};
+use crate::dataset::{write_image_png, Dataset, DepthMap, ViewRecord};
 use crate::error::{Result, SimError};
+use crate::metrics::{in_mask, ScoreRange};
+use crate::pfm;
+use crate::pictures::{confidence_picture, depth_picture, error_picture};
+use crate::pointcloud::{back_project, write_ply, PlyFormat};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Fixed scale of the error pictures, metres (error 0 = dark, >= 2 m = yellow).
+pub const ERROR_PICTURE_SCALE_M: f64 = 2.0;
+
+/// Which baseline to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BaselineKind {
+    /// The mono depth prior scaled to the predefined range (network-facts A5).
+    Prior,
+    /// A classic ZNCC plane sweep over the predefined range.
+    Sweep,
+}
 
 /// Arguments of `adr-mvs baseline`.
 #[derive(Debug, clap::Args)]
-pub struct BaselineArgs {}
+#[command(
+    after_help = "Writes <out>/Depths/<set>/<view>/<name>.pfm per reference view (the \
+    layout `adr-mvs eval --pred` reads), pictures under <out>/Pictures, sweep confidence under \
+    <out>/Confidence, and with --ply point clouds under <out>/Points. If the dataset has GT \
+    depth, prints the eval table."
+)]
+pub struct BaselineArgs {
+    /// Which baseline.
+    #[arg(long, value_enum)]
+    pub kind: BaselineKind,
+    /// WHU-layout dataset root (Images/, Cams/, MonoDepths/ for the prior, Depths/ optional).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Views per sample for the sweep (reference included).
+    #[arg(long, default_value_t = 3)]
+    pub views: usize,
+    /// Depth planes for the sweep; 0 = automatic (about 0.5 px per plane).
+    #[arg(long, default_value_t = 0)]
+    pub planes: usize,
+    /// ZNCC window size (odd).
+    #[arg(long, default_value_t = 7)]
+    pub window: usize,
+    /// Worker threads for the sweep (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Skip the PNG pictures.
+    #[arg(long)]
+    pub no_pictures: bool,
+    /// Also write PLY point clouds.
+    #[arg(long)]
+    pub ply: bool,
+}
 
 /// Run `adr-mvs baseline`.
-pub fn run(_args: &BaselineArgs) -> Result<()> {
-    Err(SimError::Usage("`baseline` is not implemented yet".into()))
+pub fn run(args: &BaselineArgs) -> Result<()> {
+    if args.window.is_multiple_of(2) {
+        return Err(SimError::Usage(format!(
+            "--window must be odd, got {}",
+            args.window
+        )));
+    }
+    let views = match args.kind {
+        BaselineKind::Prior => 2,
+        BaselineKind::Sweep => args.views,
+    };
+    let dataset = Dataset::open(&args.data, views)?;
+    let mut params = SweepParams {
+        planes: args.planes,
+        radius: args.window / 2,
+        ..SweepParams::default()
+    };
+    if let Some(t) = args.threads {
+        params.threads = t.max(1);
+    }
+    let started = Instant::now();
+    let mut has_gt = true;
+    let mut done = std::collections::HashSet::new();
+    for sample in &dataset.samples {
+        let r = &sample.reference;
+        if !done.insert((r.set.clone(), r.view, r.name.clone())) {
+            continue; // the same reference in two pair entries
+        }
+        let t0 = Instant::now();
+        let (depth, confidence, note) = match args.kind {
+            BaselineKind::Prior => (prior_depth(r)?, None, String::new()),
+            BaselineKind::Sweep => {
+                let (d, c, planes) = sweep_depth(r, &sample.sources, &params)?;
+                (d, Some(c), format!(", {planes} planes"))
+            }
+        };
+        write_outputs(args, r, &depth, confidence.as_ref())?;
+        has_gt &= r.depth.is_some();
+        println!(
+            "{}/{}/{}: {:.2} s{note}",
+            r.set,
+            r.view,
+            r.name,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    println!(
+        "{} views in {:.1} s -> {}",
+        done.len(),
+        started.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    if has_gt {
+        let report = evaluate(&args.out, &args.data, true)?;
+        print!("{}", report_table(&report));
+    }
+    Ok(())
+}
+
+/// The scaled mono prior of a view.
+pub fn prior_depth(view: &ViewRecord) -> Result<DepthMap> {
+    let prior = view.load_mono_depth()?;
+    Ok(DepthMap {
+        width: prior.width,
+        height: prior.height,
+        data: scale_prior(&prior.data, view.d_min, view.d_max),
+    })
+}
+
+/// The plane-sweep depth and confidence of a reference view against its sources.
+pub fn sweep_depth(
+    reference: &ViewRecord,
+    sources: &[ViewRecord],
+    params: &SweepParams,
+) -> Result<(DepthMap, DepthMap, usize)> {
+    if reference.d_min <= 0.0 {
+        return Err(SimError::format(
+            &reference.cam,
+            format!(
+                "the plane sweep needs d_min > 0, the camera says {}",
+                reference.d_min
+            ),
+        ));
+    }
+    let ref_gray = to_gray(&reference.load_image()?);
+    let src_gray = sources
+        .iter()
+        .map(|s| s.load_image().map(|img| to_gray(&img)))
+        .collect::<Result<Vec<_>>>()?;
+    let ref_view = gray_view(reference, &ref_gray);
+    let src_views: Vec<GrayView<'_>> = sources
+        .iter()
+        .zip(&src_gray)
+        .map(|(rec, g)| gray_view(rec, g))
+        .collect();
+    let out = plane_sweep(
+        &ref_view,
+        &src_views,
+        reference.d_min,
+        reference.d_max,
+        params,
+    )?;
+    let map = |data: Vec<f32>| DepthMap {
+        width: reference.width,
+        height: reference.height,
+        data,
+    };
+    Ok((map(out.depth), map(out.confidence), out.planes))
+}
+
+fn gray_view<'a>(rec: &ViewRecord, gray: &'a [f32]) -> GrayView<'a> {
+    GrayView {
+        gray,
+        width: rec.width,
+        height: rec.height,
+        camera: rec.camera,
+    }
+}
+
+fn output_path(out: &Path, dir: &str, view: &ViewRecord, suffix: &str) -> PathBuf {
+    out.join(dir)
+        .join(&view.set)
+        .join(view.view.to_string())
+        .join(format!("{}{suffix}", view.name))
+}
+
+fn write_pfm(path: &Path, map: &DepthMap) -> Result<()> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| SimError::io(parent, e))?;
+    }
+    pfm::write(path, map)
+}
+
+fn write_outputs(
+    args: &BaselineArgs,
+    view: &ViewRecord,
+    depth: &DepthMap,
+    confidence: Option<&DepthMap>,
+) -> Result<()> {
+    let out = &args.out;
+    write_pfm(
+        &prediction_path(out, &view.set, view.view, &view.name, "pfm"),
+        depth,
+    )?;
+    if let Some(c) = confidence {
+        write_pfm(&output_path(out, "Confidence", view, ".pfm"), c)?;
+    }
+    let (w, h) = (depth.width, depth.height);
+    if !args.no_pictures {
+        let pic = depth_picture(&depth.data, w, h, view.d_min, view.d_max)?;
+        write_image_png(&output_path(out, "Pictures", view, "_depth.png"), &pic)?;
+        if view.depth.is_some() {
+            let gt = view.load_depth()?;
+            let range = ScoreRange {
+                d_min: view.d_min,
+                d_max: view.d_max,
+                interval: view.interval,
+            };
+            let pic = error_picture(&depth.data, &gt.data, w, h, ERROR_PICTURE_SCALE_M, |g| {
+                in_mask(g, &range)
+            })?;
+            write_image_png(&output_path(out, "Pictures", view, "_error.png"), &pic)?;
+        }
+        if let Some(c) = confidence {
+            let pic = confidence_picture(&c.data, w, h)?;
+            write_image_png(&output_path(out, "Pictures", view, "_confidence.png"), &pic)?;
+        }
+    }
+    if args.ply {
+        let image = view.load_image()?;
+        let points = back_project(depth, &view.camera, Some(&image), |d| d > 0.0)?;
+        let path = output_path(out, "Points", view, ".ply");
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| SimError::io(parent, e))?;
+        }
+        write_ply(&path, &points, PlyFormat::BinaryLittleEndian)?;
+    }
+    Ok(())
 }
