@@ -1,1 +1,0 @@
-//! Synthetic aerial scenes: terrain, buildings, trees, roads, water; true-geometry rendering; priors.
