@@ -1,0 +1,298 @@
+//! Bad input gives a `SimError` naming the file (and line) and the problem; nothing panics.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::needless_range_loop)]
+
+use adr_mvs_host_sim::dataset::{load_mono_depth, Dataset};
+use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
+use adr_mvs_host_sim::SimError;
+use std::path::{Path, PathBuf};
+
+/// A fresh, valid 1-scene 2-view dataset in its own folder.
+fn dataset(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("adr-mvs-bad-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let cfg = SynthConfig {
+        scenes: 1,
+        views: 2,
+        seed: 3,
+        width: 32,
+        height: 16,
+        gsd: 2.4,
+        ..SynthConfig::test_preset()
+    };
+    write_dataset(&cfg, &dir, |_| {}).unwrap();
+    assert!(Dataset::open(&dir, 2).is_ok());
+    dir
+}
+
+fn cam(dir: &Path, view: usize) -> PathBuf {
+    dir.join(format!("Cams/scene000/{view}/000000.txt"))
+}
+
+fn write_png(path: &Path, w: u32, h: u32, color: png::ColorType, depth: png::BitDepth) {
+    let bytes_per = match (color, depth) {
+        (png::ColorType::Rgb, png::BitDepth::Eight) => 3,
+        (png::ColorType::Rgb, png::BitDepth::Sixteen) => 6,
+        (png::ColorType::Grayscale, png::BitDepth::Eight) => 1,
+        (png::ColorType::Grayscale, png::BitDepth::Sixteen) => 2,
+        _ => unreachable!(),
+    };
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut enc = png::Encoder::new(file, w, h);
+    enc.set_color(color);
+    enc.set_depth(depth);
+    let mut wr = enc.write_header().unwrap();
+    wr.write_image_data(&vec![100u8; (w * h) as usize * bytes_per])
+        .unwrap();
+}
+
+/// Opens `dir`, expects an error whose message names `file` and contains every `needle`.
+fn expect_error(dir: &Path, file: &str, needles: &[&str]) -> SimError {
+    let err = Dataset::open(dir, 2).expect_err("bad input must be rejected");
+    let msg = err.to_string();
+    assert!(msg.contains(file), "error {msg:?} does not name {file:?}");
+    for n in needles {
+        assert!(msg.contains(n), "error {msg:?} does not say {n:?}");
+    }
+    err
+}
+
+fn edit_cam(dir: &Path, f: impl Fn(&str) -> String) {
+    let p = cam(dir, 1);
+    let text = std::fs::read_to_string(&p).unwrap();
+    std::fs::write(&p, f(&text)).unwrap();
+}
+
+#[test]
+fn missing_camera_file() {
+    let d = dataset("nocam");
+    std::fs::remove_file(cam(&d, 1)).unwrap();
+    let e = expect_error(&d, "Cams/scene000/1/000000.txt", &["missing"]);
+    assert!(matches!(e, SimError::Missing { .. }));
+}
+
+#[test]
+fn camera_with_too_few_words() {
+    let d = dataset("short");
+    edit_cam(&d, |t| t.lines().take(7).collect::<Vec<_>>().join("\n"));
+    let e = expect_error(
+        &d,
+        "1/000000.txt",
+        &["numeric words", "expected at least 22"],
+    );
+    assert!(matches!(e, SimError::Parse { line: 7, .. }), "{e:?}");
+}
+
+#[test]
+fn camera_with_a_non_numeric_word_names_its_line() {
+    let d = dataset("nonnum");
+    edit_cam(&d, |t| {
+        let mut lines: Vec<String> = t.lines().map(str::to_string).collect();
+        lines[6] = "55oo 15.5 7.5".into();
+        lines.join("\n")
+    });
+    let e = expect_error(&d, "1/000000.txt", &["\"55oo\" is not a number"]);
+    assert!(matches!(e, SimError::Parse { line: 7, .. }), "{e:?}");
+}
+
+#[test]
+fn camera_with_nan() {
+    let d = dataset("nan");
+    edit_cam(&d, |t| {
+        let mut lines: Vec<String> = t.lines().map(str::to_string).collect();
+        lines[2] = "NaN 1 0 0".into();
+        lines.join("\n")
+    });
+    let e = expect_error(&d, "1/000000.txt", &["not a finite number"]);
+    assert!(matches!(e, SimError::Parse { line: 3, .. }), "{e:?}");
+}
+
+#[test]
+fn camera_without_extrinsic_keyword() {
+    let d = dataset("kw");
+    edit_cam(&d, |t| t.replacen("extrinsic", "intrinsic", 1));
+    let e = expect_error(&d, "1/000000.txt", &["\"extrinsic\""]);
+    assert!(matches!(e, SimError::Parse { line: 1, .. }), "{e:?}");
+}
+
+#[test]
+fn camera_with_singular_rotation() {
+    let d = dataset("singular");
+    edit_cam(&d, |t| {
+        let mut lines: Vec<String> = t.lines().map(str::to_string).collect();
+        // Row 2 equal to row 1: rank 2, not a rotation.
+        let row1: Vec<String> = lines[1].split_whitespace().map(str::to_string).collect();
+        let row2: Vec<String> = lines[2].split_whitespace().map(str::to_string).collect();
+        lines[2] = format!("{} {} {} {}", row1[0], row1[1], row1[2], row2[3]);
+        lines.join("\n")
+    });
+    let e = expect_error(&d, "1/000000.txt", &["not a rotation"]);
+    assert!(matches!(e, SimError::Format { .. }), "{e:?}");
+}
+
+#[test]
+fn camera_with_empty_depth_range() {
+    let d = dataset("range");
+    edit_cam(&d, |t| {
+        let mut lines: Vec<String> = t.lines().map(str::to_string).collect();
+        lines[8] = "560 500 0.1".into();
+        lines.join("\n")
+    });
+    let e = expect_error(&d, "1/000000.txt", &["depth range", "empty"]);
+    assert!(matches!(e, SimError::Parse { line: 9, .. }), "{e:?}");
+}
+
+#[test]
+fn image_with_wrong_bit_depth_or_colour_type() {
+    let d = dataset("img16");
+    let p = d.join("Images/scene000/0/000000.png");
+    write_png(&p, 32, 16, png::ColorType::Rgb, png::BitDepth::Sixteen);
+    let ds = Dataset::open(&d, 2).unwrap();
+    let e = ds.samples[0]
+        .reference
+        .load_image()
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("Images/scene000/0/000000.png") && e.contains("Sixteen"),
+        "{e}"
+    );
+    write_png(&p, 32, 16, png::ColorType::Grayscale, png::BitDepth::Eight);
+    let e = ds.samples[0]
+        .reference
+        .load_image()
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("Grayscale"), "{e}");
+}
+
+#[test]
+fn depth_with_wrong_bit_depth() {
+    let d = dataset("depth8");
+    write_png(
+        &d.join("Depths/scene000/0/000000.png"),
+        32,
+        16,
+        png::ColorType::Grayscale,
+        png::BitDepth::Eight,
+    );
+    let ds = Dataset::open(&d, 2).unwrap();
+    let e = ds.samples[0]
+        .reference
+        .load_depth()
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("Depths/scene000/0/000000.png") && e.contains("Eight"),
+        "{e}"
+    );
+}
+
+#[test]
+fn normal_with_wrong_colour_type() {
+    let d = dataset("normal8");
+    write_png(
+        &d.join("MonoNormals/scene000/1/000000.png"),
+        32,
+        16,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+    );
+    let ds = Dataset::open(&d, 2).unwrap();
+    let view1 = ds.samples.iter().find(|s| s.reference.view == 1).unwrap();
+    let e = view1.reference.load_mono_normal().unwrap_err().to_string();
+    assert!(
+        e.contains("MonoNormals/scene000/1/000000.png") && e.contains("Eight"),
+        "{e}"
+    );
+}
+
+#[test]
+fn size_mismatches_between_image_depth_and_priors() {
+    let d = dataset("size");
+    write_png(
+        &d.join("Depths/scene000/0/000000.png"),
+        31,
+        16,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+    );
+    write_png(
+        &d.join("MonoNormals/scene000/0/000000.png"),
+        32,
+        15,
+        png::ColorType::Rgb,
+        png::BitDepth::Sixteen,
+    );
+    std::fs::write(
+        d.join("MonoDepths/scene000/0/000000.pfm"),
+        [b"Pf\n16 8\n-1\n".as_slice(), &[0u8; 16 * 8 * 4]].concat(),
+    )
+    .unwrap();
+    let ds = Dataset::open(&d, 2).unwrap();
+    let r = &ds.samples[0].reference;
+    let e = r.load_depth().unwrap_err().to_string();
+    assert!(
+        e.contains("Depths/scene000/0/000000.png")
+            && e.contains("31x16 does not match the image 32x16"),
+        "{e}"
+    );
+    let e = r.load_mono_normal().unwrap_err().to_string();
+    assert!(e.contains("32x15"), "{e}");
+    let e = r.load_mono_depth().unwrap_err().to_string();
+    assert!(e.contains("MonoDepths") && e.contains("16x8"), "{e}");
+}
+
+#[test]
+fn truncated_or_garbled_pfm() {
+    let d = dataset("pfm");
+    let p = d.join("MonoDepths/scene000/0/000000.pfm");
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() - 5]).unwrap();
+    let e = load_mono_depth(&p).unwrap_err().to_string();
+    assert!(e.contains("000000.pfm") && e.contains("body has"), "{e}");
+    std::fs::write(&p, b"PF\n2 2\n-1\n").unwrap();
+    let e = load_mono_depth(&p).unwrap_err().to_string();
+    assert!(e.contains("one-channel"), "{e}");
+    std::fs::write(&p, b"Pf\n").unwrap();
+    assert!(load_mono_depth(&p).is_err());
+}
+
+#[test]
+fn not_a_png_at_all() {
+    let d = dataset("notpng");
+    std::fs::write(d.join("Images/scene000/1/000000.png"), b"hello").unwrap();
+    expect_error(&d, "Images/scene000/1/000000.png", &["not a readable PNG"]);
+}
+
+#[test]
+fn empty_and_missing_folders() {
+    let d = dataset("empty");
+    // Image folder of a view with no PNG in it.
+    std::fs::remove_file(d.join("Images/scene000/0/000000.png")).unwrap();
+    expect_error(&d, "Images/scene000/0", &["at least one .png"]);
+    // No Images folder at all.
+    std::fs::remove_dir_all(d.join("Images")).unwrap();
+    let e = expect_error(&d, "Images", &["missing"]);
+    assert!(matches!(e, SimError::Missing { .. }));
+    // An empty root.
+    let empty = d.join("nothing");
+    std::fs::create_dir_all(empty.join("Images")).unwrap();
+    let err = Dataset::open(&empty, 2).unwrap_err().to_string();
+    assert!(
+        err.contains("nothing/Images") && err.contains("at least one set"),
+        "{err}"
+    );
+}
+
+#[test]
+fn garbled_pair_file_and_too_few_sources() {
+    let d = dataset("pair");
+    std::fs::write(d.join("pair.txt"), "2\n0\n1 1\n1\nx 0\n").unwrap();
+    let e = expect_error(&d, "pair.txt", &["\"x\""]);
+    assert!(matches!(e, SimError::Parse { line: 5, .. }), "{e:?}");
+    std::fs::write(d.join("pair.txt"), "2\n0\n1 1\n").unwrap();
+    let e = expect_error(&d, "pair.txt", &["ends before"]);
+    assert!(matches!(e, SimError::Parse { .. }));
+    std::fs::write(d.join("pair.txt"), "1\n0\n0\n").unwrap();
+    expect_error(&d, "pair.txt", &["has 0 source views"]);
+}
