@@ -342,7 +342,7 @@ impl ViewRecord {
     pub fn load_depth(&self) -> Result<DepthMap> {
         let path = self.depth.as_ref().ok_or_else(|| {
             SimError::missing(
-                WhuLayout::new(PathBuf::new()).depth(&self.set, self.view, &self.name),
+                self.layout().depth(&self.set, self.view, &self.name),
                 "the view's GT depth",
             )
         })?;
@@ -355,7 +355,7 @@ impl ViewRecord {
     pub fn load_mono_depth(&self) -> Result<DepthMap> {
         let path = self.mono_depth.as_ref().ok_or_else(|| {
             SimError::missing(
-                WhuLayout::new(PathBuf::new()).mono_depth(&self.set, self.view, &self.name),
+                self.layout().mono_depth(&self.set, self.view, &self.name),
                 "the view's mono depth prior",
             )
         })?;
@@ -368,13 +368,19 @@ impl ViewRecord {
     pub fn load_mono_normal(&self) -> Result<NormalMap> {
         let path = self.mono_normal.as_ref().ok_or_else(|| {
             SimError::missing(
-                WhuLayout::new(PathBuf::new()).mono_normal(&self.set, self.view, &self.name),
+                self.layout().mono_normal(&self.set, self.view, &self.name),
                 "the view's mono normal prior",
             )
         })?;
         let n = load_normal_png(path)?;
         self.check_size(path, n.width, n.height)?;
         Ok(n)
+    }
+
+    /// The layout this record's image belongs to (`Images/<set>/<view>/<name>.png` four levels
+    /// below the root).
+    fn layout(&self) -> WhuLayout {
+        WhuLayout::new(self.image.ancestors().nth(4).unwrap_or(Path::new("")))
     }
 
     fn check_size(&self, path: &Path, width: usize, height: usize) -> Result<()> {

@@ -1,5 +1,10 @@
 //! Bad input gives a `SimError` naming the file (and line) and the problem; nothing panics.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::needless_range_loop)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::needless_range_loop
+)]
 
 use adr_mvs_host_sim::dataset::{load_mono_depth, Dataset};
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
@@ -295,4 +300,25 @@ fn garbled_pair_file_and_too_few_sources() {
     assert!(matches!(e, SimError::Parse { .. }));
     std::fs::write(d.join("pair.txt"), "1\n0\n0\n").unwrap();
     expect_error(&d, "pair.txt", &["has 0 source views"]);
+}
+
+#[test]
+fn missing_optional_files_are_reported_on_load() {
+    let d = dataset("optional");
+    std::fs::remove_file(d.join("Depths/scene000/0/000000.png")).unwrap();
+    std::fs::remove_file(d.join("MonoDepths/scene000/0/000000.pfm")).unwrap();
+    let ds = Dataset::open(&d, 2).unwrap();
+    let r = &ds.samples[0].reference;
+    assert!(r.depth.is_none() && r.mono_depth.is_none() && r.mono_normal.is_some());
+    let e = r.load_depth().unwrap_err();
+    assert!(matches!(e, SimError::Missing { .. }));
+    assert!(
+        e.to_string().contains(&format!(
+            "{}",
+            d.join("Depths/scene000/0/000000.png").display()
+        )),
+        "{e}"
+    );
+    let e = r.load_mono_depth().unwrap_err().to_string();
+    assert!(e.contains("MonoDepths/scene000/0/000000.pfm"), "{e}");
 }
