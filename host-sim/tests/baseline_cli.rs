@@ -130,6 +130,8 @@ fn args(kind: BaselineKind, data: &Path, out: &Path) -> BaselineArgs {
         views: 3,
         planes: 0,
         window: 7,
+        max_cost: 0.5,
+        min_confidence: 0.05,
         threads: Some(2),
         no_pictures: false,
         ply: true,

@@ -2,7 +2,7 @@
 //! nadir cameras), plus the prior scaling and the post filters.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use adr_mvs_host_sim::baseline::filter::{fill_holes, median};
+use adr_mvs_host_sim::baseline::filter::{fill_holes, fill_pull_push, median};
 use adr_mvs_host_sim::baseline::prior::scale_prior;
 use adr_mvs_host_sim::baseline::sweep::{plane_depths, plane_sweep, GrayView, SweepParams};
 use adr_mvs_host_sim::camera::HostCamera;
@@ -212,4 +212,38 @@ fn median_and_hole_filling() {
     // Row 2 has no valid pixel: filled along columns from row 1.
     assert_eq!(&filled[4..], &[1.0, 4.0, 4.0, 4.0]);
     assert_eq!(fill_holes(&depth, &[false; 8], 4, 2, -1.0), vec![-1.0; 8]);
+}
+
+#[test]
+fn pull_push_fills_smoothly_and_keeps_valid_pixels() {
+    // A ramp 100 + x over 16x8 with a 4x3 hole: valid pixels unchanged, the hole filled with a
+    // convex blend of valid values (inside their range) close to the ramp.
+    let (w, h) = (16, 8);
+    let ramp: Vec<f32> = (0..w * h).map(|i| 100.0 + (i % w) as f32).collect();
+    let hole = |i: usize| (6..10).contains(&(i % w)) && (2..5).contains(&(i / w));
+    let valid: Vec<bool> = (0..w * h).map(|i| !hole(i)).collect();
+    let mut depth = ramp.clone();
+    for (d, &ok) in depth.iter_mut().zip(&valid) {
+        if !ok {
+            *d = f32::NAN;
+        }
+    }
+    let filled = fill_pull_push(&depth, &valid, w, h, -1.0);
+    for i in 0..w * h {
+        if valid[i] {
+            assert_eq!(filled[i], ramp[i]);
+        } else {
+            assert!((100.0..=115.0).contains(&filled[i]), "{i}: {}", filled[i]);
+            assert!(
+                (filled[i] - ramp[i]).abs() < 2.0,
+                "{i}: {} vs {}",
+                filled[i],
+                ramp[i]
+            );
+        }
+    }
+    assert_eq!(
+        fill_pull_push(&depth, &[false; 128], w, h, -1.0),
+        vec![-1.0; 128]
+    );
 }

@@ -12,8 +12,8 @@
 //!    through the inverse-depth spacing).
 //! 5. Trust: best cost <= `max_cost` and confidence `1 - best / second` >= `min_confidence`,
 //!    where `second` is the lowest cost more than two planes away from the best. Untrusted
-//!    pixels are dropped, the rest median filtered (3x3), holes filled from the row neighbours
-//!    (background side), and the result median filtered again, so every pixel has a depth.
+//!    pixels are dropped, the rest median filtered (3x3), holes filled by pull-push
+//!    interpolation, and the result median filtered again, so every pixel has a depth.
 //!
 //! Row bands run on `threads` worker threads; memory is one `planes x band` cost slab per
 //! thread.
@@ -44,8 +44,8 @@ impl Default for SweepParams {
     fn default() -> Self {
         SweepParams {
             planes: 0,
-            radius: 3,
-            max_cost: 0.5,
+            radius: 4,
+            max_cost: 0.2,
             min_confidence: 0.05,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             band_rows: 32,
@@ -61,9 +61,11 @@ pub const AUTO_PLANES_MIN: usize = 32;
 /// Upper bound of [`auto_plane_count`].
 pub const AUTO_PLANES_MAX: usize = 384;
 
-/// Grey variance regulariser of ZNCC (grey levels in `[0, 1]`): keeps flat windows from
-/// producing arbitrary correlations.
-const VARIANCE_EPS: f64 = 1e-4;
+/// Grey variance regulariser of ZNCC (grey levels in `[0, 1]`): about the variance of 8-bit
+/// quantisation noise, `(1/255)^2 / 12`, so flat windows give no correlation while faint real
+/// texture still counts (1e-4 lost most of the synthetic grass and roads: MAE 1.56 vs 1.21 m
+/// on test-preset scenes 0-1).
+const VARIANCE_EPS: f64 = 1.3e-6;
 
 /// One view as the sweep sees it: grey levels in `[0, 1]` and the camera.
 #[derive(Debug, Clone, Copy)]
@@ -297,7 +299,7 @@ pub fn plane_sweep(
     let smoothed = filter::median(&masked, width, height, 1);
     let valid: Vec<bool> = smoothed.iter().map(|v| v.is_finite()).collect();
     let fallback = (0.5 * (d_min + d_max)) as f32;
-    let filled = filter::fill_holes(&smoothed, &valid, width, height, fallback);
+    let filled = filter::fill_pull_push(&smoothed, &valid, width, height, fallback);
     let depth = filter::median(&filled, width, height, 1);
     for (c, &t) in confidence.iter_mut().zip(&trusted) {
         if !t {

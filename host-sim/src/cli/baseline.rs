@@ -61,8 +61,14 @@ pub struct BaselineArgs {
     #[arg(long, default_value_t = 0)]
     pub planes: usize,
     /// ZNCC window size (odd).
-    #[arg(long, default_value_t = 7)]
+    #[arg(long, default_value_t = 9)]
     pub window: usize,
+    /// Sweep: pixels whose best cost 1 - ZNCC is above this are filled from neighbours.
+    #[arg(long, default_value_t = SweepParams::default().max_cost)]
+    pub max_cost: f32,
+    /// Sweep: pixels whose confidence 1 - best/second is below this are filled.
+    #[arg(long, default_value_t = SweepParams::default().min_confidence)]
+    pub min_confidence: f32,
     /// Worker threads for the sweep (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -90,6 +96,8 @@ pub fn run(args: &BaselineArgs) -> Result<()> {
     let mut params = SweepParams {
         planes: args.planes,
         radius: args.window / 2,
+        max_cost: args.max_cost,
+        min_confidence: args.min_confidence,
         ..SweepParams::default()
     };
     if let Some(t) = args.threads {
