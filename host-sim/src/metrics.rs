@@ -182,10 +182,20 @@ pub fn resize_bilinear(
     dst_h: usize,
 ) -> Result<Vec<f32>, LengthMismatch> {
     let expected = src_w.saturating_mul(src_h);
-    if src.len() != expected || (expected == 0 && dst_w.saturating_mul(dst_h) != 0) {
+    if src.len() != expected {
         return Err(LengthMismatch {
             got: src.len(),
             expected,
+        });
+    }
+    if dst_w == 0 || dst_h == 0 {
+        return Ok(Vec::new());
+    }
+    if expected == 0 {
+        // Nothing to sample from for a non-empty output.
+        return Err(LengthMismatch {
+            got: 0,
+            expected: 1,
         });
     }
     if src_w == dst_w && src_h == dst_h {

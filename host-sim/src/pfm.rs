@@ -121,7 +121,8 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<DepthMap> {
         ));
     }
     let mut data = vec![0.0f32; samples];
-    if width > 0 {
+    // `samples > 0` bounds `width * 4` by the checked `samples * 4` above.
+    if samples > 0 {
         for (dst_row, src_row) in data
             .chunks_exact_mut(width)
             .rev()

@@ -164,6 +164,11 @@ fn bad_sweep_inputs_are_errors() {
     assert!(plane_sweep(&v, &[], 80.0, 120.0, &p).is_err());
     assert!(plane_sweep(&v, &[v], 0.0, 120.0, &p).is_err());
     assert!(plane_sweep(&v, &[v], 130.0, 120.0, &p).is_err());
+    let too_many = SweepParams {
+        planes: 1 << 40,
+        ..p
+    };
+    assert!(plane_sweep(&v, &[v], 80.0, 120.0, &too_many).is_err());
     let short = GrayView { gray: &g[1..], ..v };
     assert!(plane_sweep(&v, &[short], 80.0, 120.0, &p).is_err());
 }

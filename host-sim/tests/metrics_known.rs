@@ -108,6 +108,12 @@ fn length_mismatch_is_an_error() {
     );
     assert!(resize_bilinear(&[1.0; 5], 2, 3, 4, 6).is_err());
     assert!(resize_bilinear(&[], 0, 3, 4, 6).is_err());
+    // Empty outputs are fine, whatever the source.
+    assert_eq!(resize_bilinear(&[], 0, 3, 4, 0).unwrap(), Vec::<f32>::new());
+    assert_eq!(
+        resize_bilinear(&[1.0; 6], 2, 3, 0, 5).unwrap(),
+        Vec::<f32>::new()
+    );
 }
 
 /// Oracle for the half-pixel-centre resize of a linear ramp: the ramp at the clamped source

@@ -102,6 +102,9 @@ fn bad_headers_and_sizes_are_named_errors() {
     let mut long = b"Pf\n1 1\n-1\n".to_vec();
     long.extend_from_slice(&[0u8; 5]);
     assert!(format_error(&long).contains("needs 4"));
+    // Zero-height maps with absurd widths are empty, not a panic.
+    let m = pfm::decode(b"Pf\n18446744073709551615 0\n-1\n", Path::new("z.pfm")).unwrap();
+    assert!(m.data.is_empty());
     // Sizes whose byte count overflows.
     assert!(format_error(b"Pf\n18446744073709551615 3\n-1\n").contains("overflows"));
 }

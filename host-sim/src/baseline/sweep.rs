@@ -61,6 +61,9 @@ pub const AUTO_PLANES_MIN: usize = 32;
 /// Upper bound of [`auto_plane_count`].
 pub const AUTO_PLANES_MAX: usize = 384;
 
+/// Most planes a sweep accepts (the cost slab is `planes x band` floats per thread).
+pub const MAX_PLANES: usize = 4096;
+
 /// Grey variance regulariser of ZNCC (grey levels in `[0, 1]`): about the variance of 8-bit
 /// quantisation noise, `(1/255)^2 / 12`, so flat windows give no correlation while faint real
 /// texture still counts (1e-4 lost most of the synthetic grass and roads: MAE 1.56 vs 1.21 m
@@ -224,6 +227,12 @@ pub fn plane_sweep(
     if !(d_min > 0.0 && d_max > d_min && d_max.is_finite()) {
         return Err(SimError::Usage(format!(
             "plane sweep needs 0 < d_min < d_max, got [{d_min}, {d_max}]"
+        )));
+    }
+    if params.planes > MAX_PLANES {
+        return Err(SimError::Usage(format!(
+            "plane sweep: {} planes requested, at most {MAX_PLANES}",
+            params.planes
         )));
     }
     let planes = if params.planes == 0 {
