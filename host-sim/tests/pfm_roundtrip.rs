@@ -125,3 +125,37 @@ fn inconsistent_map_does_not_encode() {
     };
     assert!(pfm::encode(&m).is_err());
 }
+
+#[test]
+fn mutated_files_never_panic() {
+    // Seeded SplitMix64: truncations and byte flips of a valid file decode or fail cleanly.
+    let mut state = 0x5EED_u64;
+    let mut next = || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    };
+    let valid = pfm::encode(&map(5, 3, 1)).unwrap();
+    let mut decoded = 0;
+    for _ in 0..3000 {
+        let mut bytes = valid.clone();
+        let cut = (next() as usize) % (bytes.len() + 1);
+        if next() % 2 == 0 {
+            bytes.truncate(cut);
+        }
+        for _ in 0..(next() % 4) {
+            if bytes.is_empty() {
+                break;
+            }
+            let i = (next() as usize) % bytes.len().min(16);
+            bytes[i] = next() as u8;
+        }
+        if let Ok(m) = pfm::decode(&bytes, p()) {
+            assert_eq!(m.data.len(), m.width * m.height);
+            decoded += 1;
+        }
+    }
+    assert!(decoded > 0);
+}
