@@ -188,7 +188,8 @@ pub struct Dataset {
 }
 
 impl Dataset {
-    /// Opens the dataset at `root` with `n_views` views per sample (reference included).
+    /// Opens the dataset at `root` with `n_views` views per sample (reference included;
+    /// 1 gives reference-only samples, e.g. for mono baselines).
     ///
     /// Sets come from `index.txt` or else the sorted sub-folders of `Images/`; view selection
     /// from `pair.txt` or else [`default_pairs`] over the set's numeric view folders. A sample is
@@ -196,10 +197,10 @@ impl Dataset {
     /// is parsed and converted, every image header read. Errors name the file: missing folders
     /// or files, empty folders, garbled cameras or pair lists, too few source views.
     pub fn open(root: &Path, n_views: usize) -> Result<Dataset> {
-        if n_views < 2 {
-            return Err(SimError::Usage(format!(
-                "a sample needs at least 2 views, asked for {n_views}"
-            )));
+        if n_views == 0 {
+            return Err(SimError::Usage(
+                "a sample needs at least 1 view (the reference)".into(),
+            ));
         }
         let layout = WhuLayout::new(root);
         let images_dir = root.join(IMAGES_DIR);

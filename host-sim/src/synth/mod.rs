@@ -25,6 +25,14 @@ use std::path::Path;
 /// The image stem every synthetic view uses (`Images/<set>/<view>/000000.png`).
 pub const IMAGE_NAME: &str = "000000";
 
+/// Largest heightfield a scene may use (about 0.3 GB of nodes).
+pub const MAX_GRID_NODES: f64 = 40e6;
+
+/// Heightfield node spacing for a ground sampling distance: the GSD, within [0.05, 0.5] m.
+pub fn grid_cell(gsd: f64) -> f64 {
+    gsd.clamp(0.05, 0.5)
+}
+
 /// What to synthesise.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SynthConfig {
@@ -93,7 +101,24 @@ impl SynthConfig {
                 self.altitude
             )));
         }
+        let nodes = self.grid_nodes_estimate();
+        if nodes > MAX_GRID_NODES {
+            return Err(SimError::Usage(format!(
+                "scene footprint too large: about {nodes:.0} heightfield nodes (limit {MAX_GRID_NODES:.0}); \
+                 use a smaller --gsd, size or view count"
+            )));
+        }
         Ok(())
+    }
+
+    /// Upper bound of the heightfield nodes one scene needs (80 % overlap is the widest strip).
+    pub fn grid_nodes_estimate(&self) -> f64 {
+        let foot_w = self.width as f64 * self.gsd;
+        let foot_h = self.height as f64 * self.gsd;
+        let margin = 2.0 * (12.0 + 0.03 * foot_w.max(foot_h));
+        let cell = grid_cell(self.gsd);
+        let along = foot_w * (1.0 + 0.4 * (self.views as f64 - 1.0)) + margin;
+        (along / cell + 1.0) * ((foot_h + margin) / cell + 1.0)
     }
 
     /// The set name of scene `index`.
@@ -213,7 +238,7 @@ pub fn synthesize_scene(cfg: &SynthConfig, index: usize) -> Result<SynthScene> {
         x_max: mid * base + foot_w * 0.5 + margin,
         y_min: -foot_h * 0.5 - margin,
         y_max: foot_h * 0.5 + margin,
-        cell: cfg.gsd.clamp(0.05, 0.5),
+        cell: grid_cell(cfg.gsd),
     };
     let world = scene::generate(&bounds, rng.next_u64());
 

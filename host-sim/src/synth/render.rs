@@ -93,7 +93,7 @@ fn trace_pixel(scene: &Scene, cam: &HostCamera, u: f64, v: f64, exposure: f64) -
     }
     let t0 = (origin[2] - (scene.h_max + 1.0)) / -dir[2];
     let t1 = (origin[2] - (scene.h_min - 1.0)) / -dir[2];
-    let Some(t) = march(scene, origin, dir, t0.max(0.0), t1, true) else {
+    let Some(t) = march(scene, origin, dir, t0.max(0.0), t1) else {
         return ([0.0; 3], 0.0);
     };
     let p = [
@@ -105,8 +105,8 @@ fn trace_pixel(scene: &Scene, cam: &HostCamera, u: f64, v: f64, exposure: f64) -
 }
 
 /// First `t` in `[t0, t1]` where the ray `o + t d` is at or below the heightfield, or `None`.
-/// With `stop_outside`, leaving the grid ends the search with `None`.
-fn march(scene: &Scene, o: Vec3, d: Vec3, t0: f64, t1: f64, stop_outside: bool) -> Option<f64> {
+/// Leaving the grid ends the search with `None`.
+fn march(scene: &Scene, o: Vec3, d: Vec3, t0: f64, t1: f64) -> Option<f64> {
     let dxy = (d[0] * d[0] + d[1] * d[1]).sqrt();
     // Half a cell horizontally, at most 2 m vertically, per fine step.
     let fine = (0.5 * scene.cell / dxy.max(1e-12)).min(2.0 / d[2].abs().max(1e-12));
@@ -117,9 +117,7 @@ fn march(scene: &Scene, o: Vec3, d: Vec3, t0: f64, t1: f64, stop_outside: bool) 
     while t <= t1 {
         let p = at(t);
         if !scene.contains(p[0], p[1]) {
-            if stop_outside {
-                return None;
-            }
+            // Left the scene: nothing hit (primary ray) or nothing in the way (shadow ray).
             return None;
         }
         let (bmax, [xl, xh, yl, yh]) = scene.block_at(p[0], p[1]);
@@ -188,7 +186,7 @@ fn in_shadow(scene: &Scene, p: Vec3, n: Vec3) -> bool {
         p[2] + n[2] * lift + s[2] * lift,
     ];
     let t1 = (scene.h_max + 1.0 - o[2]) / s[2];
-    t1 > 0.0 && march(scene, o, s, 0.0, t1, false).is_some()
+    t1 > 0.0 && march(scene, o, s, 0.0, t1).is_some()
 }
 
 /// Linear radiance at surface point `p`.
@@ -291,6 +289,17 @@ fn albedo(scene: &Scene, p: Vec3, n: Vec3) -> [f64; 3] {
             let slope = n[0] * x + n[1] * y;
             let rows = 0.88 + 0.12 * ((slope / 0.35) * std::f64::consts::TAU).sin();
             scale3(c, rows * (1.0 + 0.06 * fine))
+        }
+        Material::Car => {
+            const PAINT: [[f64; 3]; 6] = [
+                [0.80, 0.80, 0.80],
+                [0.05, 0.05, 0.06],
+                [0.55, 0.06, 0.05],
+                [0.08, 0.15, 0.40],
+                [0.45, 0.46, 0.48],
+                [0.70, 0.62, 0.45],
+            ];
+            PAINT[(obj_rand(9) * PAINT.len() as f64) as usize % PAINT.len()]
         }
         Material::Tree => {
             let leaf = fbm(seed ^ 0x7EE, x / 0.45, y / 0.45, 3);

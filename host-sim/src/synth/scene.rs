@@ -29,6 +29,8 @@ pub enum Material {
     RoofPitched = 7,
     /// Tree crown.
     Tree = 8,
+    /// Car body on a road or parking lot.
+    Car = 9,
 }
 
 impl Material {
@@ -43,6 +45,7 @@ impl Material {
             6 => Material::RoofFlat,
             7 => Material::RoofPitched,
             8 => Material::Tree,
+            9 => Material::Car,
             _ => Material::Grass,
         }
     }
@@ -319,6 +322,7 @@ pub fn generate(bounds: &SceneBounds, seed: u64) -> Scene {
 
     // Roads along the block grid, with a dashed centre line marked by object id 1.
     let n_roads = 1 + rng.below(3);
+    let mut roads = Vec::with_capacity(n_roads);
     for r in 0..n_roads {
         let (ux, uy) = if r % 2 == 0 { (gux, guy) } else { (-guy, gux) };
         let (px, py) = (
@@ -326,6 +330,7 @@ pub fn generate(bounds: &SceneBounds, seed: u64) -> Scene {
             rng.range(bounds.y_min, bounds.y_max),
         );
         let half = rng.range(3.0, 6.0);
+        roads.push((px, py, ux, uy, half));
         for j in 0..ny {
             for i in 0..nx {
                 let (dx, dy) = (wx(i) - px, wy(j) - py);
@@ -384,7 +389,7 @@ pub fn generate(bounds: &SceneBounds, seed: u64) -> Scene {
         };
         let id = next_object;
         next_object = next_object.wrapping_add(1).max(1000);
-        place_rect(
+        let placed = place_rect(
             &mut height,
             &mut material,
             &mut object,
@@ -399,6 +404,102 @@ pub fn generate(bounds: &SceneBounds, seed: u64) -> Scene {
             ridge,
             id,
         );
+        let Some(base) = placed else { continue };
+        // Flat roofs carry a few plant rooms / AC units; plazas get parked cars.
+        let (units, unit_size, unit_top) = if is_plaza {
+            (rng.below(8), (4.4, 1.8), (1.4, 1.6))
+        } else if ridge == 0.0 && long > 10.0 {
+            (rng.below(4), (1.2, 4.0), (1.0, 3.0))
+        } else {
+            (0, (0.0, 0.0), (0.0, 0.0))
+        };
+        for _ in 0..units {
+            let (a, b) = (
+                rng.range(-rect.half_u + 2.5, rect.half_u - 2.5),
+                rng.range(-rect.half_v + 2.0, rect.half_v - 2.0),
+            );
+            let (l, w) = if is_plaza {
+                unit_size
+            } else {
+                let l = rng.range(unit_size.0, unit_size.1);
+                (l, l * rng.range(0.5, 1.0))
+            };
+            let unit = Rect {
+                cx: rect.cx + a * gux - b * guy,
+                cy: rect.cy + a * guy + b * gux,
+                half_u: l * 0.5,
+                half_v: w * 0.5,
+                ..rect
+            };
+            let roof = if is_plaza { 0.0 } else { eave };
+            let top = f64::from(base) + roof + rng.range(unit_top.0, unit_top.1);
+            let uid = next_object;
+            next_object = next_object.wrapping_add(1).max(1000);
+            let mat = if is_plaza {
+                Material::Car
+            } else {
+                Material::RoofFlat
+            };
+            raise_box(
+                &mut height,
+                &mut material,
+                &mut object,
+                nx,
+                ny,
+                x0,
+                y0,
+                cell,
+                &unit,
+                top,
+                mat,
+                uid,
+            );
+        }
+    }
+
+    // Cars in both lanes of every road.
+    let reach = (bounds.x_max - bounds.x_min).hypot(bounds.y_max - bounds.y_min);
+    for &(px, py, ux, uy, half) in &roads {
+        let mut along = -reach;
+        while along < reach {
+            along += rng.range(6.0, 45.0);
+            let side = if rng.chance(0.5) { 0.45 } else { -0.45 } * half;
+            let (cx, cy) = (px + along * ux - side * uy, py + along * uy + side * ux);
+            let k = node_index(nx, ny, x0, y0, cell, cx, cy);
+            if material[k] != Material::Road as u8
+                || cx < bounds.x_min
+                || cx > bounds.x_max
+                || cy < bounds.y_min
+                || cy > bounds.y_max
+            {
+                continue;
+            }
+            let car = Rect {
+                cx,
+                cy,
+                ux,
+                uy,
+                half_u: rng.range(2.0, 2.5),
+                half_v: 0.9,
+            };
+            let top = f64::from(height[k]) + rng.range(1.4, 1.7);
+            let id = next_object;
+            next_object = next_object.wrapping_add(1).max(1000);
+            raise_box(
+                &mut height,
+                &mut material,
+                &mut object,
+                nx,
+                ny,
+                x0,
+                y0,
+                cell,
+                &car,
+                top,
+                Material::Car,
+                id,
+            );
+        }
     }
 
     // Trees: forest patches, rows along the grid and scattered single trees.
@@ -512,7 +613,7 @@ fn place_rect(
     eave: f64,
     ridge: f64,
     id: u16,
-) {
+) -> Option<f32> {
     let margin = 1.5;
     let grown = Rect {
         half_u: rect.half_u + margin,
@@ -525,7 +626,7 @@ fn place_rect(
     let i1 = ((((bx1 - x0) / cell).ceil()) as usize).min(nx - 1);
     let j1 = ((((by1 - y0) / cell).ceil()) as usize).min(ny - 1);
     if i0 >= i1 || j0 >= j1 {
-        return;
+        return None;
     }
     let mut base = f32::MAX;
     for j in j0..=j1 {
@@ -544,7 +645,7 @@ fn place_rect(
                 .iter()
                 .any(|&t| t as u8 == m);
                 if taken {
-                    return;
+                    return None;
                 }
                 base = base.min(height[j * nx + i]);
             }
@@ -577,6 +678,41 @@ fn place_rect(
                 }
             };
             height[k] = base + roof as f32;
+        }
+    }
+    Some(base)
+}
+
+/// Raises the nodes inside `rect` to at least `top`, with material `mat` and object `id`.
+#[allow(clippy::too_many_arguments)]
+fn raise_box(
+    height: &mut [f32],
+    material: &mut [u8],
+    object: &mut [u16],
+    nx: usize,
+    ny: usize,
+    x0: f64,
+    y0: f64,
+    cell: f64,
+    rect: &Rect,
+    top: f64,
+    mat: Material,
+    id: u16,
+) {
+    let (bx0, bx1, by0, by1) = rect.bbox();
+    let i0 = (((bx0 - x0) / cell).floor().max(0.0)) as usize;
+    let j0 = (((by0 - y0) / cell).floor().max(0.0)) as usize;
+    let i1 = ((((bx1 - x0) / cell).ceil()).max(0.0) as usize).min(nx - 1);
+    let j1 = ((((by1 - y0) / cell).ceil()).max(0.0) as usize).min(ny - 1);
+    for j in j0..=j1 {
+        for i in i0..=i1 {
+            let (a, b) = rect.local(x0 + i as f64 * cell, y0 + j as f64 * cell);
+            if a.abs() <= rect.half_u && b.abs() <= rect.half_v {
+                let k = j * nx + i;
+                height[k] = height[k].max(top as f32);
+                material[k] = mat as u8;
+                object[k] = id;
+            }
         }
     }
 }
