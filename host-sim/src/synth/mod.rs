@@ -7,6 +7,7 @@
 //! the same seed gives the same bytes.
 
 pub mod noise;
+pub mod par;
 pub mod priors;
 pub mod render;
 pub mod scene;

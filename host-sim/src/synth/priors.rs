@@ -69,8 +69,10 @@ pub fn depth_to_normal(depth: &DepthMap, cam: &HostCamera) -> Vec<[f64; 3]> {
         [r[0] * d, r[1] * d, d]
     };
     let mut out = vec![[0.0; 3]; w * h];
-    for v in 0..h as i64 {
-        for u in 0..w as i64 {
+    super::par::for_rows(&mut out, w, |row, out_row| {
+        let v = row as i64;
+        for (ui, slot) in out_row.iter_mut().enumerate() {
+            let u = ui as i64;
             let centre = point(u, v);
             if centre[2] <= 0.0 {
                 continue;
@@ -98,9 +100,9 @@ pub fn depth_to_normal(depth: &DepthMap, cam: &HostCamera) -> Vec<[f64; 3]> {
             if n[0] * centre[0] + n[1] * centre[1] + n[2] * centre[2] > 0.0 {
                 n = [-n[0], -n[1], -n[2]];
             }
-            out[v as usize * w + u as usize] = n;
+            *slot = n;
         }
-    }
+    });
     out
 }
 
@@ -170,10 +172,10 @@ fn blur(data: &[f64], weight: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64
         .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
         .collect();
     let pass = |src: &[f64], wsrc: &[f64], horizontal: bool| -> (Vec<f64>, Vec<f64>) {
-        let mut out = vec![0.0; w * h];
-        let mut wout = vec![0.0; w * h];
-        for y in 0..h {
-            for x in 0..w {
+        // (value, weight) per output pixel, rows in parallel.
+        let mut both = vec![(0.0f64, 0.0f64); w * h];
+        super::par::for_rows(&mut both, w, |y, row| {
+            for (x, out) in row.iter_mut().enumerate() {
                 let (mut acc, mut wacc) = (0.0, 0.0);
                 for (t, tap) in taps.iter().enumerate() {
                     let o = t as i64 - radius;
@@ -186,12 +188,10 @@ fn blur(data: &[f64], weight: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64
                     acc += tap * wsrc[k] * src[k];
                     wacc += tap * wsrc[k];
                 }
-                let k = y * w + x;
-                out[k] = if wacc > 0.0 { acc / wacc } else { 0.0 };
-                wout[k] = wacc;
+                *out = (if wacc > 0.0 { acc / wacc } else { 0.0 }, wacc);
             }
-        }
-        (out, wout)
+        });
+        both.into_iter().unzip()
     };
     let (tmp, wtmp) = pass(data, weight, true);
     let wtmp: Vec<f64> = wtmp

@@ -31,10 +31,7 @@ pub fn render(
     exposure: f64,
     noise_seed: u64,
 ) -> Rendered {
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-        .clamp(1, 8);
+    let threads = super::par::threads();
     let rows_per = height.div_ceil(threads).max(1);
     let mut rgb = vec![0u8; 3 * width * height];
     let mut depth = vec![0f32; width * height];

@@ -245,31 +245,31 @@ pub fn generate(bounds: &SceneBounds, seed: u64) -> Scene {
             + slope_x * x
             + slope_y * y
     };
-    let mut height = vec![0f32; nx * ny];
-    let mut material = vec![Material::Grass as u8; nx * ny];
-    let mut object = vec![0u16; nx * ny];
-
-    // Ground cover: fields, soil and grass by low-frequency noise.
+    // Ground cover: fields, soil and grass by low-frequency noise (rows in parallel).
     let cover_seed = rng.next_u64();
     let field_bias = rng.range(-0.3, 0.3);
-    for j in 0..ny {
-        for i in 0..nx {
+    let mut ground = vec![(0f32, Material::Grass as u8, 0u16); nx * ny];
+    super::par::for_rows(&mut ground, nx, |j, row| {
+        for (i, node) in row.iter_mut().enumerate() {
             let (x, y) = (wx(i), wy(j));
-            let k = j * nx + i;
-            height[k] = terrain(x, y) as f32;
             let c = fbm(cover_seed, x / 60.0, y / 60.0, 3) + field_bias;
-            material[k] = if c > 0.25 {
-                Material::Field as u8
+            let cover = if c > 0.25 {
+                Material::Field
             } else if c < -0.45 {
-                Material::Soil as u8
+                Material::Soil
             } else {
-                Material::Grass as u8
+                Material::Grass
             };
             // Fields are parcels: the object id changes the crop direction and tint.
-            object[k] = (((x / 40.0).floor() as i64 * 31 + (y / 40.0).floor() as i64 * 17)
-                .rem_euclid(997)) as u16;
+            let parcel = ((x / 40.0).floor() as i64 * 31 + (y / 40.0).floor() as i64 * 17)
+                .rem_euclid(997) as u16;
+            *node = (terrain(x, y) as f32, cover as u8, parcel);
         }
-    }
+    });
+    let mut height: Vec<f32> = ground.iter().map(|g| g.0).collect();
+    let mut material: Vec<u8> = ground.iter().map(|g| g.1).collect();
+    let mut object: Vec<u16> = ground.iter().map(|g| g.2).collect();
+    drop(ground);
 
     let mut next_object: u16 = 1000;
     let grid_angle = rng.range(0.0, std::f64::consts::PI);
