@@ -89,7 +89,7 @@ pub fn run(args: &BaselineArgs) -> Result<()> {
         )));
     }
     let views = match args.kind {
-        BaselineKind::Prior => 2,
+        BaselineKind::Prior => 1,
         BaselineKind::Sweep => args.views,
     };
     let dataset = Dataset::open(&args.data, views)?;
