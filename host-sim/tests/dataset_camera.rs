@@ -1,5 +1,10 @@
 //! WHU camera text: parse, format, and the one conversion to the OpenCV camera.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::needless_range_loop)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::needless_range_loop
+)]
 
 use adr_mvs_host_sim::camera::{format_whu_camera, parse_whu_camera, whu_to_host};
 use std::path::Path;

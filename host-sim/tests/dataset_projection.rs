@@ -1,6 +1,11 @@
 //! Cameras parsed from a written synthetic dataset are consistent with its GT depth: a point
 //! rendered in one view projects, in every view, to a pixel whose GT depth is its camera z.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::needless_range_loop)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::needless_range_loop
+)]
 
 use adr_mvs_host_sim::dataset::Dataset;
 use adr_mvs_host_sim::synth::{synthesize_scene, write_dataset, SynthConfig};

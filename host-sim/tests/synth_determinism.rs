@@ -1,5 +1,10 @@
 //! Same seed -> same bytes; another seed -> other bytes.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::needless_range_loop)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::needless_range_loop
+)]
 
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use std::collections::BTreeMap;

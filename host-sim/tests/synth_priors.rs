@@ -1,5 +1,10 @@
 //! The simulated priors carry Table I's error levels, and the depth-to-normal oracle is right.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::needless_range_loop)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::needless_range_loop
+)]
 
 use adr_mvs_host_sim::camera::HostCamera;
 use adr_mvs_host_sim::dataset::DepthMap;
