@@ -14,7 +14,7 @@
 //! - [`error`]: the error types.
 #![cfg_attr(not(test), no_std)]
 #![deny(missing_docs)]
-#![deny(unsafe_op_in_unsafe_fn)]
+#![forbid(unsafe_code)]
 
 // Declared first so its macros are in scope in every module below.
 #[macro_use]
