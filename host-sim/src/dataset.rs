@@ -697,89 +697,17 @@ pub fn write_normal_png(path: &Path, normals: &NormalMap) -> Result<()> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// PFM (mono depth prior). One channel "Pf", negative scale = little-endian, rows bottom-up.
+// PFM (mono depth prior), through the one PFM codec in `crate::pfm`.
 
-/// Loads a one-channel PFM (`Pf`, either endianness), flipping rows so the top row is first.
+/// Loads a one-channel PFM (`Pf`, either endianness), top row first.
 pub fn load_mono_depth(path: &Path) -> Result<DepthMap> {
-    let bytes = fs::read(path).map_err(|e| SimError::io(path, e))?;
-    // Header: three whitespace-separated tokens after "Pf", then exactly one whitespace byte.
-    let mut pos = 0usize;
-    let mut tokens = Vec::with_capacity(4);
-    while tokens.len() < 4 {
-        while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
-            pos += 1;
-        }
-        let start = pos;
-        while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
-            pos += 1;
-        }
-        if start == pos || pos - start > 32 {
-            return Err(SimError::format(path, "truncated or garbled PFM header"));
-        }
-        tokens.push(String::from_utf8_lossy(&bytes[start..pos]).into_owned());
-    }
-    pos += 1; // the single whitespace byte after the scale
-    if tokens[0] != "Pf" {
-        return Err(SimError::format(
-            path,
-            format!("PFM must be one-channel \"Pf\", found {:?}", tokens[0]),
-        ));
-    }
-    let parse_dim = |t: &str| t.parse::<usize>().ok().filter(|&v| v > 0 && v <= 1 << 16);
-    let (Some(width), Some(height)) = (parse_dim(&tokens[1]), parse_dim(&tokens[2])) else {
-        return Err(SimError::format(
-            path,
-            format!("bad PFM size {:?} x {:?}", tokens[1], tokens[2]),
-        ));
-    };
-    let scale: f64 = tokens[3]
-        .parse()
-        .ok()
-        .filter(|s: &f64| s.is_finite() && *s != 0.0)
-        .ok_or_else(|| SimError::format(path, format!("bad PFM scale {:?}", tokens[3])))?;
-    let n = width * height;
-    let body = bytes.get(pos..).unwrap_or(&[]);
-    if body.len() != 4 * n {
-        return Err(SimError::format(
-            path,
-            format!(
-                "PFM body has {} bytes, {width}x{height} needs {}",
-                body.len(),
-                4 * n
-            ),
-        ));
-    }
-    let mut data = vec![0f32; n];
-    for (row_from_bottom, chunk) in body.chunks_exact(4 * width).enumerate() {
-        let row = height - 1 - row_from_bottom;
-        for (x, b) in chunk.chunks_exact(4).enumerate() {
-            let b = [b[0], b[1], b[2], b[3]];
-            data[row * width + x] = if scale < 0.0 {
-                f32::from_le_bytes(b)
-            } else {
-                f32::from_be_bytes(b)
-            };
-        }
-    }
-    Ok(DepthMap {
-        width,
-        height,
-        data,
-    })
+    crate::pfm::read(path)
 }
 
-/// Writes a one-channel little-endian PFM (`Pf`, scale -1, rows bottom-up).
+/// Writes a one-channel little-endian PFM, creating parent folders.
 pub fn write_mono_depth(path: &Path, map: &DepthMap) -> Result<()> {
-    if map.data.len() != map.width * map.height || map.width == 0 {
-        return Err(SimError::format(path, "map data does not match its size"));
-    }
-    let mut out = format!("Pf\n{} {}\n-1\n", map.width, map.height).into_bytes();
-    for row in map.data.chunks_exact(map.width).rev() {
-        for v in row {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    write_bytes(path, &out)
+    let bytes = crate::pfm::encode(map).map_err(|e| SimError::format(path, e.to_string()))?;
+    write_bytes(path, &bytes)
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -254,10 +254,10 @@ fn truncated_or_garbled_pfm() {
     let bytes = std::fs::read(&p).unwrap();
     std::fs::write(&p, &bytes[..bytes.len() - 5]).unwrap();
     let e = load_mono_depth(&p).unwrap_err().to_string();
-    assert!(e.contains("000000.pfm") && e.contains("body has"), "{e}");
+    assert!(e.contains("000000.pfm") && e.contains("data bytes"), "{e}");
     std::fs::write(&p, b"PF\n2 2\n-1\n").unwrap();
     let e = load_mono_depth(&p).unwrap_err().to_string();
-    assert!(e.contains("one-channel"), "{e}");
+    assert!(e.contains("expected `Pf` (1 channel)"), "{e}");
     std::fs::write(&p, b"Pf\n").unwrap();
     assert!(load_mono_depth(&p).is_err());
 }

@@ -6,9 +6,10 @@
     clippy::needless_range_loop
 )]
 
+use adr_mvs_host_sim::baseline::prior::scale_prior as scale_mono_depth;
 use adr_mvs_host_sim::camera::HostCamera;
 use adr_mvs_host_sim::dataset::DepthMap;
-use adr_mvs_host_sim::synth::priors::{depth_to_normal, scale_mono_depth};
+use adr_mvs_host_sim::synth::priors::depth_to_normal;
 use adr_mvs_host_sim::synth::{synthesize_scene, SynthConfig};
 
 /// Table I band for the scaled mono depth (m) and the mono normals (degrees), averaged over a
@@ -130,6 +131,6 @@ fn min_max_scaling_follows_a5() {
     // Largest r (nearest) -> d_min, smallest -> d_max, linear in between.
     let want = [540.0, 520.0, 530.0, 500.0];
     for (g, w) in d.iter().zip(want) {
-        assert!((g - w).abs() < 1e-9, "{g} vs {w}");
+        assert!((f64::from(*g) - w).abs() < 1e-4, "{g} vs {w}");
     }
 }

@@ -299,7 +299,7 @@ pub fn synthesize_scene(cfg: &SynthConfig, index: usize) -> Result<SynthScene> {
             &cfg.faults,
             rng.next_u64(),
         );
-        let scaled = priors::scale_mono_depth(&mono_depth.data, d_min, d_max);
+        let scaled = crate::baseline::prior::scale_prior(&mono_depth.data, d_min, d_max);
         let stats = PriorStats {
             mono_depth_mae_m: priors::mono_depth_mae(&scaled, &depth),
             normal_mae_deg: priors::normal_mae_deg(&mono_normal, &gt_normals),

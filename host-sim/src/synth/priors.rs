@@ -8,7 +8,7 @@
 //!   low-frequency tilt field plus fine angular noise; independent of image texture, so it stays
 //!   stable in low-texture areas.
 //!
-//! Statistics as Table I: [`scale_mono_depth`] (network-facts A5) then [`mono_depth_mae`], and
+//! Statistics as Table I: [`crate::baseline::prior::scale_prior`] (network-facts A5) then [`mono_depth_mae`], and
 //! [`normal_mae_deg`] against [`depth_to_normal`] of the GT depth.
 
 use super::noise::{fbm, hash2, Rng};
@@ -119,26 +119,12 @@ fn solve3(m: &[[f64; 3]; 3], b: [f64; 3], det: f64) -> [f64; 3] {
     x
 }
 
-/// Network-facts A5: `D_m = d_min + (d_max - d_min) (r_max - r) / (r_max - r_min)` per image.
-pub fn scale_mono_depth(r: &[f32], d_min: f64, d_max: f64) -> Vec<f64> {
-    let (lo, hi) = r
-        .iter()
-        .filter(|v| v.is_finite())
-        .fold((f64::MAX, f64::MIN), |(lo, hi), &v| {
-            (lo.min(f64::from(v)), hi.max(f64::from(v)))
-        });
-    let span = (hi - lo).max(1e-12);
-    r.iter()
-        .map(|&v| d_min + (d_max - d_min) * (hi - f64::from(v)) / span)
-        .collect()
-}
-
 /// Mean |D_m - GT| (m) over pixels with GT depth > 0.
-pub fn mono_depth_mae(scaled: &[f64], gt: &DepthMap) -> f64 {
+pub fn mono_depth_mae(scaled: &[f32], gt: &DepthMap) -> f64 {
     let (mut sum, mut n) = (0.0, 0usize);
     for (s, &g) in scaled.iter().zip(&gt.data) {
         if g > 0.0 {
-            sum += (s - f64::from(g)).abs();
+            sum += (f64::from(*s) - f64::from(g)).abs();
             n += 1;
         }
     }
