@@ -1,6 +1,6 @@
 //! WHU / LuoJia dataset layout: reading and writing images, cameras, depth, priors, view lists.
 //!
-//! The layout (docs/dataset-format.md has the full description):
+//! The layout (docs/formats.md, "Dataset format" has the full description):
 //!
 //! ```text
 //! <root>/index.txt                          set names, one per line (optional: else the

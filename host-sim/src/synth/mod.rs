@@ -1,5 +1,5 @@
 //! Synthetic aerial scenes: terrain, buildings, trees, roads, water; true-geometry rendering;
-//! priors. Written in the WHU layout by [`write_dataset`] (docs/dataset-format.md).
+//! priors. Written in the WHU layout by [`write_dataset`] (docs/formats.md, "Dataset format").
 //!
 //! A scene is a strip of `views` near-nadir cameras at `altitude` (default 550 m) with
 //! `f = altitude / gsd` pixels (5500 px for 10 cm), 60-80 % overlap between neighbours, and

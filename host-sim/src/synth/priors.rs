@@ -16,7 +16,7 @@ use crate::camera::HostCamera;
 use crate::dataset::{DepthMap, NormalMap};
 
 /// Fault magnitudes of the simulated priors (tuned so the statistics land in Table I's range;
-/// see docs/dataset-format.md). Pixel sizes are for a 768-wide image and scale with the width.
+/// see docs/formats.md, "Dataset format"). Pixel sizes are for a 768-wide image and scale with the width.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PriorFaults {
     /// Gaussian sigma (px) of the depth smoothing across edges.
