@@ -1,0 +1,5 @@
+"""ADR-MVS PyTorch twin: the float reference of the Rust kernel's network (DESIGN.md sec. 3)."""
+
+from .config import ModelConfig, PAPER, EDGE, config_by_name
+
+__all__ = ["ModelConfig", "PAPER", "EDGE", "config_by_name"]
