@@ -148,14 +148,15 @@ class NCAConv(nn.Module):
         self.conv = nn.Conv3d(cin * K2, cout * (4 if up else 1), (3, 1, 1), 1, (1, 0, 0),
                               bias=False)
         self.bn = nn.BatchNorm3d(cout, momentum=0.1, eps=1e-5) if bn else None
+        self.relu = bn  # BN layers are followed by ReLU; folding removes the BN, not the ReLU
 
     def forward(self, x, lv, named=None, prefix=""):
         y = self.conv(self.gather(x, lv, named, prefix))
         if self.up:
             y = ops.pixel_shuffle_3d(y, 2)
         if self.bn is not None:
-            y = torch.relu(self.bn(y))
-        return y
+            y = self.bn(y)
+        return torch.relu(y) if self.relu else y
 
 
 class NCARegNet(nn.Module):
