@@ -66,7 +66,7 @@ def total_loss(out: dict, batch: dict, use_drp: bool = True):
     lref = depth_loss(out["depth_ref"], gt, m_full)
     terms["l_ref"] = lref
     total = total + lref
-    return total, {k: float(v) for k, v in terms.items()}
+    return total, {k: float(v.detach()) for k, v in terms.items()}
 
 
 def image_metrics(est, gt, d_min, d_max, interval):

@@ -1,0 +1,166 @@
+"""Trainer: Adam (0.9, 0.999), lr 1e-3 halved at 50 % and 67 % of the steps (the paper's
+epochs 6 and 8 of 12), resumable checkpoints under train/runs/<name>/, validation metrics as
+network-facts 4.3, a JSON-lines log in train/runs/<name>/log.jsonl.
+
+    python3 -m adrmvs.train --data DIR --name NAME [--config edge] [--steps N] ...
+
+Resuming: run the same command again; it continues from train/runs/<name>/last.pt (model,
+optimiser, scheduler, step, RNG states).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import config_by_name
+from .data import WhuDataset
+from .loss import image_metrics, mean_metrics, total_loss
+from .network import ADRMVS
+from . import ops
+
+RUNS = Path(__file__).resolve().parent.parent / "runs"
+
+
+def _log(path: Path, rec: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(rec) + "\n")
+
+
+def _to(batch, dev):
+    return {k: v.to(dev) for k, v in batch.items()}
+
+
+@torch.no_grad()
+def validate(model, ds, max_samples=None):
+    """Mean metrics of D_ref and of the scaled mono prior (the baseline) over `ds`."""
+    model.eval()
+    per, per_mono = [], []
+    n = len(ds) if max_samples is None else min(len(ds), max_samples)
+    for i in range(n):
+        s = ds[i]
+        batch = {k: v.unsqueeze(0) for k, v in s.items()}
+        out = model(batch)
+        gt = s["depth_gt"]
+        d_min, d_max, itv = float(s["d_min"]), float(s["d_max"]), float(s["interval"])
+        per.append(image_metrics(out["depth_ref"][0], gt, d_min, d_max, itv))
+        mono = ops.scale_mono_depth(s["mono_depth"], s["mono_range"][0], s["mono_range"][1],
+                                    d_min, d_max)
+        per_mono.append(image_metrics(mono, gt, d_min, d_max, itv))
+    model.train()
+    return {"model": mean_metrics(per), "mono_prior": mean_metrics(per_mono)}
+
+
+def save_ckpt(path: Path, model, opt, sched, step, args):
+    tmp = path.with_suffix(".tmp")
+    torch.save({
+        "model": model.state_dict(),
+        "optimizer": opt.state_dict(),
+        "scheduler": sched.state_dict(),
+        "step": step,
+        "config": dataclasses.asdict(model.cfg),
+        "args": vars(args),
+        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+                "python": random.getstate()},
+    }, tmp)
+    os.replace(tmp, path)
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(description="Train the ADR-MVS twin")
+    ap.add_argument("--data", required=True, help="WHU-layout training root")
+    ap.add_argument("--val-data", help="WHU-layout validation root (default: none)")
+    ap.add_argument("--name", required=True, help="run folder under train/runs/")
+    ap.add_argument("--config", default="edge", choices=["edge", "paper"])
+    ap.add_argument("--no-drp", action="store_true", help="ablation: fixed predefined ranges")
+    ap.add_argument("--gca", action="store_true", help="ablation: GoMVS GCA instead of NCA")
+    ap.add_argument("--no-ndr", action="store_true", help="ablation: bilinear upsampling only")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--batch", type=int, default=1)
+    ap.add_argument("--views", type=int, default=3)
+    ap.add_argument("--crop", type=int, nargs=2, default=[128, 256], metavar=("H", "W"))
+    ap.add_argument("--val-crop", type=int, nargs=2, default=None, metavar=("H", "W"))
+    ap.add_argument("--ckpt-every", type=int, default=100)
+    ap.add_argument("--val-every", type=int, default=500)
+    ap.add_argument("--val-samples", type=int, default=None)
+    ap.add_argument("--log-every", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--grad-clip", type=float, default=10.0)
+    return ap
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    torch.set_num_threads(args.threads)
+    run = RUNS / args.name
+    run.mkdir(parents=True, exist_ok=True)
+    log = run / "log.jsonl"
+    cfg = config_by_name(args.config, use_drp=not args.no_drp,
+                         aggregation="gca" if args.gca else "nca", use_ndr=not args.no_ndr)
+    torch.manual_seed(args.seed)
+    np.random.seed(args.seed)
+    random.seed(args.seed)
+    model = ADRMVS(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=args.lr, betas=(0.9, 0.999))
+    milestones = [int(args.steps * 0.5), int(args.steps * 8 / 12)]
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones, gamma=0.5)
+    step = 0
+    last = run / "last.pt"
+    if last.exists():
+        ck = torch.load(last, map_location="cpu", weights_only=False)
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        step = ck["step"]
+        torch.set_rng_state(ck["rng"]["torch"])
+        np.random.set_state(ck["rng"]["numpy"])
+        random.setstate(ck["rng"]["python"])
+        _log(log, {"event": "resume", "step": step})
+    else:
+        _log(log, {"event": "start", "config": dataclasses.asdict(cfg), "args": vars(args)})
+    ds = WhuDataset(args.data, args.views, crop=tuple(args.crop), train=True,
+                    seed=args.seed + step)
+    val = (WhuDataset(args.val_data, args.views,
+                      crop=tuple(args.val_crop) if args.val_crop else None, train=False)
+           if args.val_data else None)
+    gen = torch.Generator().manual_seed(args.seed + step)
+    loader = torch.utils.data.DataLoader(ds, batch_size=args.batch, shuffle=True,
+                                         generator=gen, num_workers=0, drop_last=True)
+    model.train()
+    t0 = time.time()
+    while step < args.steps:
+        for batch in loader:
+            if step >= args.steps:
+                break
+            out = model(batch)
+            loss, terms = total_loss(out, batch, use_drp=cfg.use_drp)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            gn = torch.nn.utils.clip_grad_norm_(model.parameters(), args.grad_clip)
+            opt.step()
+            sched.step()
+            step += 1
+            if step % args.log_every == 0 or step == 1:
+                _log(log, {"step": step, "loss": float(loss), **terms, "grad_norm": float(gn),
+                           "lr": opt.param_groups[0]["lr"], "elapsed_s": time.time() - t0})
+            if step % args.ckpt_every == 0 or step == args.steps:
+                save_ckpt(last, model, opt, sched, step, args)
+                save_ckpt(run / f"ckpt_{step:06d}.pt", model, opt, sched, step, args)
+            if val is not None and (step % args.val_every == 0 or step == args.steps):
+                _log(log, {"step": step, "val": validate(model, val, args.val_samples)})
+    _log(log, {"event": "done", "step": step, "elapsed_s": time.time() - t0})
+    return run
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,47 @@
+"""Loss terms and metrics on hand-made cases."""
+
+import math
+
+import torch
+
+from adrmvs.loss import depth_loss, image_metrics, mean_metrics, range_loss, valid_mask
+
+
+def test_range_loss_hand_case():
+    d_cur = torch.tensor([[[100.0, 100.0, 100.0]]])
+    gt = torch.tensor([[[103.0, 100.5, 90.0]]])
+    r = torch.tensor([[[2.0, 1.0, 4.0]]])
+    mask = torch.ones_like(gt, dtype=torch.bool)
+    # px0: err 3, outside by 1 -> 1^2 + |2 - 3| = 2; px1: inside -> |1 - 0.5| = 0.5;
+    # px2: err 10, outside by 6 -> 36 + 6 = 42
+    assert abs(float(range_loss(r, d_cur, gt, mask)) - (2 + 0.5 + 42) / 3) < 1e-5
+    mask[0, 0, 2] = False
+    assert abs(float(range_loss(r, d_cur, gt, mask)) - (2 + 0.5) / 2) < 1e-5
+
+
+def test_depth_loss_is_masked_smooth_l1():
+    pred = torch.tensor([[[0.0, 0.5, 3.0, 100.0]]])
+    gt = torch.zeros_like(pred)
+    mask = torch.tensor([[[True, True, True, False]]])
+    assert abs(float(depth_loss(pred, gt, mask)) - (0 + 0.125 + 2.5) / 3) < 1e-6
+
+
+def test_valid_mask_uses_range_and_zero():
+    gt = torch.tensor([[[0.0, 9.0, 10.0, 15.0, 20.0, 21.0, float("nan")]]])
+    m = valid_mask(gt, torch.tensor([10.0]), torch.tensor([20.0]))
+    assert m.tolist() == [[[False, False, True, True, True, False, False]]]
+
+
+def test_metrics_hand_case():
+    gt = torch.tensor([[500.0, 500.0, 500.0, 500.0], [500.0, 0.0, 700.0, 500.0]])
+    est = gt + torch.tensor([[0.1, -0.25, 0.5, 20.0], [0.7, 3.0, 0.0, -0.05]])
+    m = image_metrics(est, gt, 450.0, 600.0, 0.1)
+    # mask drops the 0 and the 700 pixel: errors 0.1 0.25 0.5 20 0.7 0.05; MAE drops 20 (>= 10 m)
+    assert m["pixels"] == 6
+    assert abs(m["mae"] - (0.1 + 0.25 + 0.5 + 0.7 + 0.05) / 5) < 1e-4
+    assert abs(m["lt_0.6m"] - 4 / 6) < 1e-9
+    assert abs(m["lt_3int"] - 3 / 6) < 1e-9  # < 0.3 m: 0.1, 0.25, 0.05
+    avg = mean_metrics([m, {"mae": 1.0, "lt_0.6m": 0.0, "lt_3int": 0.0, "pixels": 3}])
+    assert abs(avg["mae"] - (m["mae"] + 1.0) / 2) < 1e-9 and avg["images"] == 2
+    empty = image_metrics(est, torch.zeros_like(gt), 450.0, 600.0, 0.1)
+    assert math.isnan(empty["mae"])
