@@ -18,7 +18,7 @@ from torch import nn
 
 from . import ops
 from .config import FIXED_RANGE_BASE_DEPTHS, FIXED_RANGE_RATIOS, FUSION_EPS, VIEW_WEIGHT_CHANNELS
-from .layers import ConvBn3d
+from .layers import ConvBn3d, conv3d_k11
 
 
 def drp_candidates(d_cur, r, d: int):
@@ -53,7 +53,7 @@ class ViewWeightNet(nn.Module):
         self.conv2 = nn.Conv3d(c1, 1, (1, 1, 1), bias=True)
 
     def forward(self, sim):
-        x = self.conv2(self.conv1(self.conv0(sim.unsqueeze(1))))
+        x = conv3d_k11(self.conv2, self.conv1(self.conv0(sim.unsqueeze(1))))
         return torch.sigmoid(x[:, 0]).max(dim=1).values
 
 

@@ -10,6 +10,17 @@ from __future__ import annotations
 
 import torch
 from torch import nn
+import torch.nn.functional as F
+
+
+def conv3d_k11(conv: nn.Conv3d, x: torch.Tensor) -> torch.Tensor:
+    """A `(kd, 1, 1)` Conv3d (stride 1, zero pad along D) computed as a conv2d over
+    `(D, H*W)` with kernel `(kd, 1)`: the same sums, but CPU PyTorch runs conv2d on its fast
+    path while a Conv3d falls back to a slow one."""
+    b, c, d, h, w = x.shape
+    y = F.conv2d(x.reshape(b, c, d, h * w), conv.weight.squeeze(-1), conv.bias,
+                 padding=(conv.padding[0], 0))
+    return y.reshape(b, -1, y.shape[2], h, w)
 
 
 class ConvBn2d(nn.Module):
@@ -37,7 +48,7 @@ class ConvBn3d(nn.Module):
         self.relu = relu
 
     def forward(self, x):
-        y = self.bn(self.conv(x))
+        y = self.bn(conv3d_k11(self.conv, x))
         return torch.relu(y) if self.relu else y
 
 

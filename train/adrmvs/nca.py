@@ -40,7 +40,7 @@ from torch import nn
 
 from . import ops
 from .config import MAX_OFFSET_PX, NCA_K
-from .layers import conv2d
+from .layers import conv2d, conv3d_k11
 
 K2 = NCA_K * NCA_K
 
@@ -122,9 +122,15 @@ class NCAGather(nn.Module):
         hyp_c = ops.uniform_hypotheses(s_c, t_c, d)  # (B, D, h', w')
         q = rho.unsqueeze(1) * hyp_c.unsqueeze(2)  # (B, D, 9, h', w')
         tau = (q - s_k.unsqueeze(1)) / t_k.unsqueeze(1)
-        pxe = px.unsqueeze(1).expand(b, d, K2, ho, wo)
-        pye = py.unsqueeze(1).expand(b, d, K2, ho, wo)
-        g = ops.trilinear_sample(x, pxe, pye, tau)  # (B, C, D, 9, h', w')
+        # Trilinear sample (x, y, tau) with zeros padding (ops.trilinear_sample), with the grid
+        # built directly: x, y are finite and in range, tau is finite (steps are > 0).
+        gx = ops._norm_coord(px, w).unsqueeze(1).expand(b, d, K2, ho, wo)
+        gy = ops._norm_coord(py, h).unsqueeze(1).expand(b, d, K2, ho, wo)
+        gt = ops._norm_coord(tau, d)
+        grid = torch.stack((gx, gy, gt), dim=-1).reshape(b, 1, 1, -1, 3)
+        g = torch.nn.functional.grid_sample(x, grid, mode="bilinear", padding_mode="zeros",
+                                            align_corners=True)
+        g = g.reshape(b, c, d, K2, ho, wo)
         if self.mode == "nca":
             f_c = lv.feat[:, :, ::s, ::s][:, :, :ho, :wo].unsqueeze(2)  # (B, F, 1, h', w')
             f_k = ops.bilinear_sample(lv.feat, px, py)  # (B, F, 9, h', w')
@@ -151,7 +157,7 @@ class NCAConv(nn.Module):
         self.relu = bn  # BN layers are followed by ReLU; folding removes the BN, not the ReLU
 
     def forward(self, x, lv, named=None, prefix=""):
-        y = self.conv(self.gather(x, lv, named, prefix))
+        y = conv3d_k11(self.conv, self.gather(x, lv, named, prefix))
         if self.up:
             y = ops.pixel_shuffle_3d(y, 2)
         if self.bn is not None:

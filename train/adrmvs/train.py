@@ -93,6 +93,10 @@ def build_parser():
     ap.add_argument("--val-every", type=int, default=500)
     ap.add_argument("--val-samples", type=int, default=None)
     ap.add_argument("--log-every", type=int, default=10)
+    ap.add_argument("--max-samples", type=int, default=None,
+                    help="use only the first N training samples (overfitting checks)")
+    ap.add_argument("--fixed-crop", action="store_true",
+                    help="centred instead of random training crops (overfitting checks)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--grad-clip", type=float, default=10.0)
@@ -128,8 +132,10 @@ def main(argv=None):
         _log(log, {"event": "resume", "step": step})
     else:
         _log(log, {"event": "start", "config": dataclasses.asdict(cfg), "args": vars(args)})
-    ds = WhuDataset(args.data, args.views, crop=tuple(args.crop), train=True,
+    ds = WhuDataset(args.data, args.views, crop=tuple(args.crop), train=not args.fixed_crop,
                     seed=args.seed + step)
+    if args.max_samples:
+        ds.samples = ds.samples[: args.max_samples]
     val = (WhuDataset(args.val_data, args.views,
                       crop=tuple(args.val_crop) if args.val_crop else None, train=False)
            if args.val_data else None)
@@ -151,7 +157,7 @@ def main(argv=None):
             sched.step()
             step += 1
             if step % args.log_every == 0 or step == 1:
-                _log(log, {"step": step, "loss": float(loss), **terms, "grad_norm": float(gn),
+                _log(log, {"step": step, "loss": float(loss.detach()), **terms, "grad_norm": float(gn),
                            "lr": opt.param_groups[0]["lr"], "elapsed_s": time.time() - t0})
             if step % args.ckpt_every == 0 or step == args.steps:
                 save_ckpt(last, model, opt, sched, step, args)
