@@ -46,7 +46,8 @@ def golden_tensors(model, sample: dict, mono_inverse: bool = True) -> dict:
     res["input.extrinsics"] = res["input.extrinsics"].double()
     for k, v in out["named"].items():
         res[k] = v[0]
-    return {k: v.contiguous() for k, v in res.items()}
+    # clone: some names are views of others (stage{k}.logits of stage{k}.reg.prob)
+    return {k: v.contiguous().clone() for k, v in res.items()}
 
 
 def main(argv=None):

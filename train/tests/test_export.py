@@ -87,3 +87,30 @@ def test_layouts_and_metadata(tmp_path):
         md = f.metadata()
     assert md["architecture"] == "0" and md["candidates0"] == "48"
     assert config_from_metadata(md) == PAPER
+
+
+def test_golden_file_has_inputs_and_named_intermediates(tmp_path):
+    from safetensors.torch import load_file
+
+    from adrmvs import golden
+
+    torch.manual_seed(0)
+    w = str(tmp_path / "w.safetensors")
+    save_export(ADRMVS(EDGE).eval(), w)
+    out = str(tmp_path / "g.safetensors")
+    golden.main(["--weights", w, "--out", out, "--height", "32", "--width", "64"])
+    g = load_file(out)
+    for k in ("input.images", "input.extrinsics", "input.mono_range", "features",
+              "stage1.range", "stage1.candidates", "stage2.reg.conv7", "stage3.prob",
+              "view_weights", "depth_ref"):
+        assert k in g, k
+    assert g["input.extrinsics"].dtype == torch.float64
+    assert g["input.images"].shape == (3, 3, 32, 64)
+    assert g["depth_ref"].shape == (32, 64)
+    # golden depth is reproducible from the file's own inputs with the exported weights
+    model, _ = load_export(w)
+    sample = {k[len("input."):]: v for k, v in g.items() if k.startswith("input.")}
+    for k in ("d_min", "d_max", "interval"):
+        sample[k] = sample[k][0]
+    again = golden.golden_tensors(model, sample)
+    assert torch.equal(again["depth_ref"], g["depth_ref"])
