@@ -221,3 +221,21 @@ def test_gca_gather_matches_naive_loop():
                             want = float(ops.interp_linear(x[0, ch, :, yy, xx], torch.tensor([t]))[0])
                             assert abs(float(gca[0, ch * 9 + kk, l, i, j]) - want) < 2e-5
                             assert abs(float(out_nca[0, ch * 9 + kk, l, i, j]) - omega * want) < 2e-5
+
+
+def test_image_normalisation_and_mono_scaling():
+    img = torch.tensor([[0.0, 1.0], [2.0, 5.0]]).view(1, 1, 2, 2).repeat(1, 3, 1, 1)
+    img[:, 1] *= 10
+    out = ops.normalize_image(img)
+    for c in range(3):
+        x = img[0, c].flatten().double()
+        want = (x - x.mean()) / (x.std(unbiased=False) + 1e-8)
+        assert torch.allclose(out[0, c].flatten().double(), want, atol=1e-6)
+    r = torch.tensor([0.5, 1.0, 2.0])  # inverse-like: the largest r is the nearest
+    d = ops.scale_mono_depth(r, 0.5, 2.0, 100.0, 200.0, inverse=True)
+    assert torch.allclose(d, torch.tensor([200.0, 200.0 - 100.0 / 3.0, 100.0]))
+    d = ops.scale_mono_depth(r, 0.5, 2.0, 100.0, 200.0, inverse=False)
+    assert torch.allclose(d, torch.tensor([100.0, 100.0 + 100.0 / 3.0, 200.0]))
+    n = torch.tensor([[3.0, 0.0], [0.0, 0.0], [4.0, 0.0]]).view(1, 3, 1, 2)
+    u = ops.unit_normals(n)
+    assert torch.allclose(u[0, :, 0, 0], torch.tensor([0.6, 0.0, 0.8])) and (u[0, :, 0, 1] == 0).all()
