@@ -49,7 +49,7 @@ def scale_mono_depth(r, r_min, r_max, d_min, d_max, inverse: bool = True):
     """A5: scale the relative mono depth `r` to `[d_min, d_max]` with the image's `r_min`,
     `r_max` (tensors broadcastable to `r`). `inverse=True` (DepthAnythingV2, larger = nearer):
     `d_min + (d_max - d_min) (r_max - r) / (r_max - r_min)`; depth-like: `(r - r_min)`."""
-    span = (r_max - r_min).clamp_min(1e-12)
+    span = torch.as_tensor(r_max - r_min, dtype=r.dtype).clamp_min(1e-12)
     frac = (r_max - r) / span if inverse else (r - r_min) / span
     return d_min + (d_max - d_min) * frac
 
