@@ -157,6 +157,7 @@ impl<'a> Arena<'a> {
         let need = plan.bytes();
         let have = self.available_for_plan();
         if need > have {
+            warn!("arena too small: need {} bytes, have {}", need, have);
             return Err(Error::ArenaTooSmall { need, have });
         }
         Ok(())

@@ -665,6 +665,15 @@ impl<'a> Blob<'a> {
     /// # Errors
     /// The first [`BlobError`] found; see the variants.
     pub fn parse(bytes: &'a [u8]) -> Result<Blob<'a>, BlobError> {
+        let parsed = Self::validate(bytes);
+        match &parsed {
+            Ok(blob) => debug!("weight blob: {} bytes, {} tensors", bytes.len(), blob.len()),
+            Err(e) => warn!("weight blob rejected: {}", e),
+        }
+        parsed
+    }
+
+    fn validate(bytes: &'a [u8]) -> Result<Blob<'a>, BlobError> {
         let addr_mod = bytes.as_ptr() as usize % BASE_ALIGN;
         if addr_mod != 0 {
             return Err(BlobError::MisalignedBase {
