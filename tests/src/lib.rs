@@ -11,45 +11,10 @@ use adr_mvs_kernel::blob::{Blob, ModelConfig};
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::{write_blob, TensorSpec};
 
-/// SplitMix64: tiny, seedable, good enough for test data.
-pub struct Rng(u64);
-
-impl Rng {
-    /// A generator from a seed.
-    pub fn new(seed: u64) -> Self {
-        Rng(seed ^ 0x9E37_79B9_7F4A_7C15)
-    }
-
-    /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform integer in [0, n).
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n.max(1) as u64) as usize
-    }
-
-    /// Uniform f32 in [lo, hi).
-    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
-        let u = (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
-        lo + (hi - lo) * u
-    }
-
-    /// `n` uniform values in [lo, hi).
-    pub fn vec(&mut self, n: usize, lo: f32, hi: f32) -> Vec<f32> {
-        (0..n).map(|_| self.range(lo, hi)).collect()
-    }
-
-    /// Random bytes.
-    pub fn bytes(&mut self, n: usize) -> Vec<u8> {
-        (0..n).map(|_| self.next_u64() as u8).collect()
-    }
-}
+// The seeded generator is the kernel tests' one, so every suite draws inputs the same way.
+#[path = "../../kernel/tests/common/mod.rs"]
+mod kernel_common;
+pub use kernel_common::Rng;
 
 /// Bytes placed at `start ≡ offset (mod 16)` inside an over-allocated `Vec`, so a test can pick
 /// the exact alignment of the slice it hands to the kernel, with no `unsafe`.

@@ -40,6 +40,11 @@ impl Rng {
         (0..n).map(|_| self.range(lo, hi)).collect()
     }
 
+    /// `n` random bytes.
+    pub fn bytes(&mut self, n: usize) -> Vec<u8> {
+        (0..n).map(|_| self.next_u64() as u8).collect()
+    }
+
     /// Fill bytes with random garbage.
     pub fn fill_bytes(&mut self, buf: &mut [u8]) {
         for b in buf {
