@@ -1,0 +1,82 @@
+"""The committed golden vectors (tests/golden) are what the current twin produces: regenerate
+the seeded export and the `whole` case in memory and compare (stale goldens fail here)."""
+
+import hashlib
+import json
+import os
+
+import pytest
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_file
+
+from adrmvs.export import export_tensors, load_export
+from adrmvs.make_goldens import CASES, case_tensors, sample_from_golden, seeded_paper
+
+GOLDEN = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "golden")
+WEIGHTS = os.path.join(GOLDEN, "paper-seed0.safetensors")
+#: Regeneration runs the same code on the same inputs; only thread-count or library rounding
+#: can differ.
+REL_L2 = 1e-5
+
+pytestmark = pytest.mark.skipif(not os.path.isfile(WEIGHTS), reason="tests/golden not present")
+
+
+def rel_l2(got: torch.Tensor, want: torch.Tensor) -> float:
+    got, want = got.double(), want.double()
+    return float(torch.linalg.vector_norm(got - want) /
+                 torch.linalg.vector_norm(want).clamp_min(1e-30))
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_seeded_export_matches_committed_weights():
+    got, _ = export_tensors(seeded_paper(0))
+    want = load_file(WEIGHTS)
+    assert sorted(got) == sorted(want)
+    for k in want:
+        assert torch.equal(got[k], want[k]), k
+
+
+def test_batchnorm_folding_is_not_the_identity():
+    # The seeded BN statistics must make the folded biases non-zero (conv+BN blocks have no
+    # conv bias of their own).
+    want = load_file(WEIGHTS)
+    assert want["fpn.conv0.0.bias"].abs().max() > 1e-3
+    assert want["stage1.reg.conv0.bias"].abs().max() > 1e-3
+
+
+def test_whole_case_regenerates():
+    path = os.path.join(GOLDEN, "paper-seed0-whole.safetensors")
+    want = load_file(path)
+    model, _ = load_export(WEIGHTS)
+    got = case_tensors(model, sample_from_golden(want), CASES["whole"]["lite"])
+    assert sorted(got) == sorted(want)
+    for k in sorted(want):
+        assert got[k].shape == want[k].shape, k
+        assert got[k].dtype == want[k].dtype, k
+        err = rel_l2(got[k], want[k])
+        assert err <= REL_L2, f"{k}: rel. L2 {err:.3g} > {REL_L2}"
+
+
+def test_manifest_matches_files():
+    with open(os.path.join(GOLDEN, "manifest.json")) as f:
+        man = json.load(f)
+    assert set(c["case"] for c in man["cases"]) == set(CASES)
+    files = [(man["weights"], man["weights_sha256"])]
+    files += [(c["file"], c["sha256"]) for c in man["cases"]]
+    for name, digest in files:
+        with open(os.path.join(GOLDEN, name), "rb") as f:
+            assert hashlib.sha256(f.read()).hexdigest() == digest, f"{name} changed"
+    for c in man["cases"]:
+        with safe_open(os.path.join(GOLDEN, c["file"]), "pt") as f:
+            assert f.metadata()["case"] == c["case"]
+            assert list(f.get_slice("input.images").get_shape()) == [3, 3, *c["size"]]
+    far = next(c for c in man["cases"] if c["case"] == "far")
+    assert far["gt_depth_range"][1] < far["d_min"], "far case: GT must lie below d_min"
