@@ -1,0 +1,377 @@
+//! The kernel's operators against the PyTorch twin's golden vectors (`tests/golden/`, seeded
+//! `paper` weights; `tests/golden/README.md` has the cases and the command that makes them).
+//!
+//! Every check feeds the kernel the twin's own input of that step (so errors do not
+//! accumulate) and compares with the twin's output at f32:
+//! - softmax over depth of `stage{k}.logits` vs `stage{k}.prob`, and the regression with
+//!   `stage{k}.candidates` vs `stage{k}.depth` (also the fused form and the confidence);
+//! - depth-to-normal of the stage's D_cur (`prior.depth`, then `stage{k-1}.depth`) with K
+//!   scaled to half resolution vs `stage{k}.normal_d`;
+//! - the homography precompute vs `homography.rot/trans`, and warp + correlation of the
+//!   source features vs `stage{k}.similarity`.
+//!
+//! Each check prints its relative L2 error and max abs error (`--nocapture`); a failure names
+//! the first diverging tensor.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::PathBuf;
+
+use adr_mvs_kernel::geometry::{
+    depth_to_normal, Camera, Intrinsics, Mat3, Mat3d, NormalOrientation, PairHomography, Vec3d,
+};
+use adr_mvs_kernel::ops::sample::{sample_bilinear, MapDims};
+use adr_mvs_kernel::ops::softmax::{
+    confidence, depth_regression, softmax_depth, softmax_regression, Confidence, Hypotheses,
+};
+use safetensors::{Dtype, SafeTensors};
+
+/// The golden cases of the seeded `paper` model (manifest.json).
+const CASES: [&str; 3] = ["whole", "corner", "far"];
+const WEIGHTS_PREFIX: &str = "paper-seed0";
+const STAGES: usize = 3;
+
+/// Tolerances (tests/golden/README.md).
+const PROB_REL_L2: f64 = 1e-4;
+const DEPTH_MAX_ABS_M: f64 = 0.01;
+const NORMAL_REL_L2: f64 = 1e-4;
+const SIMILARITY_REL_L2: f64 = 1e-4;
+const HOMOGRAPHY_REL_L2: f64 = 1e-6;
+/// The same f32 formula on both sides; only a different operation order could round apart.
+const CANDIDATE_REL_L2: f64 = 1e-6;
+
+fn golden_path(case: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("golden")
+        .join(format!("{WEIGHTS_PREFIX}-{case}.safetensors"))
+}
+
+/// One golden file, read into memory.
+struct Golden {
+    case: &'static str,
+    bytes: Vec<u8>,
+}
+
+impl Golden {
+    fn load(case: &'static str) -> Self {
+        let path = golden_path(case);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        Golden { case, bytes }
+    }
+
+    fn tensors(&self) -> SafeTensors<'_> {
+        SafeTensors::deserialize(&self.bytes).expect("golden file parses")
+    }
+
+    /// An f32 tensor's values and shape.
+    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        let st = self.tensors();
+        let t = st
+            .tensor(name)
+            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.case));
+        assert_eq!(t.dtype(), Dtype::F32, "{}: {name} dtype", self.case);
+        let v = t
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        (v, t.shape().to_vec())
+    }
+
+    /// An f64 tensor's values and shape.
+    fn f64(&self, name: &str) -> (Vec<f64>, Vec<usize>) {
+        let st = self.tensors();
+        let t = st
+            .tensor(name)
+            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.case));
+        assert_eq!(t.dtype(), Dtype::F64, "{}: {name} dtype", self.case);
+        let v = t
+            .data()
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+            .collect();
+        (v, t.shape().to_vec())
+    }
+
+    /// Half-resolution `(h, w)` from the features `(V, F, h, w)`.
+    fn half_dims(&self) -> (usize, usize) {
+        let (_, s) = self.f32("features");
+        (s[2], s[3])
+    }
+
+    /// The view's camera at half resolution (K scaled by 0.5, corner-aligned, as the twin's
+    /// `scale_intrinsics`).
+    fn half_camera(&self, view: usize) -> Camera {
+        let (k, _) = self.f32("input.intrinsics");
+        let (t, _) = self.f64("input.extrinsics");
+        let k: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
+        let t = &t[view * 16..view * 16 + 16];
+        let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
+        let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
+        Camera::from_matrices(&k, rot, trans)
+            .and_then(|c| c.scaled(0.5))
+            .expect("golden camera is valid")
+    }
+}
+
+/// The golden name of stage `k`'s D_cur: the scaled mono prior at stage 1, then the previous
+/// stage's D_pred.
+fn d_cur_name(k: usize) -> String {
+    if k == 1 {
+        "prior.depth".to_string()
+    } else {
+        format!("stage{}.depth", k - 1)
+    }
+}
+
+/// Relative L2 error and max abs error of `got` against `want`.
+fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
+    assert_eq!(got.len(), want.len());
+    let (mut num, mut den, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
+    for (&g, &w) in got.iter().zip(want) {
+        let e = f64::from(g) - f64::from(w);
+        num += e * e;
+        den += f64::from(w) * f64::from(w);
+        max_abs = max_abs.max(e.abs());
+        if !(g.is_finite() && w.is_finite()) {
+            return (f64::INFINITY, f64::INFINITY);
+        }
+    }
+    ((num / den.max(1e-300)).sqrt(), max_abs)
+}
+
+/// Collects every check's figures; fails naming the first tensor over its tolerance.
+#[derive(Default)]
+struct Report {
+    first_failure: Option<String>,
+}
+
+impl Report {
+    /// `rel_tol` bounds the relative L2 error, `abs_tol` the max abs error (either may be
+    /// infinite).
+    fn check(&mut self, what: String, got: &[f32], want: &[f32], rel_tol: f64, abs_tol: f64) {
+        let (rel, abs) = errors(got, want);
+        let ok = rel <= rel_tol && abs <= abs_tol;
+        let line = format!(
+            "{} {what}: rel. L2 {rel:.3e} (tol {rel_tol:.0e}), max abs {abs:.3e} (tol {abs_tol:.0e})",
+            if ok { "ok  " } else { "FAIL" }
+        );
+        println!("{line}");
+        if !ok && self.first_failure.is_none() {
+            self.first_failure = Some(line);
+        }
+    }
+
+    fn finish(self) {
+        if let Some(f) = self.first_failure {
+            panic!("first diverging item: {f}");
+        }
+    }
+}
+
+#[test]
+fn softmax_and_regression_match_the_twin() {
+    let mut report = Report::default();
+    for case in CASES {
+        let g = Golden::load(case);
+        let (h, w) = g.half_dims();
+        let n = h * w;
+        for k in 1..=STAGES {
+            let (logits, s) = g.f32(&format!("stage{k}.logits"));
+            let d = s[0];
+            assert_eq!(s, [d, h, w], "{case}: stage{k}.logits shape");
+            let (want_prob, _) = g.f32(&format!("stage{k}.prob"));
+            let (cand, cs) = g.f32(&format!("stage{k}.candidates"));
+            assert_eq!(cs, s, "{case}: stage{k}.candidates shape");
+            let (want_depth, _) = g.f32(&format!("stage{k}.depth"));
+            let (want_conf, _) = g.f32(&format!("stage{k}.confidence"));
+
+            let mut prob = vec![0.0; d * n];
+            softmax_depth(&logits, d, n, &mut prob).unwrap();
+            report.check(
+                format!("{case} stage{k}.prob"),
+                &prob,
+                &want_prob,
+                PROB_REL_L2,
+                f64::INFINITY,
+            );
+
+            // The twin's own probabilities through the kernel's regression: isolates it.
+            let mut depth = vec![0.0; n];
+            depth_regression(&want_prob, d, n, Hypotheses::PerPixel(&cand), &mut depth).unwrap();
+            report.check(
+                format!("{case} stage{k}.depth (regression of twin prob)"),
+                &depth,
+                &want_depth,
+                f64::INFINITY,
+                DEPTH_MAX_ABS_M,
+            );
+
+            // Uniform hypotheses as the kernel will run them: `start = D_cur - R_k`,
+            // `step = 2 R_k / (D_k - 1)` (the twin's `drp_candidates`, A11).
+            let (d_cur, _) = g.f32(&d_cur_name(k));
+            let (range, _) = g.f32(&format!("stage{k}.range"));
+            let start: Vec<f32> = d_cur.iter().zip(&range).map(|(c, r)| c - r).collect();
+            let step: Vec<f32> = range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect();
+            let uniform: Vec<f32> = (0..d * n)
+                .map(|i| start[i % n] + (i / n) as f32 * step[i % n])
+                .collect();
+            report.check(
+                format!(
+                    "{case} stage{k}.candidates (from {} and R_k)",
+                    d_cur_name(k)
+                ),
+                &uniform,
+                &cand,
+                CANDIDATE_REL_L2,
+                f64::INFINITY,
+            );
+            let mut fused = vec![0.0; n];
+            let mut conf = vec![0.0; n];
+            softmax_regression(
+                &logits,
+                d,
+                n,
+                Hypotheses::Uniform {
+                    start: &start,
+                    step: &step,
+                },
+                &mut fused,
+                Some((Confidence::MaxProb, &mut conf)),
+            )
+            .unwrap();
+            report.check(
+                format!("{case} stage{k}.depth (fused softmax_regression, uniform)"),
+                &fused,
+                &want_depth,
+                f64::INFINITY,
+                DEPTH_MAX_ABS_M,
+            );
+            report.check(
+                format!("{case} stage{k}.confidence (fused)"),
+                &conf,
+                &want_conf,
+                PROB_REL_L2,
+                f64::INFINITY,
+            );
+            let mut conf2 = vec![0.0; n];
+            confidence(&prob, d, n, Confidence::MaxProb, &mut conf2).unwrap();
+            report.check(
+                format!("{case} stage{k}.confidence"),
+                &conf2,
+                &want_conf,
+                PROB_REL_L2,
+                f64::INFINITY,
+            );
+        }
+    }
+    report.finish();
+}
+
+#[test]
+fn depth_to_normal_matches_the_twin() {
+    let mut report = Report::default();
+    for case in CASES {
+        let g = Golden::load(case);
+        let (h, w) = g.half_dims();
+        let k_half: Intrinsics = *g.half_camera(0).intrinsics();
+        for k in 1..=STAGES {
+            // The DRP's input, the stage's D_cur.
+            let cur = d_cur_name(k);
+            let (d_cur, s) = g.f32(&cur);
+            assert_eq!(s, [h, w], "{case}: {cur} shape");
+            let (want, _) = g.f32(&format!("stage{k}.normal_d"));
+            let mut got = vec![0.0; 3 * h * w];
+            depth_to_normal(
+                &d_cur,
+                h,
+                w,
+                &k_half,
+                NormalOrientation::TowardCamera,
+                &mut got,
+            )
+            .unwrap();
+            report.check(
+                format!("{case} stage{k}.normal_d (from {cur})"),
+                &got,
+                &want,
+                NORMAL_REL_L2,
+                f64::INFINITY,
+            );
+        }
+    }
+    report.finish();
+}
+
+#[test]
+fn warp_and_correlation_match_the_twin() {
+    let mut report = Report::default();
+    for case in CASES {
+        let g = Golden::load(case);
+        let (h, w) = g.half_dims();
+        let n = h * w;
+        let (feats, fs) = g.f32("features");
+        let (views, ch) = (fs[0], fs[1]);
+        let plane = ch * n;
+        let reference = g.half_camera(0);
+        let (want_rot, _) = g.f32("homography.rot");
+        let (want_trans, _) = g.f32("homography.trans");
+        let homs: Vec<PairHomography> = (1..views)
+            .map(|i| PairHomography::new(&reference, &g.half_camera(i)).unwrap())
+            .collect();
+        let rot: Vec<f32> = homs.iter().flat_map(|p| p.rot().concat()).collect();
+        let trans: Vec<f32> = homs.iter().flat_map(|p| p.trans().to_vec()).collect();
+        report.check(
+            format!("{case} homography.rot"),
+            &rot,
+            &want_rot,
+            HOMOGRAPHY_REL_L2,
+            f64::INFINITY,
+        );
+        report.check(
+            format!("{case} homography.trans"),
+            &trans,
+            &want_trans,
+            HOMOGRAPHY_REL_L2,
+            f64::INFINITY,
+        );
+
+        let ref_feat = &feats[..plane];
+        let dims = MapDims::new(ch, h, w);
+        let mut warped = vec![0.0f32; ch];
+        for k in 1..=STAGES {
+            let (cand, cs) = g.f32(&format!("stage{k}.candidates"));
+            let d = cs[0];
+            let (want, _) = g.f32(&format!("stage{k}.similarity"));
+            let mut got = vec![0.0f32; (views - 1) * d * n];
+            for (i, hom) in homs.iter().enumerate() {
+                let src = &feats[(i + 1) * plane..(i + 2) * plane];
+                for y in 0..h {
+                    for x in 0..w {
+                        let rotated = hom.rotate_pixel(x as f32, y as f32);
+                        let j = y * w + x;
+                        for l in 0..d {
+                            let sim = match hom.map_rotated(rotated, cand[l * n + j]) {
+                                Some([u, v]) => {
+                                    sample_bilinear(src, dims, u, v, &mut warped).unwrap();
+                                    let dot: f32 =
+                                        (0..ch).map(|c| ref_feat[c * n + j] * warped[c]).sum();
+                                    dot / ch as f32
+                                }
+                                None => 0.0,
+                            };
+                            got[(i * d + l) * n + j] = sim;
+                        }
+                    }
+                }
+            }
+            report.check(
+                format!("{case} stage{k}.similarity"),
+                &got,
+                &want,
+                SIMILARITY_REL_L2,
+                f64::INFINITY,
+            );
+        }
+    }
+    report.finish();
+}
