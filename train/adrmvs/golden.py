@@ -17,15 +17,19 @@ export file's name).
 
     python3 -m adrmvs.golden --weights W.safetensors --out G.safetensors [--data DIR --index I
                              --crop H W] [--synthetic --height H --width W]
+
+`make_goldens.py` writes the committed set of `tests/golden/` (seeded or trained weights, three
+cases) with one command.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import struct
 
 import torch
-from safetensors.torch import save_file
+from safetensors.torch import save
 
 from .data import WhuDataset
 from .export import load_export, metadata
@@ -50,6 +54,18 @@ def golden_tensors(model, sample: dict, mono_inverse: bool = True) -> dict:
     return {k: v.contiguous().clone() for k, v in res.items()}
 
 
+def save_sorted(tensors: dict, path: str, metadata: dict) -> None:
+    """`safetensors` save with the header's keys sorted, so the same tensors give the same
+    bytes (the library writes the metadata map in a per-process random order)."""
+    raw = save(tensors, metadata=metadata)
+    (n,) = struct.unpack("<Q", raw[:8])
+    header = json.loads(raw[8:8 + n])
+    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)  # the format pads the header to 8 bytes with spaces
+    with open(path, "wb") as f:
+        f.write(struct.pack("<Q", len(text)) + text + raw[8 + n:])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="Write golden vectors")
     ap.add_argument("--weights", required=True, help="exported safetensors (export.py)")
@@ -62,7 +78,7 @@ def main(argv=None):
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     model, cfg = load_export(a.weights)
     if a.data:
         ds = WhuDataset(a.data, a.views, crop=tuple(a.crop) if a.crop else None, train=False)
@@ -74,7 +90,7 @@ def main(argv=None):
     t = golden_tensors(model, sample)
     md = metadata(cfg)
     md.update(mono_inverse="1", weights=a.weights)
-    save_file(t, a.out, metadata=md)
+    save_sorted(t, a.out, md)
     print(json.dumps({"out": a.out, "tensors": len(t)}))
 
 

@@ -38,16 +38,13 @@ import shlex
 import subprocess
 import tempfile
 
-import struct
-
 import torch
-from safetensors.torch import save
 from torch import nn
 
 from .config import config_by_name
 from .data import WhuDataset
 from .export import export_tensors, load_export, metadata
-from .golden import golden_tensors
+from .golden import golden_tensors, save_sorted
 from .network import ADRMVS
 
 #: Synth seed of every case's scene.
@@ -85,18 +82,6 @@ def randomise_batchnorm(model: nn.Module, seed: int) -> None:
                 m.bias.copy_(0.1 * torch.randn(c, generator=g))
                 m.running_mean.copy_(0.1 * torch.randn(c, generator=g))
                 m.running_var.copy_(0.5 + 1.5 * torch.rand(c, generator=g))
-
-
-def save_sorted(tensors: dict, path: str, metadata: dict) -> None:
-    """`safetensors` save with the header's keys sorted: the library writes the metadata map
-    in a per-process random order, which would make the bytes differ between runs."""
-    raw = save(tensors, metadata=metadata)
-    (n,) = struct.unpack("<Q", raw[:8])
-    header = json.loads(raw[8:8 + n])
-    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
-    text += b" " * (-len(text) % 8)
-    with open(path, "wb") as f:
-        f.write(struct.pack("<Q", len(text)) + text + raw[8 + n:])
 
 
 def seeded_paper(seed: int) -> ADRMVS:
