@@ -139,6 +139,28 @@ fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
     ((num / den.max(1e-300)).sqrt(), max_abs)
 }
 
+/// Largest angle in degrees between corresponding normals of two `(3, N)` maps (pixels where
+/// either is the zero vector are skipped).
+fn max_angle_deg(got: &[f32], want: &[f32], n: usize) -> f64 {
+    let mut worst = 0.0f64;
+    for j in 0..n {
+        let a: [f64; 3] = std::array::from_fn(|c| f64::from(got[c * n + j]));
+        let b: [f64; 3] = std::array::from_fn(|c| f64::from(want[c * n + j]));
+        if a == [0.0; 3] || b == [0.0; 3] {
+            continue;
+        }
+        let cross = [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ];
+        let sin = cross.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let cos: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+        worst = worst.max(sin.atan2(cos).to_degrees());
+    }
+    worst
+}
+
 /// Collects every check's figures; fails naming the first tensor over its tolerance.
 #[derive(Default)]
 struct Report {
@@ -290,6 +312,10 @@ fn depth_to_normal_matches_the_twin() {
                 &mut got,
             )
             .unwrap();
+            println!(
+                "     {case} stage{k}.normal_d: max angle {:.4} deg",
+                max_angle_deg(&got, &want, h * w)
+            );
             report.check(
                 format!("{case} stage{k}.normal_d (from {cur})"),
                 &got,
