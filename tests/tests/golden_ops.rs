@@ -25,9 +25,10 @@ use adr_mvs_kernel::ops::softmax::{
 };
 use safetensors::{Dtype, SafeTensors};
 
-/// The golden cases of the seeded `paper` model (manifest.json).
+/// The golden cases of every weights file (manifest.json).
 const CASES: [&str; 3] = ["whole", "corner", "far"];
-const WEIGHTS_PREFIX: &str = "paper-seed0";
+/// The seeded `paper` set, which must be present.
+const SEEDED_PREFIX: &str = "paper-seed0";
 const STAGES: usize = 3;
 
 /// Tolerances (tests/golden/README.md).
@@ -39,23 +40,48 @@ const HOMOGRAPHY_REL_L2: f64 = 1e-6;
 /// The same f32 formula on both sides; only a different operation order could round apart.
 const CANDIDATE_REL_L2: f64 = 1e-6;
 
-fn golden_path(case: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("golden")
-        .join(format!("{WEIGHTS_PREFIX}-{case}.safetensors"))
+fn golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
+}
+
+/// Every golden file: `<stem>-<case>.safetensors` for each weights stem that has a `whole`
+/// case in `tests/golden` (the seeded set first), so a trained model's set is checked as
+/// soon as `make_goldens` has written it.
+fn all_goldens() -> Vec<Golden> {
+    let mut stems: Vec<String> = std::fs::read_dir(golden_dir())
+        .expect("tests/golden exists")
+        .filter_map(|e| {
+            let name = e.ok()?.file_name().into_string().ok()?;
+            name.strip_suffix("-whole.safetensors").map(str::to_string)
+        })
+        .collect();
+    stems.sort_by_key(|s| (s != SEEDED_PREFIX, s.clone()));
+    assert_eq!(
+        stems.first().map(String::as_str),
+        Some(SEEDED_PREFIX),
+        "the seeded golden set is missing"
+    );
+    stems
+        .iter()
+        .flat_map(|stem| CASES.iter().map(move |case| Golden::load(stem, case)))
+        .collect()
 }
 
 /// One golden file, read into memory.
 struct Golden {
-    case: &'static str,
+    /// `<stem> <case>`, for messages.
+    case: String,
     bytes: Vec<u8>,
 }
 
 impl Golden {
-    fn load(case: &'static str) -> Self {
-        let path = golden_path(case);
+    fn load(stem: &str, case: &str) -> Self {
+        let path = golden_dir().join(format!("{stem}-{case}.safetensors"));
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        Golden { case, bytes }
+        Golden {
+            case: format!("{stem} {case}"),
+            bytes,
+        }
     }
 
     fn tensors(&self) -> SafeTensors<'_> {
@@ -193,8 +219,8 @@ impl Report {
 #[test]
 fn softmax_and_regression_match_the_twin() {
     let mut report = Report::default();
-    for case in CASES {
-        let g = Golden::load(case);
+    for g in all_goldens() {
+        let case = g.case.as_str();
         let (h, w) = g.half_dims();
         let n = h * w;
         for k in 1..=STAGES {
@@ -292,8 +318,8 @@ fn softmax_and_regression_match_the_twin() {
 #[test]
 fn depth_to_normal_matches_the_twin() {
     let mut report = Report::default();
-    for case in CASES {
-        let g = Golden::load(case);
+    for g in all_goldens() {
+        let case = g.case.as_str();
         let (h, w) = g.half_dims();
         let k_half: Intrinsics = *g.half_camera(0).intrinsics();
         for k in 1..=STAGES {
@@ -331,8 +357,8 @@ fn depth_to_normal_matches_the_twin() {
 #[test]
 fn warp_and_correlation_match_the_twin() {
     let mut report = Report::default();
-    for case in CASES {
-        let g = Golden::load(case);
+    for g in all_goldens() {
+        let case = g.case.as_str();
         let (h, w) = g.half_dims();
         let n = h * w;
         let (feats, fs) = g.f32("features");

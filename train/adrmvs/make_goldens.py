@@ -23,7 +23,8 @@ datasets into a temporary folder, and the cases (CASES) are cut from them:
 `whole` stores every named intermediate; `corner` and `far` leave out the U-Net's internal
 layer outputs (`stage{k}.reg.conv<n>`, the bulk of the bytes) but keep everything else,
 including their NCA offsets and omegas. A `manifest.json` lists each case with its source,
-sizes and the tolerances the Rust tests use. Generation is deterministic: the same command
+sizes and the tolerances the Rust tests use, one entry per weights-file stem (so the
+trained model's set sits beside the seeded one). Generation is deterministic: the same command
 gives the same bytes (single-threaded torch; fixed seeds; sorted metadata).
 """
 
@@ -197,8 +198,15 @@ def main(argv=None):
                 else None,
                 "all_intermediates": not c["lite"], "tensors": len(t),
                 "bytes": os.path.getsize(path), "sha256": sha256(path)})
-    with open(os.path.join(a.out, "manifest.json"), "w") as f:
-        json.dump(manifest, f, indent=1, sort_keys=True)
+    # One entry per weights file, so a trained model's set sits beside the seeded one.
+    path = os.path.join(a.out, "manifest.json")
+    entries = {}
+    if os.path.isfile(path):
+        with open(path) as f:
+            entries = json.load(f)
+    entries[prefix] = manifest
+    with open(path, "w") as f:
+        json.dump(entries, f, indent=1, sort_keys=True)
         f.write("\n")
     print(json.dumps({"out": a.out, "cases": [c["file"] for c in manifest["cases"]]}))
 

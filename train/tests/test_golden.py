@@ -67,7 +67,7 @@ def test_whole_case_regenerates():
 
 def test_manifest_matches_files():
     with open(os.path.join(GOLDEN, "manifest.json")) as f:
-        man = json.load(f)
+        man = json.load(f)["paper-seed0"]
     assert set(c["case"] for c in man["cases"]) == set(CASES)
     files = [(man["weights"], man["weights_sha256"])]
     files += [(c["file"], c["sha256"]) for c in man["cases"]]
