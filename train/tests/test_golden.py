@@ -52,10 +52,20 @@ def test_batchnorm_folding_is_not_the_identity():
     assert want["stage1.reg.conv0.bias"].abs().max() > 1e-3
 
 
-def test_whole_case_regenerates():
-    path = os.path.join(GOLDEN, "paper-seed0-whole.safetensors")
-    want = load_file(path)
-    model, _ = load_export(WEIGHTS)
+def _stems():
+    path = os.path.join(GOLDEN, "manifest.json")
+    if not os.path.isfile(path):
+        return ["paper-seed0"]
+    with open(path) as f:
+        return sorted(json.load(f))
+
+
+@pytest.mark.parametrize("stem", _stems())
+def test_whole_case_regenerates(stem):
+    with open(os.path.join(GOLDEN, "manifest.json")) as f:
+        man = json.load(f)[stem]
+    want = load_file(os.path.join(GOLDEN, f"{stem}-whole.safetensors"))
+    model, _ = load_export(os.path.join(GOLDEN, man["weights"]))
     got = case_tensors(model, sample_from_golden(want), CASES["whole"]["lite"])
     assert sorted(got) == sorted(want)
     for k in sorted(want):
@@ -65,9 +75,10 @@ def test_whole_case_regenerates():
         assert err <= REL_L2, f"{k}: rel. L2 {err:.3g} > {REL_L2}"
 
 
-def test_manifest_matches_files():
+@pytest.mark.parametrize("stem", _stems())
+def test_manifest_matches_files(stem):
     with open(os.path.join(GOLDEN, "manifest.json")) as f:
-        man = json.load(f)["paper-seed0"]
+        man = json.load(f)[stem]
     assert set(c["case"] for c in man["cases"]) == set(CASES)
     files = [(man["weights"], man["weights_sha256"])]
     files += [(c["file"], c["sha256"]) for c in man["cases"]]
