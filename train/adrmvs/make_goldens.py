@@ -8,7 +8,8 @@
 Without `--weights` a `paper` model is initialised with `--seed` (default 0), its BatchNorm
 affine parameters and running statistics are drawn from the same seed (so the export's
 folding is exercised, not the identity), and it is exported to `<out>/paper-seed<seed>
-.safetensors`. The weights' file stem is the prefix of every case file.
+.safetensors`. Given `--weights`, the file is copied into `<out>`. The weights' file stem is
+the prefix of every case file.
 
 Inputs come from the project's own renderer: `adr-mvs synth` (`--cli`, default
 `cargo run --release --bin adr-mvs --`, run from the repository root) writes two one-scene
@@ -36,6 +37,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import tempfile
 
@@ -149,7 +151,10 @@ def main(argv=None):
     repo_root = os.path.dirname(os.path.dirname(here))
     os.makedirs(a.out, exist_ok=True)
     if a.weights:
-        weights = a.weights
+        # A copy beside the cases keeps each set self-contained (test_golden reruns it).
+        weights = os.path.join(a.out, os.path.basename(a.weights))
+        if os.path.abspath(a.weights) != os.path.abspath(weights):
+            shutil.copyfile(a.weights, weights)
     else:
         weights = os.path.join(a.out, f"paper-seed{a.seed}.safetensors")
         model = seeded_paper(a.seed)
