@@ -8,6 +8,16 @@
 //! symmetric per output channel, `scale = max|w| / 127`, `q = clamp(round(w / scale), -127,
 //! 127)` with **round half away from zero** (`f32::round`, as TFLite's reference quantiser),
 //! so the dequantised error is at most `scale / 2` per weight.
+//!
+//! The `quantize` binary drives it: [`float::read_export`] reads the PyTorch twin's
+//! safetensors export, [`convert::convert`] writes the blob (with the dtype policy of
+//! [`convert::storage_dtype`]), [`report::inspect`] lists a blob and [`report::check`] compares
+//! it with the export (`docs/formats.md`, "quantize convert").
+
+pub mod aligned;
+pub mod convert;
+pub mod float;
+pub mod report;
 
 use adr_mvs_kernel::blob::{
     self, dtype_code, entry, ModelConfig, DATA_ALIGN, DATA_OFFSET_OFFSET, ENTRY_LEN,
