@@ -434,6 +434,11 @@ fn names_longer_than_the_blob_field_are_rejected() {
     let e = read_err(&safetensors_file(&t, Some(metadata_for(&EDGE))));
     assert_eq!(e, ReadError::NameTooLong { name: long });
     assert!(e.to_string().contains("48"), "{e}");
+    let nul = vec![("a\0b".to_string(), Dtype::F32, vec![1], f32_bytes(&[1.0]))];
+    assert!(matches!(
+        read_err(&safetensors_file(&nul, Some(metadata_for(&EDGE)))),
+        ReadError::BadName { .. }
+    ));
 }
 
 #[test]
@@ -618,33 +623,43 @@ fn cli_errors_are_one_line_with_non_zero_exit() {
 }
 
 /// Any real export committed on the branch (models/*.safetensors, tests/golden/*.safetensors)
-/// must convert to every dtype and pass `check`; skipped when there is none.
+/// or named by `ADR_MVS_EXPORT` (colon-separated paths) must convert to every dtype, keep
+/// every tensor and pass `check`; skipped when there is none.
 #[test]
 fn real_exports_if_present() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let mut found = 0;
+    let mut files: Vec<PathBuf> = std::env::var("ADR_MVS_EXPORT")
+        .map(|v| {
+            v.split(':')
+                .filter(|s| !s.is_empty())
+                .map(PathBuf::from)
+                .collect()
+        })
+        .unwrap_or_default();
     for dir in ["models", "tests/golden"] {
         let Ok(entries) = std::fs::read_dir(root.join(dir)) else {
             continue;
         };
-        for e in entries.flatten() {
-            let p = e.path();
-            if p.extension().is_none_or(|x| x != "safetensors") {
-                continue;
-            }
-            found += 1;
-            let model = read_export(&std::fs::read(&p).unwrap())
-                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-            for dtype in [DType::F32, DType::F16, DType::I8] {
-                let bytes = blob_of(&model, dtype);
-                let blob = Blob::parse(bytes.as_bytes()).unwrap();
-                assert_eq!(blob.len(), model.tensors.len());
-                let report = check(&model, &blob);
-                assert!(report.passed(), "{}: {}", p.display(), report.render());
-            }
+        files.extend(
+            entries
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "safetensors")),
+        );
+    }
+    let found = files.len();
+    for p in files {
+        let model = read_export(&std::fs::read(&p).unwrap())
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        for dtype in [DType::F32, DType::F16, DType::I8] {
+            let bytes = blob_of(&model, dtype);
+            let blob = Blob::parse(bytes.as_bytes()).unwrap();
+            assert_eq!(blob.len(), model.tensors.len());
+            let report = check(&model, &blob);
+            assert!(report.passed(), "{}: {}", p.display(), report.render());
         }
     }
     if found == 0 {
-        eprintln!("no real export on this branch (models/, tests/golden/): skipped");
+        eprintln!("no real export (models/, tests/golden/, ADR_MVS_EXPORT): skipped");
     }
 }
