@@ -663,3 +663,37 @@ fn real_exports_if_present() {
         eprintln!("no real export (models/, tests/golden/, ADR_MVS_EXPORT): skipped");
     }
 }
+
+/// A blob written from slightly different values than the export: `check` must flag an f16
+/// value 0.75 f16-ulp off and an int8 value 1.5 scales off, and accept exact ones.
+#[test]
+fn check_bounds_for_f16_and_int8_are_tight() {
+    let ulp = 2f32.powi(-10);
+    let w = vec![1.0 + 0.75 * ulp, 0.5, -0.25, 2.0];
+    let model = FloatModel {
+        config: EDGE,
+        tensors: vec![adr_mvs_quantize::float::FloatTensor {
+            name: "t.weight".into(),
+            shape: vec![2, 2],
+            data: w.clone(),
+        }],
+    };
+    let verdict = |stored: &[f32], dtype: DType| {
+        let specs = [TensorSpec::new("t.weight", &[2, 2], stored, dtype)];
+        let bytes = AlignedBytes::new(&write_blob(&EDGE, &specs).unwrap());
+        check(&model, &Blob::parse(bytes.as_bytes()).unwrap()).rows[0].status
+    };
+    assert_eq!(verdict(&w, DType::F16), Status::Ok);
+    // 1.0 is representable and 0.75 ulp from w[0]: the nearest f16 is 1 + ulp.
+    assert_eq!(
+        verdict(&[1.0, 0.5, -0.25, 2.0], DType::F16),
+        Status::OutOfBound
+    );
+    assert_eq!(verdict(&w, DType::I8), Status::Ok);
+    // Channel 1 scale = 2 / 127; -0.25 + 1.5 scale lands 1.5 scales from the original.
+    let off = -0.25 + 1.5 * 2.0 / 127.0;
+    assert_eq!(
+        verdict(&[w[0], w[1], off, 2.0], DType::I8),
+        Status::OutOfBound
+    );
+}
