@@ -644,7 +644,8 @@ fn real_exports_if_present() {
             entries
                 .flatten()
                 .map(|e| e.path())
-                .filter(|p| p.extension().is_some_and(|x| x == "safetensors")),
+                .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+                .filter(|p| is_float_export(p)),
         );
     }
     let found = files.len();
@@ -662,6 +663,24 @@ fn real_exports_if_present() {
     if found == 0 {
         eprintln!("no real export (models/, tests/golden/, ADR_MVS_EXPORT): skipped");
     }
+}
+
+/// True if the file is the twin's weight export: its metadata says so and it holds no
+/// `input.*` tensors (golden-vector files of inputs and intermediates carry the same
+/// metadata and sit in the same folder).
+fn is_float_export(path: &std::path::Path) -> bool {
+    let Ok(bytes) = std::fs::read(path) else {
+        return false;
+    };
+    let Ok((_, meta)) = safetensors::SafeTensors::read_metadata(&bytes) else {
+        return false;
+    };
+    let marked = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("format"))
+        .is_some_and(|f| f == "adrmvs-float-v1");
+    marked && !meta.tensors().keys().any(|k| k.starts_with("input."))
 }
 
 /// A blob written from slightly different values than the export: `check` must flag an f16
