@@ -7,6 +7,7 @@ pub mod conv2d;
 pub mod conv3d;
 pub mod interp;
 pub mod linear;
+pub mod nca;
 pub mod norm;
 pub mod resize;
 pub mod sample;
@@ -66,4 +67,5 @@ pub const OPERATORS: &[&str] = &[
     "softmax_regression", // softmax::softmax_regression, fused
     "homography",         // geometry::PairHomography
     "depth_to_normal",    // geometry::depth_to_normal
+    "nca",                // nca::nca, NCA / GCA U-Net layer (gather + (3,1,1) conv fused)
 ];

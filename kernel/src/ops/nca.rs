@@ -1,0 +1,611 @@
+//! Normal-guided cost aggregation (NCA, paper sec. 3.2) and its GCA ablation: one layer of
+//! the GoMVS-style 3-D U-Net, gather + `(3,1,1)` convolution fused (network-facts 1.6, 1.6.1,
+//! A6-A8; the PyTorch twin is `train/adrmvs/nca.py`).
+//!
+//! One layer at an input level of `h x w` with stride `s` (output `h / s x w / s`; output pixel
+//! `(i, j)` is centred at input pixel `(s i, s j)`):
+//!
+//! 1. Neighbours `k = ky * 3 + kx` (row-major 3x3, centre 4), base position
+//!    `(clamp(s j + kx - 1, 0, w - 1), clamp(s i + ky - 1, 0, h - 1))`.
+//! 2. NCA only: offsets `o = 2 tanh(conv3x3_s(N))` (zero padding, 3 -> 18 channels, channel
+//!    `2k` = x, `2k + 1` = y of neighbour `k`), position `p_k = clamp(base + o_k)` into the map.
+//! 3. At `p_k` bilinearly sample the normal `n_k`, hypothesis start `s_k` and step `t_k`; the
+//!    ray `r_k = ((x - cx) / fx, (y - cy) / fy, 1)` is exact at the fractional position.
+//! 4. Depth ratio (A6) `rho = (n_k . r_c) / (n_k . r_k)`; `|den| < 1e-8` becomes
+//!    `sign(den) 1e-8` (`sign(0) = 0`), a non-finite `rho` becomes 1.
+//! 5. Centre hypothesis `d_l = s_c + l t_c`, fractional index into the neighbour's list
+//!    `tau = (rho d_l - s_k) / t_k`.
+//! 6. Trilinear sample `(p_k, tau)` of the input volume; depth taps outside `0..D` are zero (a
+//!    non-finite `tau` samples 0; with `D = 1` every `tau` reads slice 0, as the twin's
+//!    `grid_sample` does).
+//! 7. NCA only (A7): times `omega = (1 + cos(F_c, F_k)) / 2`, `cos = <a, b> / max(|a| |b|, 1e-6)`,
+//!    `F_k` the reference features bilinearly sampled at `p_k`.
+//! 8. The gathered `(9 C, D)` column (input channel `c * 9 + k`) goes through the `(3,1,1)`
+//!    convolution (zero pad 1 in depth), plus bias, then ReLU where the layer has one.
+//!
+//! The up variant (GoUpConv3D) gathers at the coarse level with stride 1, convolves to
+//! `4 C_out` channels, pixel-shuffles x2 per depth slice (channel `o * 4 + a * 2 + b` goes to
+//! pixel `(2i + a, 2j + b)` of channel `o`), applies the ReLU and then adds the skip volume.
+//!
+//! The `9 C x D x h x w` gather is never materialised: the layer streams output pixel by output
+//! pixel through a caller scratch of [`nca_scratch_len`] elements (one pixel's `9 C x D`
+//! column plus one output channel's dequantised weights).
+//!
+//! Non-finite offsets are clamped like any other value (`max`/`min` map NaN to the lower
+//! bound), so positions are always inside the map.
+
+use super::{check_len, checked_product};
+use crate::error::{Error, Result, ShapeError};
+use crate::math;
+use crate::weights::Weights;
+
+/// Neighbours per output pixel (3x3).
+pub const NEIGHBOURS: usize = 9;
+/// Offset channels of the NCA offset convolution (x and y per neighbour).
+pub const OFFSET_CHANNELS: usize = 2 * NEIGHBOURS;
+/// Bound of the learned offsets in pixels of the layer's level (`MAX_OFFSET_PX`).
+pub const MAX_OFFSET_PX: f32 = 2.0;
+/// Depth-ratio denominators smaller than this in magnitude are replaced (A6).
+pub const RATIO_DEN_EPS: f32 = 1e-8;
+/// Lower bound of the feature-norm product in `omega`'s cosine (A7).
+pub const COSINE_EPS: f32 = 1e-6;
+
+/// Elements of the offset convolution's weight `[18, 3, 3, 3]`.
+const OFFSET_WEIGHT_LEN: usize = OFFSET_CHANNELS * 3 * 9;
+/// Depth taps of the convolution after the gather.
+const DEPTH_TAPS: usize = 3;
+
+/// Which aggregation the layer performs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Aggregation {
+    /// Normal-guided: learned offsets and the feature-similarity weight `omega`.
+    Nca,
+    /// The GCA ablation: fixed 3x3 neighbours, `omega = 1` (no offset conv, no features).
+    Gca,
+}
+
+/// Shape and options of one NCA / GCA layer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct NcaParams {
+    /// Input channels `C_in` of the cost volume.
+    pub in_channels: usize,
+    /// Output channels `C_out` (after the pixel shuffle for an up layer).
+    pub out_channels: usize,
+    /// Depth `D` (unchanged by the layer).
+    pub depth: usize,
+    /// Height `h` of the input level.
+    pub height: usize,
+    /// Width `w` of the input level.
+    pub width: usize,
+    /// Channels `F` of the reference feature map (ignored by GCA).
+    pub feat_channels: usize,
+    /// Stride 1 or 2 (an up layer needs 1).
+    pub stride: usize,
+    /// Up layer: conv to `4 C_out`, pixel shuffle x2, ReLU, then plus the skip volume.
+    pub up: bool,
+    /// ReLU after the bias (every U-Net layer but the last).
+    pub relu: bool,
+    /// NCA or the GCA ablation.
+    pub mode: Aggregation,
+}
+
+impl NcaParams {
+    /// Output height and width of the gather (`h / s`, `w / s`).
+    pub fn gather_dims(&self) -> (usize, usize) {
+        let s = self.stride.max(1);
+        (self.height / s, self.width / s)
+    }
+
+    /// Output `(C_out, D, H, W)`: the gather's grid, doubled for an up layer.
+    pub fn output_dims(&self) -> (usize, usize, usize, usize) {
+        let (ho, wo) = self.gather_dims();
+        let r = if self.up { 2 } else { 1 };
+        (self.out_channels, self.depth, ho * r, wo * r)
+    }
+
+    /// Convolution output channels: `C_out`, or `4 C_out` for an up layer.
+    fn conv_channels(&self) -> Result<usize> {
+        checked_product(&[self.out_channels, if self.up { 4 } else { 1 }])
+    }
+
+    /// Gathered channels `9 C_in`.
+    fn gathered_channels(&self) -> Result<usize> {
+        checked_product(&[self.in_channels, NEIGHBOURS])
+    }
+
+    /// Elements of the output volume.
+    pub fn output_len(&self) -> Result<usize> {
+        let (c, d, h, w) = self.output_dims();
+        checked_product(&[c, d, h, w])
+    }
+
+    /// Elements of the input cost volume `(C_in, D, h, w)`.
+    pub fn input_len(&self) -> Result<usize> {
+        checked_product(&[self.in_channels, self.depth, self.height, self.width])
+    }
+
+    /// Structural checks independent of the slices.
+    fn validate(&self) -> Result<()> {
+        let zero = |what| Err(Error::Shape(ShapeError::ZeroDimension { what }));
+        if self.in_channels == 0 {
+            return zero("nca in_channels");
+        }
+        if self.out_channels == 0 {
+            return zero("nca out_channels");
+        }
+        if self.depth == 0 {
+            return zero("nca depth");
+        }
+        if self.height == 0 {
+            return zero("nca height");
+        }
+        if self.width == 0 {
+            return zero("nca width");
+        }
+        if self.mode == Aggregation::Nca && self.feat_channels == 0 {
+            return zero("nca feat_channels");
+        }
+        let unsupported = |what, got| Err(Error::Shape(ShapeError::Unsupported { what, got }));
+        if self.stride != 1 && self.stride != 2 {
+            return unsupported("nca stride", self.stride);
+        }
+        if self.up && self.stride != 1 {
+            return unsupported("nca up-layer stride", self.stride);
+        }
+        if !self.height.is_multiple_of(self.stride) {
+            return unsupported("nca height not divisible by stride", self.height);
+        }
+        if !self.width.is_multiple_of(self.stride) {
+            return unsupported("nca width not divisible by stride", self.width);
+        }
+        // Every size used below must be representable.
+        self.input_len()?;
+        self.output_len()?;
+        nca_scratch_len(self)?;
+        Ok(())
+    }
+}
+
+/// Geometry of the layer's input level (all `h x w` maps, channel-first).
+#[derive(Debug, Clone, Copy)]
+pub struct NcaLevel<'a> {
+    /// Per-pixel hypothesis start `(h, w)`.
+    pub start: &'a [f32],
+    /// Per-pixel hypothesis spacing `(h, w)` (positive in the network).
+    pub step: &'a [f32],
+    /// Unit normal map `(3, h, w)`.
+    pub normal: &'a [f32],
+    /// Reference features `(F, h, w)` for `omega` (ignored by GCA; may be empty then).
+    pub feat: &'a [f32],
+    /// Focal length x of this level (pixels).
+    pub fx: f32,
+    /// Focal length y of this level (pixels).
+    pub fy: f32,
+    /// Principal point x of this level (pixels, corner-aligned).
+    pub cx: f32,
+    /// Principal point y of this level (pixels, corner-aligned).
+    pub cy: f32,
+}
+
+/// Parameters of one layer, in the export's layouts.
+#[derive(Debug, Clone, Copy)]
+pub struct NcaWeights<'a> {
+    /// `(3,1,1)` conv `[C_out (x4 for up), 9 C_in, 3, 1, 1]`, input channel `c * 9 + k`.
+    pub conv: Weights<'a>,
+    /// Folded-BN bias `[C_out (x4 for up)]`, or `None` (the probability layer).
+    pub bias: Option<&'a [f32]>,
+    /// Offset conv `[18, 3, 3, 3]` (NCA only; ignored by GCA).
+    pub offset: Weights<'a>,
+    /// Offset conv bias `[18]` (NCA only; ignored by GCA).
+    pub offset_bias: &'a [f32],
+}
+
+/// Scratch elements [`nca`] needs: one output pixel's gathered `9 C_in x D` column plus one
+/// output channel's `9 C_in x 3` dequantised weights.
+///
+/// # Errors
+/// `Overflow` if the size does not fit `usize`.
+pub fn nca_scratch_len(params: &NcaParams) -> Result<usize> {
+    let column = checked_product(&[params.in_channels, NEIGHBOURS, params.depth])?;
+    let row = checked_product(&[params.in_channels, NEIGHBOURS, DEPTH_TAPS])?;
+    column
+        .checked_add(row)
+        .ok_or(Error::Shape(ShapeError::Overflow))
+}
+
+/// Per-neighbour sampling state of one output pixel.
+#[derive(Clone, Copy)]
+struct Neighbour {
+    /// Bilinear taps `(plane offset, weight)`; unused entries have weight 0.
+    taps: [(usize, f32); 4],
+    /// Depth ratio `rho`.
+    rho: f32,
+    /// Sampled hypothesis start and step.
+    start: f32,
+    step: f32,
+    /// Feature-similarity weight (1 for GCA).
+    omega: f32,
+}
+
+/// Bilinear taps at an in-range position `(x, y)` of an `h x w` plane; taps past the last
+/// row / column (weight 0 at in-range positions anyway) are dropped.
+fn taps_at(x: f32, y: f32, height: usize, width: usize) -> [(usize, f32); 4] {
+    let mut taps = [(0usize, 0.0f32); 4];
+    let x0 = libm::floorf(x);
+    let y0 = libm::floorf(y);
+    let (fx, fy) = (x - x0, y - y0);
+    // x, y are clamped to [0, w-1] x [0, h-1] by the callers, so the casts are exact and in range.
+    let (ix, iy) = (x0 as usize, y0 as usize);
+    let mut n = 0;
+    for (dy, wy) in [(0usize, 1.0 - fy), (1, fy)] {
+        for (dx, wx) in [(0usize, 1.0 - fx), (1, fx)] {
+            let (px, py) = (ix + dx, iy + dy);
+            if px < width && py < height {
+                taps[n] = (py * width + px, wy * wx);
+                n += 1;
+            }
+        }
+    }
+    taps
+}
+
+/// Weighted sum of the taps in `plane` (taps index inside the plane by construction).
+fn sample(plane: &[f32], taps: &[(usize, f32); 4]) -> f32 {
+    taps.iter()
+        .map(|&(i, w)| {
+            if w == 0.0 {
+                0.0
+            } else {
+                w * plane.get(i).copied().unwrap_or(0.0)
+            }
+        })
+        .sum()
+}
+
+/// `rho = num / den` with the twin's tiny-denominator and non-finite handling (A6).
+fn safe_ratio(num: f32, den: f32) -> f32 {
+    let den = if den.abs() < RATIO_DEN_EPS {
+        if den > 0.0 {
+            RATIO_DEN_EPS
+        } else if den < 0.0 {
+            -RATIO_DEN_EPS
+        } else {
+            0.0
+        }
+    } else {
+        den
+    };
+    let rho = num / den;
+    if rho.is_finite() {
+        rho
+    } else {
+        1.0
+    }
+}
+
+/// Validated slices and sizes shared by [`nca`] and [`nca_geometry`].
+struct Plan<'a> {
+    p: NcaParams,
+    level: NcaLevel<'a>,
+    offset: Weights<'a>,
+    offset_bias: &'a [f32],
+}
+
+impl<'a> Plan<'a> {
+    fn new(p: &NcaParams, level: &NcaLevel<'a>, w: &NcaWeights<'a>) -> Result<Self> {
+        p.validate()?;
+        let plane = checked_product(&[p.height, p.width])?;
+        check_len("nca start", level.start.len(), plane)?;
+        check_len("nca step", level.step.len(), plane)?;
+        check_len(
+            "nca normal",
+            level.normal.len(),
+            checked_product(&[3, plane])?,
+        )?;
+        if p.mode == Aggregation::Nca {
+            check_len(
+                "nca feat",
+                level.feat.len(),
+                checked_product(&[p.feat_channels, plane])?,
+            )?;
+            check_len("nca offset weight", w.offset.len(), OFFSET_WEIGHT_LEN)?;
+            check_len("nca offset bias", w.offset_bias.len(), OFFSET_CHANNELS)?;
+        }
+        Ok(Plan {
+            p: *p,
+            level: *level,
+            offset: w.offset,
+            offset_bias: w.offset_bias,
+        })
+    }
+
+    /// The 18 offsets (pixels, already `2 tanh`) of output pixel `(i, j)`.
+    fn offsets(&self, i: usize, j: usize) -> [f32; OFFSET_CHANNELS] {
+        let (h, w, s) = (self.p.height, self.p.width, self.p.stride);
+        let plane = h * w;
+        let mut out = [0.0f32; OFFSET_CHANNELS];
+        for (ch, o) in out.iter_mut().enumerate() {
+            let mut acc = self.offset_bias.get(ch).copied().unwrap_or(0.0);
+            if let Some(row) = self.offset.row(ch * 27, 27) {
+                for c in 0..3 {
+                    for ky in 0..3 {
+                        // Zero padding 1: input row s i + ky - 1.
+                        let Some(y) = (s * i + ky).checked_sub(1).filter(|&y| y < h) else {
+                            continue;
+                        };
+                        for kx in 0..3 {
+                            let Some(x) = (s * j + kx).checked_sub(1).filter(|&x| x < w) else {
+                                continue;
+                            };
+                            let v = self.level.normal.get(c * plane + y * w + x).copied();
+                            acc += row.at(c * 9 + ky * 3 + kx) * v.unwrap_or(0.0);
+                        }
+                    }
+                }
+            }
+            *o = MAX_OFFSET_PX * math::tanh(acc);
+        }
+        out
+    }
+
+    /// The nine neighbours of output pixel `(i, j)`; `offsets` also receives the raw
+    /// offsets (zeros for GCA).
+    fn neighbours(
+        &self,
+        i: usize,
+        j: usize,
+        offsets: &mut [f32; OFFSET_CHANNELS],
+    ) -> [Neighbour; NEIGHBOURS] {
+        let (h, w, s) = (self.p.height, self.p.width, self.p.stride);
+        let plane = h * w;
+        let lv = &self.level;
+        let nca = self.p.mode == Aggregation::Nca;
+        *offsets = if nca {
+            self.offsets(i, j)
+        } else {
+            [0.0; OFFSET_CHANNELS]
+        };
+        let (xc, yc) = ((s * j) as f32, (s * i) as f32);
+        let (rxc, ryc) = ((xc - lv.cx) / lv.fx, (yc - lv.cy) / lv.fy);
+        let (wm1, hm1) = ((w - 1) as f32, (h - 1) as f32);
+        // Centre features (stride grid pixel, in range: s i < h, s j < w).
+        let centre = (s * i) * w + s * j;
+        let mut result = [Neighbour {
+            taps: [(0, 0.0); 4],
+            rho: 1.0,
+            start: 0.0,
+            step: 0.0,
+            omega: 1.0,
+        }; NEIGHBOURS];
+        for (k, nb) in result.iter_mut().enumerate() {
+            let bx = ((s * j + k % 3) as f32 - 1.0).max(0.0).min(wm1);
+            let by = ((s * i + k / 3) as f32 - 1.0).max(0.0).min(hm1);
+            let px = (bx + offsets[2 * k]).max(0.0).min(wm1);
+            let py = (by + offsets[2 * k + 1]).max(0.0).min(hm1);
+            let taps = taps_at(px, py, h, w);
+            let nrm = |c: usize| {
+                sample(
+                    lv.normal.get(c * plane..(c + 1) * plane).unwrap_or(&[]),
+                    &taps,
+                )
+            };
+            let (n0, n1, n2) = (nrm(0), nrm(1), nrm(2));
+            let (rxk, ryk) = ((px - lv.cx) / lv.fx, (py - lv.cy) / lv.fy);
+            let num = n0 * rxc + n1 * ryc + n2;
+            let den = n0 * rxk + n1 * ryk + n2;
+            let mut omega = 1.0;
+            if nca {
+                let (mut dot, mut cc, mut kk) = (0.0f32, 0.0f32, 0.0f32);
+                for f in lv.feat.chunks_exact(plane).take(self.p.feat_channels) {
+                    let a = f.get(centre).copied().unwrap_or(0.0);
+                    let b = sample(f, &taps);
+                    dot += a * b;
+                    cc += a * a;
+                    kk += b * b;
+                }
+                let norm = math::sqrt(cc) * math::sqrt(kk);
+                omega = 0.5 * (1.0 + dot / norm.max(COSINE_EPS));
+            }
+            *nb = Neighbour {
+                taps,
+                rho: safe_ratio(num, den),
+                start: sample(lv.start, &taps),
+                step: sample(lv.step, &taps),
+                omega,
+            };
+        }
+        result
+    }
+}
+
+/// The offsets `(18, h', w')` and `omega` `(9, h', w')` an NCA layer uses (the twin's
+/// `.offsets` / `.omega` intermediates), for checks and visualisation.
+///
+/// # Errors
+/// As [`nca`] for the params, level and offset weights; `Unsupported` for GCA (which has
+/// neither); `LengthMismatch` for the outputs.
+pub fn nca_geometry(
+    params: &NcaParams,
+    level: &NcaLevel<'_>,
+    weights: &NcaWeights<'_>,
+    offsets_out: &mut [f32],
+    omega_out: &mut [f32],
+) -> Result<()> {
+    if params.mode != Aggregation::Nca {
+        return Err(Error::Shape(ShapeError::Unsupported {
+            what: "nca geometry of a GCA layer",
+            got: 0,
+        }));
+    }
+    let plan = Plan::new(params, level, weights)?;
+    let (ho, wo) = params.gather_dims();
+    let plane = ho * wo;
+    check_len(
+        "nca offsets output",
+        offsets_out.len(),
+        checked_product(&[OFFSET_CHANNELS, plane])?,
+    )?;
+    check_len(
+        "nca omega output",
+        omega_out.len(),
+        checked_product(&[NEIGHBOURS, plane])?,
+    )?;
+    let mut off = [0.0f32; OFFSET_CHANNELS];
+    for i in 0..ho {
+        for j in 0..wo {
+            let nbs = plan.neighbours(i, j, &mut off);
+            let at = i * wo + j;
+            // ch * plane + at < 18 * plane, k * plane + at < 9 * plane: checked lengths.
+            for (ch, &o) in off.iter().enumerate() {
+                offsets_out[ch * plane + at] = o;
+            }
+            for (k, nb) in nbs.iter().enumerate() {
+                omega_out[k * plane + at] = nb.omega;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// One NCA / GCA layer: `x` `(C_in, D, h, w)` -> `out` `(C_out, D, h', w')` (module docs),
+/// streamed per output pixel through `scratch` (at least [`nca_scratch_len`] elements, any
+/// contents). `skip` (`out`'s shape) is required by, and only by, an up layer.
+///
+/// # Errors
+/// `ZeroDimension` / `Unsupported` for invalid params (stride not 1 or 2, an up layer with
+/// stride 2, `h` or `w` not divisible by the stride), `LengthMismatch` for any slice of the
+/// wrong length (or a skip given to / missing from the wrong layer kind),
+/// `ScratchTooSmall`, `Overflow`.
+pub fn nca(
+    params: &NcaParams,
+    x: &[f32],
+    level: &NcaLevel<'_>,
+    weights: &NcaWeights<'_>,
+    skip: Option<&[f32]>,
+    out: &mut [f32],
+    scratch: &mut [f32],
+) -> Result<()> {
+    let plan = Plan::new(params, level, weights)?;
+    let p = *params;
+    check_len("nca input", x.len(), p.input_len()?)?;
+    let out_len = p.output_len()?;
+    check_len("nca output", out.len(), out_len)?;
+    match (p.up, skip) {
+        (true, Some(s)) => check_len("nca skip", s.len(), out_len)?,
+        (true, None) => check_len("nca skip", 0, out_len)?,
+        (false, Some(s)) => check_len("nca skip", s.len(), 0)?,
+        (false, None) => {}
+    }
+    let gathered = p.gathered_channels()?;
+    let conv_channels = p.conv_channels()?;
+    let row_len = gathered * DEPTH_TAPS;
+    check_len(
+        "nca conv weight",
+        weights.conv.len(),
+        checked_product(&[conv_channels, row_len])?,
+    )?;
+    if let Some(b) = weights.bias {
+        check_len("nca bias", b.len(), conv_channels)?;
+    }
+    let need = nca_scratch_len(&p)?;
+    if scratch.len() < need {
+        return Err(Error::Shape(ShapeError::ScratchTooSmall {
+            need,
+            have: scratch.len(),
+        }));
+    }
+    let (column, rest) = scratch.split_at_mut(gathered * p.depth);
+    let wrow = &mut rest[..row_len];
+
+    let (h, w, d) = (p.height, p.width, p.depth);
+    let plane = h * w;
+    let (ho, wo) = p.gather_dims();
+    let (_, _, oh, ow) = p.output_dims();
+    let out_plane = oh * ow;
+    let mut off = [0.0f32; OFFSET_CHANNELS];
+    for i in 0..ho {
+        for j in 0..wo {
+            let nbs = plan.neighbours(i, j, &mut off);
+            let c_s = level
+                .start
+                .get((p.stride * i) * w + p.stride * j)
+                .copied()
+                .unwrap_or(0.0);
+            let c_t = level
+                .step
+                .get((p.stride * i) * w + p.stride * j)
+                .copied()
+                .unwrap_or(0.0);
+            // Gather: column[l * 9 C + c * 9 + k].
+            for l in 0..d {
+                let hyp = c_s + l as f32 * c_t;
+                let base = l * gathered;
+                for (k, nb) in nbs.iter().enumerate() {
+                    let tau = if d == 1 {
+                        0.0
+                    } else {
+                        (nb.rho * hyp - nb.start) / nb.step
+                    };
+                    // Depth taps (index, weight) inside 0..D; none for non-finite or far tau.
+                    let mut dt = [(0usize, 0.0f32); 2];
+                    if tau.is_finite() && tau > -1.0 && tau < d as f32 {
+                        let t0 = libm::floorf(tau);
+                        let ft = tau - t0;
+                        if t0 >= 0.0 {
+                            dt[0] = (t0 as usize, 1.0 - ft);
+                        }
+                        if t0 + 1.0 < d as f32 {
+                            dt[1] = ((t0 + 1.0) as usize, ft);
+                        }
+                    }
+                    for c in 0..p.in_channels {
+                        let mut acc = 0.0f32;
+                        for &(t, wt) in &dt {
+                            if wt == 0.0 {
+                                continue;
+                            }
+                            // t < D, c < C_in: the slice is inside the validated input.
+                            let off_cd = (c * d + t) * plane;
+                            let sl = x.get(off_cd..off_cd + plane).unwrap_or(&[]);
+                            acc += wt * sample(sl, &nb.taps);
+                        }
+                        column[base + c * NEIGHBOURS + k] = acc * nb.omega;
+                    }
+                }
+            }
+            // (3,1,1) conv over the column, one conv channel at a time.
+            for oc in 0..conv_channels {
+                weights.conv.dequantize_into(oc * row_len, wrow)?;
+                let bias = weights.bias.and_then(|b| b.get(oc).copied()).unwrap_or(0.0);
+                let (o, y, xo) = if p.up {
+                    (oc / 4, 2 * i + (oc % 4) / 2, 2 * j + oc % 2)
+                } else {
+                    (oc, i, j)
+                };
+                for l in 0..d {
+                    let mut acc = bias;
+                    for t in 0..DEPTH_TAPS {
+                        // Input depth l + t - 1, zero padded.
+                        let Some(src) = (l + t).checked_sub(1).filter(|&s| s < d) else {
+                            continue;
+                        };
+                        let col = &column[src * gathered..(src + 1) * gathered];
+                        for (ic, &v) in col.iter().enumerate() {
+                            // Weight layout [oc][ic][t]: ic * 3 + t < row_len.
+                            acc += wrow[ic * DEPTH_TAPS + t] * v;
+                        }
+                    }
+                    if p.relu && acc < 0.0 {
+                        acc = 0.0;
+                    }
+                    let at = (o * d + l) * out_plane + y * ow + xo;
+                    // at < C_out D H W = out_len (o < C_out, y < H, xo < W).
+                    out[at] = acc + skip.and_then(|s| s.get(at).copied()).unwrap_or(0.0);
+                }
+            }
+        }
+    }
+    Ok(())
+}

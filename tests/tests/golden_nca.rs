@@ -1,0 +1,275 @@
+//! The kernel's NCA layer (`ops::nca`) against the PyTorch twin's golden U-Net intermediates
+//! (`tests/golden/<stem>-whole.safetensors`, the only case with every `stage{k}.reg.*`).
+//!
+//! Each U-Net layer of each stage runs on the twin's own input for that layer (the previous
+//! golden layer output, plus the golden skip for the up layers) with the level geometry the
+//! twin builds (`nca.Level`: start `D_cur - R`, step `2 R / (D - 1)`, the prior normal, the
+//! reference features, K at half resolution; each level below is the even-pixel subsample with
+//! K halved). The layer output must agree within rel. L2 1e-4, and the offsets / omega within
+//! rel. L2 1e-4 too. Per-layer figures print with `--nocapture`; a failure names the first
+//! diverging layer.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::PathBuf;
+
+use adr_mvs_kernel::ops::nca::{
+    nca, nca_geometry, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
+};
+use adr_mvs_kernel::weights::Weights;
+use safetensors::{Dtype, SafeTensors};
+
+const SEEDED_PREFIX: &str = "paper-seed0";
+const STAGES: usize = 3;
+const LAYER_REL_L2: f64 = 1e-4;
+const GEOMETRY_REL_L2: f64 = 1e-4;
+
+fn golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
+}
+
+/// One safetensors file, in memory.
+struct File {
+    name: String,
+    bytes: Vec<u8>,
+}
+
+impl File {
+    fn load(name: &str) -> Self {
+        let path = golden_dir().join(name);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        File {
+            name: name.to_string(),
+            bytes,
+        }
+    }
+
+    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        let st = SafeTensors::deserialize(&self.bytes).expect("golden file parses");
+        let t = st
+            .tensor(name)
+            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.name));
+        assert_eq!(t.dtype(), Dtype::F32, "{}: {name} dtype", self.name);
+        let v = t
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        (v, t.shape().to_vec())
+    }
+}
+
+/// Relative L2 and max abs error of `got` against `want`.
+fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
+    assert_eq!(got.len(), want.len());
+    let (mut num, mut den, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
+    for (&g, &w) in got.iter().zip(want) {
+        if !(g.is_finite() && w.is_finite()) {
+            return (f64::INFINITY, f64::INFINITY);
+        }
+        let e = f64::from(g) - f64::from(w);
+        num += e * e;
+        den += f64::from(w) * f64::from(w);
+        max_abs = max_abs.max(e.abs());
+    }
+    ((num / den.max(1e-300)).sqrt(), max_abs)
+}
+
+/// Even-pixel subsample `(C, h, w) -> (C, h/2, w/2)` (the twin's `subsample2`).
+fn subsample2(x: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
+    let (ho, wo) = (h.div_ceil(2), w.div_ceil(2));
+    let mut out = Vec::with_capacity(c * ho * wo);
+    for ch in 0..c {
+        for i in 0..ho {
+            for j in 0..wo {
+                out.push(x[(ch * h + 2 * i) * w + 2 * j]);
+            }
+        }
+    }
+    out
+}
+
+/// One U-Net level's geometry, owned.
+struct Level {
+    h: usize,
+    w: usize,
+    start: Vec<f32>,
+    step: Vec<f32>,
+    normal: Vec<f32>,
+    feat: Vec<f32>,
+    feat_channels: usize,
+    k: [f32; 4],
+}
+
+impl Level {
+    fn down(&self) -> Level {
+        let (h, w) = (self.h, self.w);
+        Level {
+            h: h / 2,
+            w: w / 2,
+            start: subsample2(&self.start, 1, h, w),
+            step: subsample2(&self.step, 1, h, w),
+            normal: subsample2(&self.normal, 3, h, w),
+            feat: subsample2(&self.feat, self.feat_channels, h, w),
+            feat_channels: self.feat_channels,
+            k: self.k.map(|v| v * 0.5),
+        }
+    }
+
+    fn view(&self) -> NcaLevel<'_> {
+        NcaLevel {
+            start: &self.start,
+            step: &self.step,
+            normal: &self.normal,
+            feat: &self.feat,
+            fx: self.k[0],
+            fy: self.k[1],
+            cx: self.k[2],
+            cy: self.k[3],
+        }
+    }
+}
+
+/// The U-Net: (layer, input level, stride, up, input layer, skip layer).
+const LAYERS: [(&str, usize, usize, bool, &str, &str); 11] = [
+    ("conv0", 0, 1, false, "cost", ""),
+    ("conv1", 0, 2, false, "conv0", ""),
+    ("conv2", 1, 1, false, "conv1", ""),
+    ("conv3", 1, 2, false, "conv2", ""),
+    ("conv4", 2, 1, false, "conv3", ""),
+    ("conv5", 2, 2, false, "conv4", ""),
+    ("conv6", 3, 1, false, "conv5", ""),
+    ("conv7", 3, 1, true, "conv6", "conv4"),
+    ("conv9", 2, 1, true, "conv7", "conv2"),
+    ("conv11", 1, 1, true, "conv9", "conv0"),
+    ("prob", 0, 1, false, "conv11", ""),
+];
+
+#[test]
+fn nca_layers_match_the_twin() {
+    let golden = File::load(&format!("{SEEDED_PREFIX}-whole.safetensors"));
+    let weights = File::load(&format!("{SEEDED_PREFIX}.safetensors"));
+    let (feats, fs) = golden.f32("features");
+    let (fc, h, w) = (fs[1], fs[2], fs[3]);
+    let (normal, _) = golden.f32("prior.normal");
+    let (kk, _) = golden.f32("input.intrinsics");
+    // Reference view's K at half resolution (scale_intrinsics 0.5).
+    let k_half = [kk[0] * 0.5, kk[4] * 0.5, kk[2] * 0.5, kk[5] * 0.5];
+    let mut failures = Vec::new();
+    for stage in 1..=STAGES {
+        let p = format!("stage{stage}");
+        let d_cur_name = if stage == 1 {
+            "prior.depth".to_string()
+        } else {
+            format!("stage{}.depth", stage - 1)
+        };
+        let (d_cur, _) = golden.f32(&d_cur_name);
+        let (range, _) = golden.f32(&format!("{p}.range"));
+        let (cost, cs) = golden.f32(&format!("{p}.cost"));
+        let d = cs[0];
+        // drp_candidates: start D_cur - R, step 2 R / (D - 1), in f32 as the twin.
+        let start: Vec<f32> = d_cur.iter().zip(&range).map(|(a, r)| a - r).collect();
+        let step: Vec<f32> = range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect();
+        let (cand, _) = golden.f32(&format!("{p}.candidates"));
+        let (e, _) = errors(&cand[..h * w], &start);
+        assert!(e < 1e-6, "{p}: start vs candidates[0] rel. L2 {e:e}");
+        let mut levels = vec![Level {
+            h,
+            w,
+            start,
+            step,
+            normal: normal.clone(),
+            feat: feats[..fc * h * w].to_vec(),
+            feat_channels: fc,
+            k: k_half,
+        }];
+        for _ in 0..3 {
+            let next = levels.last().unwrap().down();
+            levels.push(next);
+        }
+        // The value each layer hands on: the up layers' outputs include their skip.
+        let mut handed: std::collections::HashMap<&str, Vec<f32>> = Default::default();
+        handed.insert("cost", cost);
+        for &(name, li, stride, up, input, skip_name) in &LAYERS {
+            let lp = format!("{p}.reg.{name}");
+            let lv = &levels[li];
+            let (wt, ws) = weights.f32(&format!("{lp}.weight"));
+            let bias = if name == "prob" {
+                None
+            } else {
+                Some(weights.f32(&format!("{lp}.bias")).0)
+            };
+            let (ow, _) = weights.f32(&format!("{lp}.offset.weight"));
+            let (ob, _) = weights.f32(&format!("{lp}.offset.bias"));
+            let cin = ws[1] / 9;
+            let cout = ws[0] / if up { 4 } else { 1 };
+            let params = NcaParams {
+                in_channels: cin,
+                out_channels: cout,
+                depth: d,
+                height: lv.h,
+                width: lv.w,
+                feat_channels: fc,
+                stride,
+                up,
+                relu: name != "prob",
+                mode: Aggregation::Nca,
+            };
+            let nw = NcaWeights {
+                conv: Weights::f32(&wt),
+                bias: bias.as_deref(),
+                offset: Weights::f32(&ow),
+                offset_bias: &ob,
+            };
+            let x = &handed[input];
+            assert_eq!(x.len(), params.input_len().unwrap(), "{lp} input");
+            let (mut want, _) = golden.f32(&lp);
+            let skip = if up {
+                Some(handed[skip_name].clone())
+            } else {
+                None
+            };
+            if let Some(s) = &skip {
+                for (a, b) in want.iter_mut().zip(s) {
+                    *a += b;
+                }
+            }
+            let mut out = vec![0.0f32; params.output_len().unwrap()];
+            let mut scratch = vec![f32::NAN; nca_scratch_len(&params).unwrap()];
+            nca(
+                &params,
+                x,
+                &lv.view(),
+                &nw,
+                skip.as_deref(),
+                &mut out,
+                &mut scratch,
+            )
+            .unwrap();
+            let (rel, max_abs) = errors(&out, &want);
+            let (ho, wo) = params.gather_dims();
+            let mut offs = vec![0.0f32; 18 * ho * wo];
+            let mut omega = vec![0.0f32; 9 * ho * wo];
+            nca_geometry(&params, &lv.view(), &nw, &mut offs, &mut omega).unwrap();
+            let (go, _) = golden.f32(&format!("{lp}.offsets"));
+            let (gw, _) = golden.f32(&format!("{lp}.omega"));
+            let (orel, oabs) = errors(&offs, &go);
+            let (wrel, wabs) = errors(&omega, &gw);
+            println!(
+                "{lp:<20} out rel.L2 {rel:.3e} max|e| {max_abs:.3e} | offsets rel.L2 {orel:.3e} \
+                 max|e| {oabs:.3e} | omega rel.L2 {wrel:.3e} max|e| {wabs:.3e}"
+            );
+            if !(rel <= LAYER_REL_L2 && orel <= GEOMETRY_REL_L2 && wrel <= GEOMETRY_REL_L2) {
+                failures.push(format!(
+                    "{lp}: out {rel:e}, offsets {orel:e}, omega {wrel:e}"
+                ));
+            }
+            // Hand on the twin's value (not ours), so errors do not accumulate.
+            handed.insert(name, want);
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "first diverging layer: {}\nall: {failures:#?}",
+        failures[0]
+    );
+}
