@@ -1,0 +1,644 @@
+//! The NCA / GCA layer (`ops::nca`) against a naive f64 oracle that materialises the
+//! `(9 C, D, h', w')` gather exactly as the twin (`train/adrmvs/nca.py`) writes it, then runs
+//! the (3,1,1) conv, the pixel shuffle, ReLU and the skip. Awkward sizes, every weight dtype,
+//! both strides, the up variant, GCA, D = 1, zero normals, garbage scratch, typed errors and
+//! no panics on garbage parameters.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod common;
+mod support;
+
+use adr_mvs_kernel::error::{Error, ShapeError};
+use adr_mvs_kernel::ops::nca::{
+    nca, nca_geometry, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
+};
+use adr_mvs_kernel::weights::Weights;
+use common::{assert_close, Rng};
+use support::{Dt, WeightSet, ALL_DTYPES};
+
+/// Owned inputs of one layer.
+struct Case {
+    p: NcaParams,
+    x: Vec<f32>,
+    start: Vec<f32>,
+    step: Vec<f32>,
+    normal: Vec<f32>,
+    feat: Vec<f32>,
+    k: [f32; 4],
+    conv: WeightSet,
+    bias: Option<Vec<f32>>,
+    offset: WeightSet,
+    offset_bias: Vec<f32>,
+    skip: Option<Vec<f32>>,
+}
+
+impl Case {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        rng: &mut Rng,
+        cin: usize,
+        cout: usize,
+        d: usize,
+        h: usize,
+        w: usize,
+        stride: usize,
+        up: bool,
+        mode: Aggregation,
+        offset_scale: f32,
+    ) -> Case {
+        let fc = 5;
+        let p = NcaParams {
+            in_channels: cin,
+            out_channels: cout,
+            depth: d,
+            height: h,
+            width: w,
+            feat_channels: fc,
+            stride,
+            up,
+            relu: true,
+            mode,
+        };
+        let plane = h * w;
+        // Normals with a dominant z so the ratio's denominator stays far from the 1e-8 switch.
+        let mut normal = vec![0.0; 3 * plane];
+        for i in 0..plane {
+            normal[i] = rng.range(-0.4, 0.4);
+            normal[plane + i] = rng.range(-0.4, 0.4);
+            normal[2 * plane + i] = -rng.range(0.7, 1.0);
+        }
+        let conv_ch = cout * if up { 4 } else { 1 };
+        let out_len = p.output_len().unwrap();
+        Case {
+            p,
+            x: rng.vec(cin * d * plane, -1.0, 1.0),
+            // Wide per-pixel ranges so neighbours' tau runs past both ends of the list.
+            start: rng.vec(plane, 8.0, 12.0),
+            step: rng.vec(plane, 0.2, 0.6),
+            normal,
+            feat: rng.vec(fc * plane, -1.0, 1.0),
+            k: [
+                rng.range(3.0, 6.0),
+                rng.range(3.0, 6.0),
+                w as f32 / 2.0,
+                h as f32 / 2.0,
+            ],
+            conv: WeightSet::new(rng.vec(conv_ch * cin * 9 * 3, -0.3, 0.3), conv_ch),
+            bias: Some(rng.vec(conv_ch, -0.2, 0.2)),
+            offset: WeightSet::new(rng.vec(18 * 27, -offset_scale, offset_scale), 18),
+            offset_bias: rng.vec(18, -offset_scale, offset_scale),
+            skip: up.then(|| rng.vec(out_len, -1.0, 1.0)),
+        }
+    }
+
+    fn level(&self) -> NcaLevel<'_> {
+        NcaLevel {
+            start: &self.start,
+            step: &self.step,
+            normal: &self.normal,
+            feat: &self.feat,
+            fx: self.k[0],
+            fy: self.k[1],
+            cx: self.k[2],
+            cy: self.k[3],
+        }
+    }
+
+    fn weights(&self, dt: Dt) -> NcaWeights<'_> {
+        NcaWeights {
+            conv: self.conv.view(dt),
+            bias: self.bias.as_deref(),
+            offset: self.offset.view(dt),
+            offset_bias: &self.offset_bias,
+        }
+    }
+
+    fn run(&self, dt: Dt) -> Vec<f32> {
+        let mut out = vec![f32::NAN; self.p.output_len().unwrap()];
+        // Garbage scratch, one element longer than needed.
+        let mut scratch = vec![f32::NAN; nca_scratch_len(&self.p).unwrap() + 1];
+        nca(
+            &self.p,
+            &self.x,
+            &self.level(),
+            &self.weights(dt),
+            self.skip.as_deref(),
+            &mut out,
+            &mut scratch,
+        )
+        .unwrap();
+        out
+    }
+}
+
+/// Bilinear sample of one `h x w` plane at `(x, y)`, zeros outside (grid_sample, aligned).
+fn bilinear(plane: &[f32], h: usize, w: usize, x: f64, y: f64) -> f64 {
+    let (x0, y0) = (x.floor(), y.floor());
+    let mut acc = 0.0;
+    for (yy, wy) in [(y0, 1.0 - (y - y0)), (y0 + 1.0, y - y0)] {
+        for (xx, wx) in [(x0, 1.0 - (x - x0)), (x0 + 1.0, x - x0)] {
+            if xx >= 0.0 && yy >= 0.0 && (xx as usize) < w && (yy as usize) < h {
+                acc += wy * wx * f64::from(plane[yy as usize * w + xx as usize]);
+            }
+        }
+    }
+    acc
+}
+
+/// The oracle's `(output, offsets (18, h', w'), omega (9, h', w'))`.
+fn oracle(c: &Case, conv_w: &[f64], off_w: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let p = &c.p;
+    let (cin, d, h, w, s) = (p.in_channels, p.depth, p.height, p.width, p.stride);
+    let plane = h * w;
+    let (ho, wo) = (h / s, w / s);
+    let gp = ho * wo;
+    let nca = p.mode == Aggregation::Nca;
+    let [fx, fy, cx, cy] = c.k.map(f64::from);
+    let mut gather = vec![0.0f64; cin * 9 * d * gp];
+    let mut offsets = vec![0.0f64; 18 * gp];
+    let mut omegas = vec![1.0f64; 9 * gp];
+    for i in 0..ho {
+        for j in 0..wo {
+            let (yc, xc) = ((s * i) as f64, (s * j) as f64);
+            for k in 0..9 {
+                let bx = (xc + (k % 3) as f64 - 1.0).clamp(0.0, (w - 1) as f64);
+                let by = (yc + (k / 3) as f64 - 1.0).clamp(0.0, (h - 1) as f64);
+                let (mut px, mut py) = (bx, by);
+                if nca {
+                    let mut raw = [0.0f64; 2];
+                    for (axis, r) in raw.iter_mut().enumerate() {
+                        let ch = 2 * k + axis;
+                        let mut acc = f64::from(c.offset_bias[ch]);
+                        for ci in 0..3 {
+                            for ky in 0..3 {
+                                for kx in 0..3 {
+                                    let yy = (s * i + ky) as i64 - 1;
+                                    let xx = (s * j + kx) as i64 - 1;
+                                    if yy < 0 || xx < 0 || yy >= h as i64 || xx >= w as i64 {
+                                        continue;
+                                    }
+                                    acc += off_w[ch * 27 + ci * 9 + ky * 3 + kx]
+                                        * f64::from(
+                                            c.normal[ci * plane + yy as usize * w + xx as usize],
+                                        );
+                                }
+                            }
+                        }
+                        *r = 2.0 * acc.tanh();
+                        offsets[ch * gp + i * wo + j] = *r;
+                    }
+                    px = (bx + raw[0]).clamp(0.0, (w - 1) as f64);
+                    py = (by + raw[1]).clamp(0.0, (h - 1) as f64);
+                }
+                let smp = |m: &[f32], ch: usize| bilinear(&m[ch * plane..], h, w, px, py);
+                let n = [smp(&c.normal, 0), smp(&c.normal, 1), smp(&c.normal, 2)];
+                let (s_k, t_k) = (smp(&c.start, 0), smp(&c.step, 0));
+                let num = n[0] * (xc - cx) / fx + n[1] * (yc - cy) / fy + n[2];
+                let mut den = n[0] * (px - cx) / fx + n[1] * (py - cy) / fy + n[2];
+                if den.abs() < 1e-8 {
+                    den = den.signum() * 1e-8 * f64::from(u8::from(den != 0.0));
+                }
+                let rho = if (num / den).is_finite() {
+                    num / den
+                } else {
+                    1.0
+                };
+                let mut omega = 1.0;
+                if nca {
+                    let (mut dot, mut aa, mut bb) = (0.0, 0.0, 0.0);
+                    for f in 0..p.feat_channels {
+                        let a = f64::from(c.feat[f * plane + s * i * w + s * j]);
+                        let b = smp(&c.feat, f);
+                        dot += a * b;
+                        aa += a * a;
+                        bb += b * b;
+                    }
+                    omega = 0.5 * (1.0 + dot / (aa.sqrt() * bb.sqrt()).max(1e-6));
+                    omegas[k * gp + i * wo + j] = omega;
+                }
+                let s_c = f64::from(c.start[s * i * w + s * j]);
+                let t_c = f64::from(c.step[s * i * w + s * j]);
+                for l in 0..d {
+                    let tau = if d == 1 {
+                        0.0
+                    } else {
+                        (rho * (s_c + l as f64 * t_c) - s_k) / t_k
+                    };
+                    let t0 = tau.floor();
+                    for ch in 0..cin {
+                        let mut v = 0.0;
+                        for (tt, wt) in [(t0, 1.0 - (tau - t0)), (t0 + 1.0, tau - t0)] {
+                            if tt >= 0.0 && (tt as usize) < d {
+                                let sl = &c.x[(ch * d + tt as usize) * plane..];
+                                v += wt * bilinear(sl, h, w, px, py);
+                            }
+                        }
+                        gather[((ch * 9 + k) * d + l) * gp + i * wo + j] = v * omega;
+                    }
+                }
+            }
+        }
+    }
+    // (3,1,1) conv, bias, (shuffle), ReLU, (+ skip).
+    let conv_ch = p.out_channels * if p.up { 4 } else { 1 };
+    let r = if p.up { 2 } else { 1 };
+    let (oh, ow) = (ho * r, wo * r);
+    let mut out = vec![0.0f64; p.out_channels * d * oh * ow];
+    for oc in 0..conv_ch {
+        for l in 0..d {
+            for pix in 0..gp {
+                let mut acc = c.bias.as_ref().map_or(0.0, |b| f64::from(b[oc]));
+                for ic in 0..9 * cin {
+                    for t in 0..3 {
+                        let z = l as i64 + t as i64 - 1;
+                        if z >= 0 && (z as usize) < d {
+                            acc += conv_w[(oc * 9 * cin + ic) * 3 + t]
+                                * gather[(ic * d + z as usize) * gp + pix];
+                        }
+                    }
+                }
+                if p.relu {
+                    acc = acc.max(0.0);
+                }
+                let (i, j) = (pix / wo, pix % wo);
+                let (o, y, x) = if p.up {
+                    (oc / 4, 2 * i + (oc % 4) / 2, 2 * j + oc % 2)
+                } else {
+                    (oc, i, j)
+                };
+                let at = (o * d + l) * oh * ow + y * ow + x;
+                out[at] = acc + c.skip.as_ref().map_or(0.0, |sk| f64::from(sk[at]));
+            }
+        }
+    }
+    (out, offsets, omegas)
+}
+
+fn check(c: &Case, what: &str) {
+    for dt in ALL_DTYPES {
+        let conv_w = c.conv.dequantised(dt);
+        let off_w = c.offset.dequantised(dt);
+        let (want, want_off, want_omega) = oracle(c, &conv_w, &off_w);
+        let got = c.run(dt);
+        assert_close(&format!("{what} {dt:?} output"), &got, &want, 2e-4, 2e-4);
+        if c.p.mode == Aggregation::Nca {
+            let (ho, wo) = c.p.gather_dims();
+            let mut off = vec![f32::NAN; 18 * ho * wo];
+            let mut omega = vec![f32::NAN; 9 * ho * wo];
+            nca_geometry(&c.p, &c.level(), &c.weights(dt), &mut off, &mut omega).unwrap();
+            assert_close(
+                &format!("{what} {dt:?} offsets"),
+                &off,
+                &want_off,
+                1e-5,
+                1e-5,
+            );
+            assert_close(
+                &format!("{what} {dt:?} omega"),
+                &omega,
+                &want_omega,
+                1e-5,
+                1e-5,
+            );
+        }
+    }
+}
+
+#[test]
+fn nca_stride1_matches_oracle() {
+    let mut rng = Rng::new(0x4ca1);
+    let c = Case::new(&mut rng, 3, 5, 7, 5, 7, 1, false, Aggregation::Nca, 1.5);
+    check(&c, "nca s1 3->5 D7 5x7");
+}
+
+#[test]
+fn nca_stride2_matches_oracle() {
+    let mut rng = Rng::new(0x4ca2);
+    let c = Case::new(&mut rng, 2, 3, 6, 6, 10, 2, false, Aggregation::Nca, 1.5);
+    check(&c, "nca s2 2->3 D6 6x10");
+}
+
+#[test]
+fn nca_up_layer_matches_oracle() {
+    let mut rng = Rng::new(0x4ca3);
+    let c = Case::new(&mut rng, 4, 2, 5, 3, 5, 1, true, Aggregation::Nca, 1.5);
+    check(&c, "nca up 4->2 D5 3x5");
+}
+
+#[test]
+fn gca_matches_oracle_and_ignores_offsets_and_features() {
+    let mut rng = Rng::new(0x4ca4);
+    let mut c = Case::new(&mut rng, 3, 4, 5, 4, 6, 2, false, Aggregation::Gca, 1.5);
+    check(&c, "gca s2 3->4 D5 4x6");
+    let before = c.run(Dt::F32);
+    // GCA needs neither offset weights nor features: empty slices are fine.
+    c.offset = WeightSet::new(vec![], 1);
+    c.offset_bias.clear();
+    c.feat.clear();
+    c.p.feat_channels = 0;
+    assert_eq!(c.run(Dt::F32), before);
+    let mut up = Case::new(&mut rng, 2, 3, 4, 3, 3, 1, true, Aggregation::Gca, 1.0);
+    up.bias = None;
+    up.p.relu = false;
+    check(&up, "gca up 2->3 D4 3x3 no bias no relu");
+}
+
+#[test]
+fn depth_one_and_single_pixel_maps() {
+    let mut rng = Rng::new(0x4ca5);
+    check(
+        &Case::new(&mut rng, 2, 3, 1, 4, 3, 1, false, Aggregation::Nca, 1.0),
+        "D1",
+    );
+    check(
+        &Case::new(&mut rng, 1, 2, 3, 1, 1, 1, false, Aggregation::Nca, 1.0),
+        "1x1",
+    );
+    check(
+        &Case::new(&mut rng, 1, 2, 3, 1, 1, 1, true, Aggregation::Nca, 1.0),
+        "1x1 up",
+    );
+}
+
+#[test]
+fn zero_normals_give_unit_ratio() {
+    let mut rng = Rng::new(0x4ca6);
+    let mut c = Case::new(&mut rng, 2, 2, 5, 4, 4, 1, false, Aggregation::Nca, 1.0);
+    c.normal.iter_mut().for_each(|v| *v = 0.0);
+    check(&c, "zero normals");
+    // With rho = 1 and one shared hypothesis list, tau = l: the centre neighbour with zero
+    // offsets reads the input itself (GCA, identity conv on neighbour 4, depth tap 1).
+    let mut g = Case::new(&mut rng, 1, 1, 4, 3, 3, 1, false, Aggregation::Gca, 1.0);
+    g.normal.iter_mut().for_each(|v| *v = 0.0);
+    g.start.iter_mut().for_each(|v| *v = 10.0);
+    g.step.iter_mut().for_each(|v| *v = 0.5);
+    let mut w = vec![0.0; 27];
+    w[4 * 3 + 1] = 1.0;
+    g.conv = WeightSet::new(w, 1);
+    g.bias = None;
+    g.p.relu = false;
+    let got = g.run(Dt::F32);
+    let want: Vec<f64> = g.x.iter().map(|&v| f64::from(v)).collect();
+    assert_close(
+        "identity through the centre neighbour",
+        &got,
+        &want,
+        1e-6,
+        1e-6,
+    );
+}
+
+#[test]
+fn typed_errors() {
+    let mut rng = Rng::new(0x4ca7);
+    let c = Case::new(&mut rng, 2, 3, 4, 4, 6, 2, false, Aggregation::Nca, 1.0);
+    let need = nca_scratch_len(&c.p).unwrap();
+    assert_eq!(need, 2 * 9 * 4 + 2 * 9 * 3);
+    let lv = c.level();
+    let wts = c.weights(Dt::F32);
+    let mut out = vec![0.0; c.p.output_len().unwrap()];
+    let mut scratch = vec![0.0; need];
+    let skip_wrong = out.clone();
+    // Scratch one short.
+    assert_eq!(
+        nca(
+            &c.p,
+            &c.x,
+            &lv,
+            &wts,
+            None,
+            &mut out,
+            &mut scratch[..need - 1]
+        ),
+        Err(Error::Shape(ShapeError::ScratchTooSmall {
+            need,
+            have: need - 1
+        }))
+    );
+    let bad = |f: &dyn Fn(&mut NcaParams)| {
+        let mut p = c.p;
+        f(&mut p);
+        p
+    };
+    for (p, what) in [
+        (bad(&|p| p.stride = 3), "nca stride"),
+        (bad(&|p| p.height = 5), "nca height not divisible by stride"),
+        (bad(&|p| p.width = 7), "nca width not divisible by stride"),
+    ] {
+        assert!(
+            matches!(
+                nca(&p, &c.x, &lv, &wts, None, &mut out, &mut scratch),
+                Err(Error::Shape(ShapeError::Unsupported { what: w, .. })) if w == what
+            ),
+            "{what}"
+        );
+    }
+    let up2 = bad(&|p| p.up = true);
+    assert!(matches!(
+        nca(&up2, &c.x, &lv, &wts, None, &mut out, &mut scratch),
+        Err(Error::Shape(ShapeError::Unsupported {
+            what: "nca up-layer stride",
+            ..
+        }))
+    ));
+    for (p, what) in [
+        (bad(&|p| p.depth = 0), "nca depth"),
+        (bad(&|p| p.in_channels = 0), "nca in_channels"),
+        (bad(&|p| p.feat_channels = 0), "nca feat_channels"),
+    ] {
+        assert_eq!(
+            nca(&p, &c.x, &lv, &wts, None, &mut out, &mut scratch),
+            Err(Error::Shape(ShapeError::ZeroDimension { what }))
+        );
+    }
+    let mismatch = |r: adr_mvs_kernel::error::Result<()>, what: &str| {
+        assert!(
+            matches!(r, Err(Error::Shape(ShapeError::LengthMismatch { what: w, .. })) if w == what),
+            "{what}: {r:?}"
+        );
+    };
+    mismatch(
+        nca(&c.p, &c.x[1..], &lv, &wts, None, &mut out, &mut scratch),
+        "nca input",
+    );
+    mismatch(
+        nca(&c.p, &c.x, &lv, &wts, None, &mut out[1..], &mut scratch),
+        "nca output",
+    );
+    mismatch(
+        nca(
+            &c.p,
+            &c.x,
+            &lv,
+            &wts,
+            Some(&skip_wrong),
+            &mut out,
+            &mut scratch,
+        ),
+        "nca skip",
+    );
+    let short = NcaLevel {
+        step: &c.step[1..],
+        ..lv
+    };
+    mismatch(
+        nca(&c.p, &c.x, &short, &wts, None, &mut out, &mut scratch),
+        "nca step",
+    );
+    let short = NcaLevel {
+        feat: &c.feat[1..],
+        ..lv
+    };
+    mismatch(
+        nca(&c.p, &c.x, &short, &wts, None, &mut out, &mut scratch),
+        "nca feat",
+    );
+    let short = NcaLevel {
+        normal: &c.normal[3..],
+        ..lv
+    };
+    mismatch(
+        nca(&c.p, &c.x, &short, &wts, None, &mut out, &mut scratch),
+        "nca normal",
+    );
+    let conv = &c.conv.f32s[1..];
+    let w2 = NcaWeights {
+        conv: Weights::f32(conv),
+        ..wts
+    };
+    mismatch(
+        nca(&c.p, &c.x, &lv, &w2, None, &mut out, &mut scratch),
+        "nca conv weight",
+    );
+    let w2 = NcaWeights {
+        bias: Some(&[0.0; 2]),
+        ..wts
+    };
+    mismatch(
+        nca(&c.p, &c.x, &lv, &w2, None, &mut out, &mut scratch),
+        "nca bias",
+    );
+    let w2 = NcaWeights {
+        offset_bias: &[0.0; 17],
+        ..wts
+    };
+    mismatch(
+        nca(&c.p, &c.x, &lv, &w2, None, &mut out, &mut scratch),
+        "nca offset bias",
+    );
+    let w2 = NcaWeights {
+        offset: Weights::f32(&[0.0; 10]),
+        ..wts
+    };
+    mismatch(
+        nca(&c.p, &c.x, &lv, &w2, None, &mut out, &mut scratch),
+        "nca offset weight",
+    );
+    // An up layer without its skip.
+    let mut rng = Rng::new(1);
+    let u = Case::new(&mut rng, 1, 1, 2, 2, 2, 1, true, Aggregation::Nca, 1.0);
+    let mut uo = vec![0.0; u.p.output_len().unwrap()];
+    let mut us = vec![0.0; nca_scratch_len(&u.p).unwrap()];
+    mismatch(
+        nca(
+            &u.p,
+            &u.x,
+            &u.level(),
+            &u.weights(Dt::F32),
+            None,
+            &mut uo,
+            &mut us,
+        ),
+        "nca skip",
+    );
+    // Geometry: GCA has none; output lengths are checked.
+    let g = NcaParams {
+        mode: Aggregation::Gca,
+        ..c.p
+    };
+    assert!(matches!(
+        nca_geometry(&g, &lv, &wts, &mut [], &mut []),
+        Err(Error::Shape(ShapeError::Unsupported { .. }))
+    ));
+    mismatch(
+        nca_geometry(&c.p, &lv, &wts, &mut [], &mut []),
+        "nca offsets output",
+    );
+    // Overflowing sizes are an error, not a panic.
+    let huge = NcaParams {
+        in_channels: usize::MAX / 2,
+        ..c.p
+    };
+    assert_eq!(
+        nca_scratch_len(&huge),
+        Err(Error::Shape(ShapeError::Overflow))
+    );
+}
+
+#[test]
+fn garbage_parameters_never_panic() {
+    let mut rng = Rng::new(0x4ca8);
+    let data = rng.vec(4096, -3.0, 3.0);
+    let mut out = vec![0.0; 4096];
+    let mut scratch = vec![0.0; 4096];
+    for _ in 0..3000 {
+        let p = NcaParams {
+            in_channels: rng.below(4),
+            out_channels: rng.below(4),
+            depth: rng.below(5),
+            height: rng.below(6),
+            width: rng.below(6),
+            feat_channels: rng.below(3),
+            stride: rng.below(4),
+            up: rng.below(2) == 1,
+            relu: rng.below(2) == 1,
+            mode: if rng.below(2) == 1 {
+                Aggregation::Nca
+            } else {
+                Aggregation::Gca
+            },
+        };
+        let mut len = || rng.below(600);
+        let (lx, ls, lt, ln, lf, lo, lc, lb, lob, lk, lout, lsc) = (
+            len(),
+            len(),
+            len(),
+            len(),
+            len(),
+            len(),
+            len(),
+            len(),
+            len(),
+            len(),
+            len(),
+            len(),
+        );
+        let lv = NcaLevel {
+            start: &data[..ls],
+            step: &data[..lt],
+            normal: &data[..ln],
+            feat: &data[..lf],
+            fx: 0.0,
+            fy: 1.0,
+            cx: f32::NAN,
+            cy: 2.0,
+        };
+        let w = NcaWeights {
+            conv: Weights::f32(&data[..lc]),
+            bias: (lb % 2 == 0).then(|| &data[..lb]),
+            offset: Weights::f32(&data[..lo]),
+            offset_bias: &data[..lob],
+        };
+        let skip = (lk % 2 == 0).then(|| &data[..lk]);
+        let _ = nca(
+            &p,
+            &data[..lx],
+            &lv,
+            &w,
+            skip,
+            &mut out[..lout],
+            &mut scratch[..lsc],
+        );
+        let _ = nca_geometry(&p, &lv, &w, &mut out[..lout], &mut scratch[..lsc]);
+    }
+}
