@@ -144,48 +144,56 @@ const LAYERS: [(&str, usize, usize, bool, &str, &str); 11] = [
     ("prob", 0, 1, false, "conv11", ""),
 ];
 
-#[test]
-fn nca_layers_match_the_twin() {
-    let golden = File::load(&format!("{SEEDED_PREFIX}-whole.safetensors"));
-    let weights = File::load(&format!("{SEEDED_PREFIX}.safetensors"));
+/// Stage `stage`'s four U-Net levels as the twin builds them, the depth `D` and the cost.
+fn stage_levels(golden: &File, stage: usize) -> (Vec<Level>, usize, Vec<f32>) {
+    let p = format!("stage{stage}");
     let (feats, fs) = golden.f32("features");
     let (fc, h, w) = (fs[1], fs[2], fs[3]);
     let (normal, _) = golden.f32("prior.normal");
     let (kk, _) = golden.f32("input.intrinsics");
     // Reference view's K at half resolution (scale_intrinsics 0.5).
     let k_half = [kk[0] * 0.5, kk[4] * 0.5, kk[2] * 0.5, kk[5] * 0.5];
+    let d_cur_name = if stage == 1 {
+        "prior.depth".to_string()
+    } else {
+        format!("stage{}.depth", stage - 1)
+    };
+    let (d_cur, _) = golden.f32(&d_cur_name);
+    let (range, _) = golden.f32(&format!("{p}.range"));
+    let (cost, cs) = golden.f32(&format!("{p}.cost"));
+    let d = cs[0];
+    // drp_candidates: start D_cur - R, step 2 R / (D - 1), in f32 as the twin.
+    let start: Vec<f32> = d_cur.iter().zip(&range).map(|(a, r)| a - r).collect();
+    let step: Vec<f32> = range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect();
+    let (cand, _) = golden.f32(&format!("{p}.candidates"));
+    let (e, _) = errors(&cand[..h * w], &start);
+    assert!(e < 1e-6, "{p}: start vs candidates[0] rel. L2 {e:e}");
+    let mut levels = vec![Level {
+        h,
+        w,
+        start,
+        step,
+        normal,
+        feat: feats[..fc * h * w].to_vec(),
+        feat_channels: fc,
+        k: k_half,
+    }];
+    for _ in 0..3 {
+        let next = levels.last().unwrap().down();
+        levels.push(next);
+    }
+    (levels, d, cost)
+}
+
+#[test]
+fn nca_layers_match_the_twin() {
+    let golden = File::load(&format!("{SEEDED_PREFIX}-whole.safetensors"));
+    let weights = File::load(&format!("{SEEDED_PREFIX}.safetensors"));
+    let fc = golden.f32("features").1[1];
     let mut failures = Vec::new();
     for stage in 1..=STAGES {
         let p = format!("stage{stage}");
-        let d_cur_name = if stage == 1 {
-            "prior.depth".to_string()
-        } else {
-            format!("stage{}.depth", stage - 1)
-        };
-        let (d_cur, _) = golden.f32(&d_cur_name);
-        let (range, _) = golden.f32(&format!("{p}.range"));
-        let (cost, cs) = golden.f32(&format!("{p}.cost"));
-        let d = cs[0];
-        // drp_candidates: start D_cur - R, step 2 R / (D - 1), in f32 as the twin.
-        let start: Vec<f32> = d_cur.iter().zip(&range).map(|(a, r)| a - r).collect();
-        let step: Vec<f32> = range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect();
-        let (cand, _) = golden.f32(&format!("{p}.candidates"));
-        let (e, _) = errors(&cand[..h * w], &start);
-        assert!(e < 1e-6, "{p}: start vs candidates[0] rel. L2 {e:e}");
-        let mut levels = vec![Level {
-            h,
-            w,
-            start,
-            step,
-            normal: normal.clone(),
-            feat: feats[..fc * h * w].to_vec(),
-            feat_channels: fc,
-            k: k_half,
-        }];
-        for _ in 0..3 {
-            let next = levels.last().unwrap().down();
-            levels.push(next);
-        }
+        let (levels, d, cost) = stage_levels(&golden, stage);
         // The value each layer hands on: the up layers' outputs include their skip.
         let mut handed: std::collections::HashMap<&str, Vec<f32>> = Default::default();
         handed.insert("cost", cost);
@@ -272,4 +280,58 @@ fn nca_layers_match_the_twin() {
         "first diverging layer: {}\nall: {failures:#?}",
         failures[0]
     );
+}
+
+/// Offsets and omega of every NCA layer in every golden case (`corner` and `far` hold them
+/// even where they leave out the layer outputs), computed from the level geometry alone.
+#[test]
+fn nca_geometry_matches_the_twin_in_every_case() {
+    let weights = File::load(&format!("{SEEDED_PREFIX}.safetensors"));
+    for case in ["whole", "corner", "far"] {
+        let golden = File::load(&format!("{SEEDED_PREFIX}-{case}.safetensors"));
+        let fc = golden.f32("features").1[1];
+        let mut worst = (0.0f64, 0.0f64);
+        for stage in 1..=STAGES {
+            let (levels, d, _) = stage_levels(&golden, stage);
+            for &(name, li, stride, up, _, _) in &LAYERS {
+                let lp = format!("stage{stage}.reg.{name}");
+                let lv = &levels[li];
+                let (ow, _) = weights.f32(&format!("{lp}.offset.weight"));
+                let (ob, _) = weights.f32(&format!("{lp}.offset.bias"));
+                let params = NcaParams {
+                    in_channels: 1,
+                    out_channels: 1,
+                    depth: d,
+                    height: lv.h,
+                    width: lv.w,
+                    feat_channels: fc,
+                    stride,
+                    up,
+                    relu: true,
+                    mode: Aggregation::Nca,
+                };
+                let nw = NcaWeights {
+                    conv: Weights::f32(&[]),
+                    bias: None,
+                    offset: Weights::f32(&ow),
+                    offset_bias: &ob,
+                };
+                let (ho, wo) = params.gather_dims();
+                let mut offs = vec![0.0f32; 18 * ho * wo];
+                let mut omega = vec![0.0f32; 9 * ho * wo];
+                nca_geometry(&params, &lv.view(), &nw, &mut offs, &mut omega).unwrap();
+                let (orel, _) = errors(&offs, &golden.f32(&format!("{lp}.offsets")).0);
+                let (wrel, _) = errors(&omega, &golden.f32(&format!("{lp}.omega")).0);
+                assert!(
+                    orel <= GEOMETRY_REL_L2 && wrel <= GEOMETRY_REL_L2,
+                    "{case} {lp}: offsets rel. L2 {orel:e}, omega rel. L2 {wrel:e}"
+                );
+                worst = (worst.0.max(orel), worst.1.max(wrel));
+            }
+        }
+        println!(
+            "{SEEDED_PREFIX} {case}: worst offsets rel.L2 {:.3e}, worst omega rel.L2 {:.3e}",
+            worst.0, worst.1
+        );
+    }
 }
