@@ -39,6 +39,8 @@ pub enum Error {
         /// Which parameter.
         what: &'static str,
     },
+    /// A blob's tensors do not form the network its config describes (`net::ModelWeights`).
+    Model(ModelError),
 }
 
 /// Shape and length problems in operator arguments.
@@ -261,6 +263,124 @@ impl From<BlobError> for Error {
     }
 }
 
+/// Which tensor of a layer a [`ModelError`] is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum TensorPart {
+    /// `<layer>.weight` (a layer norm's gamma).
+    Weight,
+    /// `<layer>.bias` (a layer norm's beta).
+    Bias,
+}
+
+impl TensorPart {
+    /// The export-name suffix: `"weight"` or `"bias"`.
+    pub const fn suffix(self) -> &'static str {
+        match self {
+            TensorPart::Weight => "weight",
+            TensorPart::Bias => "bias",
+        }
+    }
+}
+
+/// Binding a parsed blob to the network (`net::ModelWeights::bind`) failed. Every case names
+/// the tensor as `<layer>.<part>` (the export name, docs/architecture.md sec. 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum ModelError {
+    /// A tensor the network needs is not in the blob.
+    MissingTensor {
+        /// Layer name (export path without the suffix).
+        layer: &'static str,
+        /// Weight or bias.
+        part: TensorPart,
+    },
+    /// A tensor's shape differs from the one the config implies. Shapes are padded with
+    /// zeros past their rank.
+    WrongShape {
+        /// Layer name.
+        layer: &'static str,
+        /// Weight or bias.
+        part: TensorPart,
+        /// Shape stored in the blob.
+        got: [usize; 5],
+        /// Shape the config implies.
+        expected: [usize; 5],
+    },
+    /// A bias or layer-norm parameter is not stored as f32 (the kernel reads them as `&[f32]`).
+    NotF32 {
+        /// Layer name.
+        layer: &'static str,
+        /// Weight or bias.
+        part: TensorPart,
+    },
+    /// The blob was exported for a different configuration than the caller requires (for
+    /// example an `edge` blob given to a `paper` build).
+    ConfigMismatch {
+        /// Architecture id the caller requires.
+        expected: u32,
+        /// Architecture id in the blob's config block.
+        got: u32,
+    },
+    /// A config width the network's structure cannot use (the FPN needs an even
+    /// `feature_channels`, its head having `2 b` channels for base `b`).
+    UnsupportedConfig {
+        /// Which config field.
+        field: &'static str,
+        /// Its value.
+        got: usize,
+    },
+}
+
+impl From<ModelError> for Error {
+    fn from(e: ModelError) -> Self {
+        Error::Model(e)
+    }
+}
+
+/// Writes the used (non-zero-padded) prefix of a shape as `[a, b, c]`.
+fn write_shape(f: &mut fmt::Formatter<'_>, shape: &[usize; 5]) -> fmt::Result {
+    let rank = shape.iter().rposition(|&d| d != 0).map_or(0, |i| i + 1);
+    write!(f, "{:?}", &shape[..rank])
+}
+
+impl fmt::Display for ModelError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ModelError::MissingTensor { layer, part } => {
+                write!(f, "tensor {layer}.{} is missing", part.suffix())
+            }
+            ModelError::WrongShape {
+                layer,
+                part,
+                got,
+                expected,
+            } => {
+                write!(f, "tensor {layer}.{} has shape ", part.suffix())?;
+                write_shape(f, got)?;
+                write!(f, ", the config needs ")?;
+                write_shape(f, expected)
+            }
+            ModelError::NotF32 { layer, part } => {
+                write!(f, "tensor {layer}.{} must be stored as f32", part.suffix())
+            }
+            ModelError::ConfigMismatch { expected, got } => write!(
+                f,
+                "blob is for architecture {got}, this build needs architecture {expected}"
+            ),
+            ModelError::UnsupportedConfig { field, got } => {
+                write!(
+                    f,
+                    "config field {field} = {got} is not supported by the network"
+                )
+            }
+        }
+    }
+}
+
+impl core::error::Error for ModelError {}
+
 impl From<CameraError> for Error {
     fn from(e: CameraError) -> Self {
         Error::Camera(e)
@@ -283,6 +403,7 @@ impl fmt::Display for Error {
                 )
             }
             Error::InvalidParameter { what } => write!(f, "invalid parameter: {what}"),
+            Error::Model(e) => write!(f, "model error: {e}"),
         }
     }
 }

@@ -25,6 +25,7 @@ pub mod blob;
 pub mod error;
 pub mod geometry;
 pub mod math;
+pub mod net;
 pub mod ops;
 pub mod weights;
 

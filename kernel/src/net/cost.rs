@@ -1,0 +1,205 @@
+//! Depth candidates, plane-sweep similarity, view weights and the fused cost volume
+//! (`train/adrmvs/cost.py`, docs/architecture.md sec. 1 step 5 and sec. 4 "View weights").
+//!
+//! ```text
+//! d_l    = (D_cur - R) + l * (2 R / (D - 1))          l = 0..D-1, no clamp (A11)
+//! sim_i  = mean_c( ref_c * bilinear(src_i, H_i(x, y, d_l))_c )   zeros outside, p_z < 1e-6 -> 0
+//! w_i    = max_l sigmoid(conv(relu(conv(relu(conv(sim_i))))))    1x1x1, 1 -> 16 -> 8 -> 1
+//! S      = sum_i w_i sim_i / (1e-5 + sum_i w_i)
+//! ```
+//! Volumes are depth-major `(D, h, w)`; feature maps `(C, h, w)`.
+
+use super::weights::{ViewWeightWeights, VIEW_WEIGHT_CHANNELS};
+use crate::arena::Arena;
+use crate::error::{Result, ShapeError};
+use crate::geometry::PairHomography;
+use crate::ops::check_len;
+use crate::ops::linear::linear;
+use crate::ops::sample::{sample_bilinear, MapDims};
+
+/// The fusion epsilon (GoMVS).
+pub const FUSION_EPS: f32 = 1e-5;
+
+/// `D * n` with `D >= 2` and `n >= 1`.
+fn volume_len(depth: usize, n: usize) -> Result<usize> {
+    if depth < 2 {
+        return Err(ShapeError::Unsupported {
+            what: "candidates per pixel (>= 2)",
+            got: depth,
+        }
+        .into());
+    }
+    if n == 0 {
+        return Err(ShapeError::ZeroDimension { what: "pixels" }.into());
+    }
+    depth
+        .checked_mul(n)
+        .ok_or_else(|| ShapeError::Overflow.into())
+}
+
+/// Uniform candidates around D_cur: `candidates` `(depth, n)` gets `start + l step` with
+/// `start = D_cur - R`, `step = 2 R / (depth - 1)` (computed in this order, as the twin).
+///
+/// # Errors
+/// `Unsupported` for `depth < 2`; `LengthMismatch` for a wrong slice length.
+pub fn range_candidates(
+    d_cur: &[f32],
+    range: &[f32],
+    depth: usize,
+    candidates: &mut [f32],
+) -> Result<()> {
+    let n = d_cur.len();
+    check_len("candidates", candidates.len(), volume_len(depth, n)?)?;
+    check_len("range", range.len(), n)?;
+    let denom = (depth - 1) as f32;
+    for (l, slice) in candidates.chunks_exact_mut(n).enumerate() {
+        let lf = l as f32;
+        for ((o, &d), &r) in slice.iter_mut().zip(d_cur).zip(range) {
+            let start = d - r;
+            let step = 2.0 * r / denom;
+            *o = start + lf * step;
+        }
+    }
+    Ok(())
+}
+
+/// Warp + correlation of one source view: `similarity` `(depth, h, w)` gets, at each
+/// reference pixel and candidate, the channel mean of `reference * warped source`.
+///
+/// `reference` and `source` are `(c, h, w)` feature maps of the same size, `hom` the pair's
+/// homography at this map's resolution, `candidates` `(depth, h, w)`. `scratch` holds `c`
+/// floats (one warped feature vector).
+///
+/// # Errors
+/// `ZeroDimension` / `Unsupported` for empty sizes or `depth < 2`; `LengthMismatch` for a
+/// wrong slice length.
+#[allow(clippy::too_many_arguments)]
+pub fn similarity(
+    reference: &[f32],
+    source: &[f32],
+    dims: MapDims,
+    hom: &PairHomography,
+    candidates: &[f32],
+    depth: usize,
+    scratch: &mut [f32],
+    similarity: &mut [f32],
+) -> Result<()> {
+    let map_len = dims.element_count()?;
+    let (c, h, w) = (dims.channels, dims.height, dims.width);
+    let n = h * w;
+    let vol = volume_len(depth, n)?;
+    check_len("reference features", reference.len(), map_len)?;
+    check_len("source features", source.len(), map_len)?;
+    check_len("candidates", candidates.len(), vol)?;
+    check_len("similarity", similarity.len(), vol)?;
+    let have = scratch.len();
+    let warped = scratch
+        .get_mut(..c)
+        .ok_or(ShapeError::ScratchTooSmall { need: c, have })?;
+    let inv_c = 1.0 / c as f32;
+    for y in 0..h {
+        for x in 0..w {
+            let rotated = hom.rotate_pixel(x as f32, y as f32);
+            let j = y * w + x;
+            for l in 0..depth {
+                // j < n and l < depth: inside the validated (depth, n) volumes.
+                let idx = l * n + j;
+                similarity[idx] = match hom.map_rotated(rotated, candidates[idx]) {
+                    Some([u, v]) => {
+                        sample_bilinear(source, dims, u, v, warped)?;
+                        let mut dot = 0.0f32;
+                        for (ch, &wv) in warped.iter().enumerate() {
+                            dot += reference[ch * n + j] * wv;
+                        }
+                        dot * inv_c
+                    }
+                    None => 0.0,
+                };
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The view weight `(n)` of one source's similarity volume `(depth, n)`: the 1x1x1 net
+/// `1 -> 16 -> 8 -> 1` (ReLU, ReLU, sigmoid) per sample, then the maximum over depth.
+/// Scratch: `(16 + 8 + 1) n` floats from `arena`.
+///
+/// # Errors
+/// `Unsupported` for `depth < 2`; `LengthMismatch` for a wrong slice length; `ArenaTooSmall`.
+pub fn view_weight(
+    w: &ViewWeightWeights<'_>,
+    similarity: &[f32],
+    depth: usize,
+    n: usize,
+    arena: &mut Arena<'_>,
+    weight: &mut [f32],
+) -> Result<()> {
+    check_len("similarity", similarity.len(), volume_len(depth, n)?)?;
+    check_len("view weight", weight.len(), n)?;
+    let [c0, c1] = VIEW_WEIGHT_CHANNELS;
+    let [l0, l1, l2] = &w.convs;
+    let mut s = arena.scope();
+    let h0 = s.alloc::<f32>(c0 * n)?;
+    let h1 = s.alloc::<f32>(c1 * n)?;
+    let o = s.alloc::<f32>(n)?;
+    weight.fill(f32::NEG_INFINITY);
+    for slice in similarity.chunks_exact(n) {
+        linear(slice, 1, n, l0.weights, l0.bias, c0, h0)?;
+        relu(h0);
+        linear(h0, c0, n, l1.weights, l1.bias, c1, h1)?;
+        relu(h1);
+        linear(h1, c1, n, l2.weights, l2.bias, 1, o)?;
+        for (wt, &v) in weight.iter_mut().zip(o.iter()) {
+            let sig = crate::math::sigmoid(v);
+            // `>` keeps NaN out unless every sample is NaN, as torch.max propagates NaN.
+            if sig > *wt || sig.is_nan() {
+                *wt = sig;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn relu(x: &mut [f32]) {
+    for v in x {
+        if *v < 0.0 {
+            *v = 0.0;
+        }
+    }
+}
+
+/// The fused cost `S = sum_i w_i sim_i / (1e-5 + sum_i w_i)` `(depth, n)` from per-source
+/// similarity volumes `(depth, n)` and weights `(n)`.
+///
+/// # Errors
+/// `ZeroDimension` for no sources; `LengthMismatch` if the counts or lengths disagree.
+pub fn fuse_cost(
+    similarities: &[&[f32]],
+    weights: &[&[f32]],
+    depth: usize,
+    n: usize,
+    cost: &mut [f32],
+) -> Result<()> {
+    let vol = volume_len(depth, n)?;
+    if similarities.is_empty() {
+        return Err(ShapeError::ZeroDimension { what: "sources" }.into());
+    }
+    check_len("view weights", weights.len(), similarities.len())?;
+    check_len("cost", cost.len(), vol)?;
+    for (s, w) in similarities.iter().zip(weights) {
+        check_len("similarity", s.len(), vol)?;
+        check_len("view weight", w.len(), n)?;
+    }
+    for (idx, out) in cost.iter_mut().enumerate() {
+        let j = idx % n;
+        let (mut num, mut den) = (0.0f32, 0.0f32);
+        // idx < vol and j < n: inside every validated slice.
+        for (s, w) in similarities.iter().zip(weights) {
+            num += w[j] * s[idx];
+            den += w[j];
+        }
+        *out = num / (FUSION_EPS + den);
+    }
+    Ok(())
+}

@@ -1,0 +1,195 @@
+//! Image normalisation and the FPN's half-resolution feature head for one view
+//! (`train/adrmvs/fpn.py`, docs/architecture.md sec. 4 "FPN").
+//!
+//! ```text
+//! x     = (img - mean_c) / (std_c + 1e-8)         per channel, population std (A16)
+//! c0    = relu(conv3x3 3->b), relu(conv3x3 b->b)                      H x W
+//! c1    = relu(conv5x5 s2 b->2b), 2 x relu(conv3x3 2b->2b)            H/2
+//! c2    = relu(conv5x5 s2 2b->4b), 2 x relu(conv3x3 4b->4b)           H/4
+//! feat  = out2(nearest_up2(c2) + inner1(c1))      inner1 1x1 + bias, out2 3x3 no bias
+//! ```
+//! Zero padding `k / 2` everywhere. The statistics are an argument so a tile uses the whole
+//! image's ([`ImageStats::of`] on the whole image, once).
+
+use super::weights::{FpnWeights, Layer};
+use crate::arena::Arena;
+use crate::error::{Result, ShapeError};
+use crate::ops::check_len;
+use crate::ops::conv2d::{conv2d, Conv2dParams, FusedActivation};
+
+/// Epsilon added to the standard deviation (the twin's `IMAGE_STD_EPS`).
+pub const IMAGE_STD_EPS: f32 = 1e-8;
+
+/// Per-channel mean and population standard deviation of an RGB image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImageStats {
+    /// Mean of each channel.
+    pub mean: [f32; 3],
+    /// Population standard deviation of each channel.
+    pub std: [f32; 3],
+}
+
+impl ImageStats {
+    /// Statistics of a `(3, height, width)` image (accumulated in f64).
+    ///
+    /// # Errors
+    /// `ZeroDimension` for an empty image; `LengthMismatch` if `image` is not `3 h w` long.
+    pub fn of(image: &[f32], height: usize, width: usize) -> Result<Self> {
+        let plane = plane_len(height, width)?;
+        check_len("image", image.len(), 3 * plane)?;
+        let mut stats = ImageStats {
+            mean: [0.0; 3],
+            std: [0.0; 3],
+        };
+        for (c, ch) in image.chunks_exact(plane).enumerate().take(3) {
+            let n = plane as f64;
+            let mean = ch.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+            let var = ch
+                .iter()
+                .map(|&v| {
+                    let d = f64::from(v) - mean;
+                    d * d
+                })
+                .sum::<f64>()
+                / n;
+            stats.mean[c] = mean as f32;
+            stats.std[c] = libm::sqrt(var) as f32;
+        }
+        Ok(stats)
+    }
+}
+
+/// `height * width`, both non-zero.
+fn plane_len(height: usize, width: usize) -> Result<usize> {
+    if height == 0 || width == 0 {
+        return Err(ShapeError::ZeroDimension { what: "image size" }.into());
+    }
+    height
+        .checked_mul(width)
+        .ok_or_else(|| ShapeError::Overflow.into())
+}
+
+/// `(img - mean) / (std + 1e-8)` per channel into `out` (both `(3, plane)`).
+fn normalize(image: &[f32], stats: &ImageStats, plane: usize, out: &mut [f32]) {
+    for (c, (src, dst)) in image
+        .chunks_exact(plane)
+        .zip(out.chunks_exact_mut(plane))
+        .enumerate()
+        .take(3)
+    {
+        let (mean, den) = (stats.mean[c], stats.std[c] + IMAGE_STD_EPS);
+        for (d, &s) in dst.iter_mut().zip(src) {
+            *d = (s - mean) / den;
+        }
+    }
+}
+
+/// Elements of the feature map [`fpn_features`] writes: `F * (H/2) * (W/2)`.
+pub fn feature_len(w: &FpnWeights<'_>, height: usize, width: usize) -> usize {
+    2 * w.base * (height / 2) * (width / 2)
+}
+
+/// One zero-padded `k x k` convolution, stride `s`, optional ReLU, `(cin, h, w)` -> `out`.
+#[allow(clippy::too_many_arguments)]
+fn conv(
+    layer: &Layer<'_>,
+    (cin, cout): (usize, usize),
+    (h, w): (usize, usize),
+    kernel: usize,
+    stride: usize,
+    relu: bool,
+    input: &[f32],
+    out: &mut [f32],
+) -> Result<()> {
+    let act = if relu {
+        FusedActivation::Relu
+    } else {
+        FusedActivation::Identity
+    };
+    let p = Conv2dParams::new(cin, cout, h, w, kernel, stride, kernel / 2).with_activation(act);
+    conv2d(p, input, layer.weights, layer.bias, out)
+}
+
+/// The FPN half-resolution head of one view.
+///
+/// `image` is `(3, height, width)` RGB (any scale; the twin's loader gives [0, 1]); `stats`
+/// the normalisation statistics (the whole image's for a tile); `out` receives
+/// `(F, height / 2, width / 2)` with `F = 2 * base` ([`feature_len`]). Scratch comes from
+/// `arena` and is released on return (peak about `(3 + 2 b) H W + 4 b (H W / 4) + ...`
+/// floats).
+///
+/// # Errors
+/// `Unsupported` unless `height` and `width` are positive multiples of 4 (the two stride-2
+/// levels); `LengthMismatch` for a wrong `image` or `out` length; `ArenaTooSmall` if the
+/// scratch does not fit; the operators' errors otherwise.
+pub fn fpn_features(
+    w: &FpnWeights<'_>,
+    image: &[f32],
+    (height, width): (usize, usize),
+    stats: &ImageStats,
+    arena: &mut Arena<'_>,
+    out: &mut [f32],
+) -> Result<()> {
+    for (what, v) in [("image height", height), ("image width", width)] {
+        if v == 0 || !v.is_multiple_of(4) {
+            return Err(ShapeError::Unsupported { what, got: v }.into());
+        }
+    }
+    let plane = plane_len(height, width)?;
+    check_len("image", image.len(), 3 * plane)?;
+    check_len("features", out.len(), feature_len(w, height, width))?;
+    let b = w.base;
+    let full = (height, width);
+    let half = (height / 2, width / 2);
+    let quarter = (height / 4, width / 4);
+    let half_plane = half.0 * half.1;
+    let quarter_plane = quarter.0 * quarter.1;
+    let [c00, c01, c10, c11, c12, c20, c21, c22] = &w.convs;
+
+    let mut scope = arena.scope();
+    // c1 (2b at half resolution) feeds both conv2 and inner1, so it outlives the first block.
+    let c1 = scope.alloc::<f32>(2 * b * half_plane)?;
+    {
+        let mut s = scope.scope();
+        let x = s.alloc::<f32>(3 * plane)?;
+        normalize(image, stats, plane, x);
+        let a = s.alloc::<f32>(b * plane)?;
+        let a2 = s.alloc::<f32>(b * plane)?;
+        conv(c00, (3, b), full, 3, 1, true, x, a)?;
+        conv(c01, (b, b), full, 3, 1, true, a, a2)?;
+        let h1 = s.alloc::<f32>(2 * b * half_plane)?;
+        let h2 = s.alloc::<f32>(2 * b * half_plane)?;
+        conv(c10, (b, 2 * b), full, 5, 2, true, a2, h1)?;
+        conv(c11, (2 * b, 2 * b), half, 3, 1, true, h1, h2)?;
+        conv(c12, (2 * b, 2 * b), half, 3, 1, true, h2, c1)?;
+    }
+    let merged = scope.alloc::<f32>(4 * b * half_plane)?;
+    {
+        let mut s = scope.scope();
+        let q1 = s.alloc::<f32>(4 * b * quarter_plane)?;
+        let q2 = s.alloc::<f32>(4 * b * quarter_plane)?;
+        conv(c20, (2 * b, 4 * b), half, 5, 2, true, c1, q1)?;
+        conv(c21, (4 * b, 4 * b), quarter, 3, 1, true, q1, q2)?;
+        conv(c22, (4 * b, 4 * b), quarter, 3, 1, true, q2, q1)?;
+        conv(&w.inner1, (2 * b, 4 * b), half, 1, 1, false, c1, merged)?;
+        add_nearest_up2(q1, quarter, merged);
+    }
+    conv(&w.out2, (4 * b, 2 * b), half, 3, 1, false, merged, out)
+}
+
+/// `fine += nearest_up2(coarse)` per channel; `fine` is `(C, 2h, 2w)` for `coarse` `(C, h, w)`.
+fn add_nearest_up2(coarse: &[f32], (h, w): (usize, usize), fine: &mut [f32]) {
+    let (fw, plane, fine_plane) = (2 * w, h * w, 4 * h * w);
+    for (src, dst) in coarse
+        .chunks_exact(plane)
+        .zip(fine.chunks_exact_mut(fine_plane))
+    {
+        for (y, row) in dst.chunks_exact_mut(fw).enumerate() {
+            // y / 2 < h: the source row lies in this channel's plane.
+            let src_row = &src[(y / 2) * w..(y / 2 + 1) * w];
+            for (x, v) in row.iter_mut().enumerate() {
+                *v += src_row[x / 2];
+            }
+        }
+    }
+}

@@ -1,0 +1,533 @@
+//! The kernel's network layers (`adr_mvs_kernel::net`) against the PyTorch twin's golden
+//! vectors (`tests/golden/`, seeded `paper` weights turned into a kernel blob here).
+//!
+//! - weight binding: every tensor found and shape-checked; wrong-config, missing and
+//!   non-f32-bias blobs fail with the typed error naming the tensor;
+//! - the FPN head of every view vs `features`;
+//! - per stage the DRP's pieces, each fed the twin's own inputs (`stage{k}.normal_d`,
+//!   `prior.normal`, `stage{k}.drp.f_m/f_d`, `.raw`) vs `stage{k}.drp.*`, and the whole DRP
+//!   from the twin's D_cur vs `stage{k}.range`;
+//! - candidates from D_cur and `stage{k}.range`, warp + correlation, view weights (stage 1)
+//!   and the fused cost vs `stage{k}.candidates`, `.similarity`, `view_weights`, `.cost`.
+//!
+//! Every check prints its relative L2 and max abs error (`--nocapture`); a failure names the
+//! first diverging tensor.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::PathBuf;
+
+use adr_mvs_kernel::arena::Arena;
+use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
+use adr_mvs_kernel::error::{Error, ModelError, TensorPart};
+use adr_mvs_kernel::geometry::{Camera, Mat3, Mat3d, PairHomography, Vec3d};
+use adr_mvs_kernel::net::cost::{fuse_cost, range_candidates, similarity, view_weight};
+use adr_mvs_kernel::net::drp::{combine_ranges, depth_range, dpm_raw, mfe_features, RangeScale};
+use adr_mvs_kernel::net::fpn::{feature_len, fpn_features, ImageStats};
+use adr_mvs_kernel::net::ModelWeights;
+use adr_mvs_kernel::ops::sample::MapDims;
+use adr_mvs_kernel::weights::DType;
+use adr_mvs_quantize::{write_blob, TensorSpec};
+use adr_mvs_tests::AlignedBuf;
+use safetensors::{Dtype, SafeTensors};
+
+const CASES: [&str; 3] = ["whole", "corner", "far"];
+const STEM: &str = "paper-seed0";
+const STAGES: usize = 3;
+/// The task's budget for every compared tensor.
+const REL_L2: f64 = 1e-4;
+/// Candidates are the same f32 formula on both sides.
+const CANDIDATE_REL_L2: f64 = 1e-6;
+const ARENA_BYTES: usize = 16 << 20;
+
+fn golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
+}
+
+/// A safetensors file in memory.
+struct St {
+    what: String,
+    bytes: Vec<u8>,
+}
+
+impl St {
+    fn load(file: &str) -> Self {
+        let path = golden_dir().join(file);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        St {
+            what: file.to_string(),
+            bytes,
+        }
+    }
+
+    fn tensors(&self) -> SafeTensors<'_> {
+        SafeTensors::deserialize(&self.bytes).expect("golden file parses")
+    }
+
+    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        let st = self.tensors();
+        let t = st
+            .tensor(name)
+            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.what));
+        assert_eq!(t.dtype(), Dtype::F32, "{}: {name} dtype", self.what);
+        let v = t
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        (v, t.shape().to_vec())
+    }
+
+    fn v(&self, name: &str) -> Vec<f32> {
+        self.f32(name).0
+    }
+
+    fn scalar(&self, name: &str) -> f32 {
+        self.v(name)[0]
+    }
+
+    fn f64(&self, name: &str) -> Vec<f64> {
+        let st = self.tensors();
+        let t = st.tensor(name).unwrap();
+        assert_eq!(t.dtype(), Dtype::F64);
+        t.data()
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+            .collect()
+    }
+
+    /// The view's camera at half resolution (K times 0.5, as the twin).
+    fn half_camera(&self, view: usize) -> Camera {
+        let k = self.v("input.intrinsics");
+        let t = self.f64("input.extrinsics");
+        let k: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
+        let t = &t[view * 16..view * 16 + 16];
+        let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
+        let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
+        Camera::from_matrices(&k, rot, trans)
+            .and_then(|c| c.scaled(0.5))
+            .unwrap()
+    }
+}
+
+/// The seeded weights as (name, shape, values), in file order.
+fn weight_specs() -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    let st = St::load(&format!("{STEM}.safetensors"));
+    let names: Vec<String> = {
+        let t = st.tensors();
+        let mut n: Vec<String> = t.names().into_iter().map(str::to_string).collect();
+        n.sort();
+        n
+    };
+    names
+        .into_iter()
+        .map(|n| {
+            let (v, s) = st.f32(&n);
+            (n, s, v)
+        })
+        .collect()
+}
+
+/// A kernel blob of `specs` under `config`; weights of layers (not biases) in `weight_dtype`.
+fn make_blob(
+    config: &ModelConfig,
+    specs: &[(String, Vec<usize>, Vec<f32>)],
+    weight_dtype: DType,
+    bias_dtype: DType,
+) -> AlignedBuf {
+    let tensors: Vec<TensorSpec<'_>> = specs
+        .iter()
+        .map(|(n, s, v)| {
+            let dtype = if n.ends_with(".bias") || n.contains(".norm.") {
+                bias_dtype
+            } else {
+                weight_dtype
+            };
+            TensorSpec::new(n, s, v, dtype)
+        })
+        .collect();
+    AlignedBuf::new(&write_blob(config, &tensors).unwrap())
+}
+
+fn edge_config() -> ModelConfig {
+    ModelConfig {
+        architecture: Architecture::Edge,
+        feature_channels: 8,
+        drp_channels: 8,
+        unet_base_channels: 4,
+        candidates: [48, 32, 8],
+        ndr_channels: 4,
+    }
+}
+
+fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
+    assert_eq!(got.len(), want.len());
+    let (mut num, mut den, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
+    for (&g, &w) in got.iter().zip(want) {
+        if !(g.is_finite() && w.is_finite()) {
+            return (f64::INFINITY, f64::INFINITY);
+        }
+        let e = f64::from(g) - f64::from(w);
+        num += e * e;
+        den += f64::from(w) * f64::from(w);
+        max_abs = max_abs.max(e.abs());
+    }
+    ((num / den.max(1e-300)).sqrt(), max_abs)
+}
+
+/// Collects every check's figures; fails naming the first tensor over its tolerance.
+#[derive(Default)]
+struct Report {
+    first_failure: Option<String>,
+}
+
+impl Report {
+    fn check(&mut self, what: String, got: &[f32], want: &[f32], rel_tol: f64) {
+        let (rel, abs) = errors(got, want);
+        let ok = rel <= rel_tol;
+        let line = format!(
+            "{} {what}: rel. L2 {rel:.3e} (tol {rel_tol:.0e}), max abs {abs:.3e}",
+            if ok { "ok  " } else { "FAIL" }
+        );
+        println!("{line}");
+        if !ok && self.first_failure.is_none() {
+            self.first_failure = Some(line);
+        }
+    }
+
+    fn finish(self) {
+        if let Some(f) = self.first_failure {
+            panic!("first diverging tensor: {f}");
+        }
+    }
+}
+
+fn d_cur_name(k: usize) -> String {
+    if k == 1 {
+        "prior.depth".to_string()
+    } else {
+        format!("stage{}.depth", k - 1)
+    }
+}
+
+fn cases() -> Vec<St> {
+    CASES
+        .iter()
+        .map(|c| St::load(&format!("{STEM}-{c}.safetensors")))
+        .collect()
+}
+
+#[test]
+fn binding_finds_every_tensor_and_rejects_the_wrong_config() {
+    let specs = weight_specs();
+    let paper = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let blob = Blob::parse(paper.bytes()).unwrap();
+    let w = ModelWeights::bind(&blob).unwrap();
+    assert_eq!(w.fpn.base, 8);
+    assert_eq!(w.drp[2].channels, 16);
+    assert!(w.fpn.out2.bias.is_none() && w.drp[0].mfe.dw.bias.is_none());
+    assert_eq!(w.drp[1].dpm[1].fc1.weights.len(), 32 * 16);
+    ModelWeights::bind_expecting(&blob, &ModelConfig::PAPER).unwrap();
+
+    // The same tensors under an edge config block: the first tensor's shape names the problem.
+    let edge = make_blob(&edge_config(), &specs, DType::F32, DType::F32);
+    let edge_blob = Blob::parse(edge.bytes()).unwrap();
+    let err = ModelWeights::bind(&edge_blob).unwrap_err();
+    println!("paper tensors, edge config: {err}");
+    assert_eq!(
+        err,
+        Error::Model(ModelError::WrongShape {
+            layer: "fpn.conv0.0",
+            part: TensorPart::Weight,
+            got: [8, 3, 3, 3, 0],
+            expected: [4, 3, 3, 3, 0],
+        })
+    );
+    let err = ModelWeights::bind_expecting(&blob, &edge_config()).unwrap_err();
+    println!("paper blob, edge build: {err}");
+    assert_eq!(
+        err,
+        Error::Model(ModelError::ConfigMismatch {
+            expected: 1,
+            got: 0
+        })
+    );
+
+    // A missing tensor is named.
+    let fewer: Vec<_> = specs
+        .iter()
+        .filter(|(n, _, _)| n != "stage2.drp.dpm2.norm.bias")
+        .cloned()
+        .collect();
+    let buf = make_blob(&ModelConfig::PAPER, &fewer, DType::F32, DType::F32);
+    let err = ModelWeights::bind(&Blob::parse(buf.bytes()).unwrap()).unwrap_err();
+    println!("missing tensor: {err}");
+    assert_eq!(
+        err,
+        Error::Model(ModelError::MissingTensor {
+            layer: "stage2.drp.dpm2.norm",
+            part: TensorPart::Bias,
+        })
+    );
+
+    // Quantised weights bind; quantised biases do not.
+    let q = make_blob(&ModelConfig::PAPER, &specs, DType::I8, DType::F32);
+    let qw = ModelWeights::bind(&Blob::parse(q.bytes()).unwrap()).unwrap();
+    assert_eq!(qw.fpn.convs[0].weights.dtype(), DType::I8);
+    let h = make_blob(&ModelConfig::PAPER, &specs, DType::F16, DType::F16);
+    let err = ModelWeights::bind(&Blob::parse(h.bytes()).unwrap()).unwrap_err();
+    println!("f16 biases: {err}");
+    assert_eq!(
+        err,
+        Error::Model(ModelError::NotF32 {
+            layer: "fpn.conv0.0",
+            part: TensorPart::Bias,
+        })
+    );
+}
+
+#[test]
+fn fpn_features_match_the_twin() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = ModelWeights::bind(&blob).unwrap();
+    let mut mem = vec![0u8; ARENA_BYTES];
+    let mut report = Report::default();
+    for g in cases() {
+        let (images, is) = g.f32("input.images");
+        let (want, fs) = g.f32("features");
+        let (views, hh, ww) = (is[0], is[2], is[3]);
+        let plane = 3 * hh * ww;
+        let fplane = fs[1] * fs[2] * fs[3];
+        assert_eq!(feature_len(&w.fpn, hh, ww), fplane);
+        for v in 0..views {
+            let img = &images[v * plane..(v + 1) * plane];
+            let stats = ImageStats::of(img, hh, ww).unwrap();
+            let mut arena = Arena::new(&mut mem);
+            let mut got = vec![0.0f32; fplane];
+            fpn_features(&w.fpn, img, (hh, ww), &stats, &mut arena, &mut got).unwrap();
+            println!(
+                "     {} view {v}: arena high water {} bytes",
+                g.what,
+                arena.high_water()
+            );
+            report.check(
+                format!("{} features[{v}]", g.what),
+                &got,
+                &want[v * fplane..(v + 1) * fplane],
+                REL_L2,
+            );
+        }
+    }
+    report.finish();
+}
+
+#[test]
+fn depth_range_predictor_matches_the_twin() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = ModelWeights::bind(&blob).unwrap();
+    let mut mem = vec![0u8; ARENA_BYTES];
+    let mut report = Report::default();
+    for g in cases() {
+        let case = g.what.clone();
+        let (prior_normal, ps) = g.f32("prior.normal");
+        let (h, wd) = (ps[1], ps[2]);
+        let n = h * wd;
+        let k_half = *g.half_camera(0).intrinsics();
+        let scale = RangeScale::new(
+            g.scalar("input.d_min"),
+            g.scalar("input.d_max"),
+            g.scalar("input.interval"),
+        )
+        .unwrap();
+        for k in 1..=STAGES {
+            let drp = &w.drp[k - 1];
+            let c = drp.channels;
+            let p = format!("stage{k}.drp");
+            let mut arena = Arena::new(&mut mem);
+
+            let mut f_d = vec![0.0; c * n];
+            let twin_nd = g.v(&format!("stage{k}.normal_d"));
+            mfe_features(&drp.mfe, c, &twin_nd, (h, wd), &mut arena, &mut f_d).unwrap();
+            report.check(
+                format!("{case} {p}.f_d"),
+                &f_d,
+                &g.v(&format!("{p}.f_d")),
+                REL_L2,
+            );
+            let mut f_m = vec![0.0; c * n];
+            mfe_features(&drp.mfe, c, &prior_normal, (h, wd), &mut arena, &mut f_m).unwrap();
+            report.check(
+                format!("{case} {p}.f_m"),
+                &f_m,
+                &g.v(&format!("{p}.f_m")),
+                REL_L2,
+            );
+
+            let (twin_fd, twin_fm) = (g.v(&format!("{p}.f_d")), g.v(&format!("{p}.f_m")));
+            let mut raws = Vec::new();
+            for (i, (q, kv)) in [(&twin_fm, &twin_fd), (&twin_fd, &twin_fm)]
+                .into_iter()
+                .enumerate()
+            {
+                let name = format!("{p}.dpm{}", i + 1);
+                let mut f_dif = vec![0.0; c * n];
+                let mut raw = vec![0.0; n];
+                dpm_raw(
+                    &drp.dpm[i],
+                    c,
+                    q,
+                    kv,
+                    n,
+                    &mut arena,
+                    Some(&mut f_dif),
+                    &mut raw,
+                )
+                .unwrap();
+                report.check(
+                    format!("{case} {name}.f_dif"),
+                    &f_dif,
+                    &g.v(&format!("{name}.f_dif")),
+                    REL_L2,
+                );
+                report.check(
+                    format!("{case} {name}.raw"),
+                    &raw,
+                    &g.v(&format!("{name}.raw")),
+                    REL_L2,
+                );
+                raws.push(g.v(&format!("{name}.raw")));
+            }
+            let want_range = g.v(&format!("stage{k}.range"));
+            let mut range = vec![0.0; n];
+            combine_ranges(&raws[0], &raws[1], &scale, &mut range).unwrap();
+            report.check(
+                format!("{case} stage{k}.range (from twin raws)"),
+                &range,
+                &want_range,
+                REL_L2,
+            );
+
+            let d_cur = g.v(&d_cur_name(k));
+            let mut arena = Arena::new(&mut mem);
+            depth_range(
+                drp,
+                &d_cur,
+                &prior_normal,
+                (h, wd),
+                &k_half,
+                &scale,
+                &mut arena,
+                &mut range,
+            )
+            .unwrap();
+            report.check(
+                format!("{case} stage{k}.range (whole DRP from {})", d_cur_name(k)),
+                &range,
+                &want_range,
+                REL_L2,
+            );
+            println!(
+                "     {case} stage{k} DRP arena high water {} bytes",
+                arena.high_water()
+            );
+        }
+    }
+    report.finish();
+}
+
+#[test]
+fn candidates_similarity_view_weights_and_cost_match_the_twin() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = ModelWeights::bind(&blob).unwrap();
+    let mut mem = vec![0u8; ARENA_BYTES];
+    let mut report = Report::default();
+    for g in cases() {
+        let case = g.what.clone();
+        let (feats, fs) = g.f32("features");
+        let (views, ch, h, wd) = (fs[0], fs[1], fs[2], fs[3]);
+        let (n, plane) = (h * wd, ch * h * wd);
+        let sources = views - 1;
+        let reference = g.half_camera(0);
+        let homs: Vec<PairHomography> = (1..views)
+            .map(|i| PairHomography::new(&reference, &g.half_camera(i)).unwrap())
+            .collect();
+        let dims = MapDims::new(ch, h, wd);
+        let twin_weights = g.v("view_weights");
+        let mut scratch = vec![0.0f32; ch];
+        for k in 1..=STAGES {
+            let (want_cand, cs) = g.f32(&format!("stage{k}.candidates"));
+            let d = cs[0];
+            let mut cand = vec![0.0; d * n];
+            range_candidates(
+                &g.v(&d_cur_name(k)),
+                &g.v(&format!("stage{k}.range")),
+                d,
+                &mut cand,
+            )
+            .unwrap();
+            report.check(
+                format!("{case} stage{k}.candidates"),
+                &cand,
+                &want_cand,
+                CANDIDATE_REL_L2,
+            );
+
+            let want_sim = g.v(&format!("stage{k}.similarity"));
+            let mut sims = vec![0.0f32; sources * d * n];
+            for (i, (hom, out)) in homs.iter().zip(sims.chunks_exact_mut(d * n)).enumerate() {
+                let src = &feats[(i + 1) * plane..(i + 2) * plane];
+                similarity(
+                    &feats[..plane],
+                    src,
+                    dims,
+                    hom,
+                    &want_cand,
+                    d,
+                    &mut scratch,
+                    out,
+                )
+                .unwrap();
+            }
+            report.check(
+                format!("{case} stage{k}.similarity"),
+                &sims,
+                &want_sim,
+                REL_L2,
+            );
+
+            if k == 1 {
+                let mut weights = vec![0.0f32; sources * n];
+                for (s, out) in want_sim
+                    .chunks_exact(d * n)
+                    .zip(weights.chunks_exact_mut(n))
+                {
+                    let mut arena = Arena::new(&mut mem);
+                    view_weight(&w.view_weight, s, d, n, &mut arena, out).unwrap();
+                }
+                report.check(
+                    format!("{case} view_weights"),
+                    &weights,
+                    &twin_weights,
+                    REL_L2,
+                );
+            }
+
+            let sim_refs: Vec<&[f32]> = want_sim.chunks_exact(d * n).collect();
+            let w_refs: Vec<&[f32]> = twin_weights.chunks_exact(n).collect();
+            let mut cost = vec![0.0f32; d * n];
+            fuse_cost(&sim_refs, &w_refs, d, n, &mut cost).unwrap();
+            report.check(
+                format!("{case} stage{k}.cost"),
+                &cost,
+                &g.v(&format!("stage{k}.cost")),
+                REL_L2,
+            );
+        }
+    }
+    report.finish();
+}
