@@ -19,8 +19,10 @@ use std::path::PathBuf;
 use adr_mvs_kernel::arena::Arena;
 use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
 use adr_mvs_kernel::error::{Error, ModelError, TensorPart};
-use adr_mvs_kernel::geometry::{Camera, Mat3, Mat3d, PairHomography, Vec3d};
-use adr_mvs_kernel::net::cost::{fuse_cost, range_candidates, similarity, view_weight};
+use adr_mvs_kernel::geometry::{Camera, Intrinsics, Mat3, Mat3d, PairHomography, Vec3d};
+use adr_mvs_kernel::net::cost::{
+    fuse_cost, range_candidates, similarity, stage_cost, view_weight, Source, ViewWeights,
+};
 use adr_mvs_kernel::net::drp::{combine_ranges, depth_range, dpm_raw, mfe_features, RangeScale};
 use adr_mvs_kernel::net::fpn::{feature_len, fpn_features, ImageStats};
 use adr_mvs_kernel::net::ModelWeights;
@@ -249,6 +251,38 @@ fn binding_finds_every_tensor_and_rejects_the_wrong_config() {
         Error::Model(ModelError::ConfigMismatch {
             expected: 1,
             got: 0
+        })
+    );
+
+    // A real edge-width blob (the FPN and DRP widths halved) binds under its own config and
+    // is refused by a paper build.
+    let halved: Vec<_> = specs
+        .iter()
+        .map(|(n, s, v)| {
+            if n.starts_with("fpn.") || n.contains(".drp.") {
+                let shape: Vec<usize> = s
+                    .iter()
+                    .map(|&d| if [8, 16, 32].contains(&d) { d / 2 } else { d })
+                    .collect();
+                let len = shape.iter().product();
+                (n.clone(), shape, v[..len].to_vec())
+            } else {
+                (n.clone(), s.clone(), v.clone())
+            }
+        })
+        .collect();
+    let edge_real = make_blob(&edge_config(), &halved, DType::F32, DType::F32);
+    let edge_real = Blob::parse(edge_real.bytes()).unwrap();
+    let ew = ModelWeights::bind(&edge_real).unwrap();
+    assert_eq!((ew.fpn.base, ew.drp[0].channels), (4, 8));
+    assert_eq!(ew.architecture(), Architecture::Edge);
+    let err = ModelWeights::bind_expecting(&edge_real, &ModelConfig::PAPER).unwrap_err();
+    println!("edge blob, paper build: {err}");
+    assert_eq!(
+        err,
+        Error::Model(ModelError::ConfigMismatch {
+            expected: 0,
+            got: 1
         })
     );
 
@@ -517,10 +551,8 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
                 );
             }
 
-            let sim_refs: Vec<&[f32]> = want_sim.chunks_exact(d * n).collect();
-            let w_refs: Vec<&[f32]> = twin_weights.chunks_exact(n).collect();
             let mut cost = vec![0.0f32; d * n];
-            fuse_cost(&sim_refs, &w_refs, d, n, &mut cost).unwrap();
+            fuse_cost(&want_sim, &twin_weights, sources, d, n, &mut cost).unwrap();
             report.check(
                 format!("{case} stage{k}.cost"),
                 &cost,
@@ -530,4 +562,199 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
         }
     }
     report.finish();
+}
+
+/// The kernel's own chain from the inputs to each stage's cost: FPN features of every view,
+/// homographies, the DRP (from the twin's D_cur, the U-Net not being in the kernel yet),
+/// candidates, warp + correlation, stage-1 view weights (reused), fusion.
+#[test]
+fn chained_stage_costs_match_the_twin() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = ModelWeights::bind(&blob).unwrap();
+    let mut mem = vec![0u8; ARENA_BYTES];
+    let mut report = Report::default();
+    for g in cases() {
+        let case = g.what.clone();
+        let (images, is) = g.f32("input.images");
+        let (views, hh, ww) = (is[0], is[2], is[3]);
+        let (h, wd) = (hh / 2, ww / 2);
+        let n = h * wd;
+        let fplane = feature_len(&w.fpn, hh, ww);
+        let ch = fplane / n;
+        let mut feats = vec![0.0f32; views * fplane];
+        for (v, out) in feats.chunks_exact_mut(fplane).enumerate() {
+            let img = &images[v * 3 * hh * ww..(v + 1) * 3 * hh * ww];
+            let stats = ImageStats::of(img, hh, ww).unwrap();
+            fpn_features(
+                &w.fpn,
+                img,
+                (hh, ww),
+                &stats,
+                &mut Arena::new(&mut mem),
+                out,
+            )
+            .unwrap();
+        }
+        let reference = g.half_camera(0);
+        let homs: Vec<PairHomography> = (1..views)
+            .map(|i| PairHomography::new(&reference, &g.half_camera(i)).unwrap())
+            .collect();
+        let sources: Vec<Source<'_>> = homs
+            .iter()
+            .enumerate()
+            .map(|(i, hom)| Source {
+                features: &feats[(i + 1) * fplane..(i + 2) * fplane],
+                homography: hom,
+            })
+            .collect();
+        let scale = RangeScale::new(
+            g.scalar("input.d_min"),
+            g.scalar("input.d_max"),
+            g.scalar("input.interval"),
+        )
+        .unwrap();
+        let prior_normal = g.v("prior.normal");
+        let mut weights = vec![0.0f32; (views - 1) * n];
+        for k in 1..=STAGES {
+            let d = w.config.candidates[k - 1];
+            let d_cur = g.v(&d_cur_name(k));
+            let mut range = vec![0.0; n];
+            let mut arena = Arena::new(&mut mem);
+            depth_range(
+                &w.drp[k - 1],
+                &d_cur,
+                &prior_normal,
+                (h, wd),
+                reference.intrinsics(),
+                &scale,
+                &mut arena,
+                &mut range,
+            )
+            .unwrap();
+            let mut cand = vec![0.0; d * n];
+            range_candidates(&d_cur, &range, d, &mut cand).unwrap();
+            report.check(
+                format!("{case} stage{k}.candidates (chained)"),
+                &cand,
+                &g.v(&format!("stage{k}.candidates")),
+                REL_L2,
+            );
+            let mut cost = vec![0.0; d * n];
+            let vw = if k == 1 {
+                ViewWeights::Compute(&mut weights)
+            } else {
+                ViewWeights::Reuse(&weights)
+            };
+            stage_cost(
+                &w.view_weight,
+                &feats[..fplane],
+                &sources,
+                MapDims::new(ch, h, wd),
+                &cand,
+                d,
+                vw,
+                &mut arena,
+                &mut cost,
+            )
+            .unwrap();
+            if k == 1 {
+                report.check(
+                    format!("{case} view_weights (chained)"),
+                    &weights,
+                    &g.v("view_weights"),
+                    REL_L2,
+                );
+            }
+            report.check(
+                format!("{case} stage{k}.cost (chained)"),
+                &cost,
+                &g.v(&format!("stage{k}.cost")),
+                REL_L2,
+            );
+            println!(
+                "     {case} stage{k} chain arena high water {} bytes",
+                arena.high_water()
+            );
+        }
+    }
+    report.finish();
+}
+
+/// Wrong sizes and lengths come back as typed errors (never a panic), before any work.
+#[test]
+fn bad_inputs_are_typed_errors() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = ModelWeights::bind(&blob).unwrap();
+    let mut mem = vec![0u8; 1 << 20];
+    let img = vec![0.5f32; 3 * 12 * 20];
+    let stats = ImageStats::of(&img, 12, 20).unwrap();
+    assert_eq!(stats.mean, [0.5; 3]);
+    assert_eq!(stats.std, [0.0; 3]);
+    // An awkward size (12 x 20, multiple of 4 only) runs; a constant image normalises to 0.
+    let mut out = vec![0.0; feature_len(&w.fpn, 12, 20)];
+    fpn_features(
+        &w.fpn,
+        &img,
+        (12, 20),
+        &stats,
+        &mut Arena::new(&mut mem),
+        &mut out,
+    )
+    .unwrap();
+    assert!(out.iter().all(|v| v.is_finite()));
+    let err = fpn_features(
+        &w.fpn,
+        &img,
+        (10, 24),
+        &stats,
+        &mut Arena::new(&mut mem),
+        &mut out,
+    );
+    assert!(matches!(err, Err(Error::Shape(_))), "{err:?}");
+    let err = fpn_features(
+        &w.fpn,
+        &img[1..],
+        (12, 20),
+        &stats,
+        &mut Arena::new(&mut mem),
+        &mut out,
+    );
+    assert!(matches!(err, Err(Error::Shape(_))), "{err:?}");
+    // Too small an arena.
+    let mut tiny = vec![0u8; 1024];
+    let err = fpn_features(
+        &w.fpn,
+        &img,
+        (12, 20),
+        &stats,
+        &mut Arena::new(&mut tiny),
+        &mut out,
+    );
+    assert!(matches!(err, Err(Error::ArenaTooSmall { .. })), "{err:?}");
+    // DRP: wrong normal length, bad range.
+    let k = Intrinsics::new(100.0, 100.0, 5.0, 3.0).unwrap();
+    let mut range = vec![0.0; 6 * 10];
+    let err = depth_range(
+        &w.drp[0],
+        &[500.0; 60],
+        &[0.0; 179],
+        (6, 10),
+        &k,
+        &RangeScale::new(1.0, 2.0, 0.1).unwrap(),
+        &mut Arena::new(&mut mem),
+        &mut range,
+    );
+    assert!(matches!(err, Err(Error::Shape(_))), "{err:?}");
+    assert!(matches!(
+        RangeScale::new(2.0, 1.0, 0.1),
+        Err(Error::DepthRange { .. })
+    ));
+    // Cost: one candidate, mismatched stacks.
+    assert!(range_candidates(&[1.0; 4], &[0.1; 4], 1, &mut [0.0; 4]).is_err());
+    assert!(fuse_cost(&[0.0; 16], &[1.0; 4], 2, 2, 4, &mut [0.0; 8]).is_err());
+    assert!(fuse_cost(&[0.0; 16], &[1.0; 8], 0, 2, 4, &mut [0.0; 8]).is_err());
 }

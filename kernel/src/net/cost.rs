@@ -169,37 +169,116 @@ fn relu(x: &mut [f32]) {
     }
 }
 
-/// The fused cost `S = sum_i w_i sim_i / (1e-5 + sum_i w_i)` `(depth, n)` from per-source
-/// similarity volumes `(depth, n)` and weights `(n)`.
+/// The fused cost `S = sum_i w_i sim_i / (1e-5 + sum_i w_i)` `(depth, n)` from the stacked
+/// per-source similarity volumes `(sources, depth, n)` and weights `(sources, n)`.
 ///
 /// # Errors
-/// `ZeroDimension` for no sources; `LengthMismatch` if the counts or lengths disagree.
+/// `ZeroDimension` for no sources; `LengthMismatch` if a length disagrees.
 pub fn fuse_cost(
-    similarities: &[&[f32]],
-    weights: &[&[f32]],
+    similarities: &[f32],
+    weights: &[f32],
+    sources: usize,
     depth: usize,
     n: usize,
     cost: &mut [f32],
 ) -> Result<()> {
     let vol = volume_len(depth, n)?;
-    if similarities.is_empty() {
+    if sources == 0 {
         return Err(ShapeError::ZeroDimension { what: "sources" }.into());
     }
-    check_len("view weights", weights.len(), similarities.len())?;
+    let all = vol.checked_mul(sources).ok_or(ShapeError::Overflow)?;
+    check_len("similarities", similarities.len(), all)?;
+    check_len("view weights", weights.len(), sources * n)?;
     check_len("cost", cost.len(), vol)?;
-    for (s, w) in similarities.iter().zip(weights) {
-        check_len("similarity", s.len(), vol)?;
-        check_len("view weight", w.len(), n)?;
-    }
     for (idx, out) in cost.iter_mut().enumerate() {
         let j = idx % n;
         let (mut num, mut den) = (0.0f32, 0.0f32);
-        // idx < vol and j < n: inside every validated slice.
-        for (s, w) in similarities.iter().zip(weights) {
-            num += w[j] * s[idx];
-            den += w[j];
+        for i in 0..sources {
+            // i < sources, idx < vol, j < n: inside the validated stacks.
+            let w = weights[i * n + j];
+            num += w * similarities[i * vol + idx];
+            den += w;
         }
         *out = num / (FUSION_EPS + den);
     }
     Ok(())
+}
+
+/// One source view of a stage: its feature map and its homography to the reference.
+#[derive(Debug, Clone, Copy)]
+pub struct Source<'s> {
+    /// `(C, h, w)` features (same size as the reference's).
+    pub features: &'s [f32],
+    /// Reference -> source homography at this map's resolution.
+    pub homography: &'s PairHomography,
+}
+
+/// Where a stage's view weights come from (they are computed in stage 1 and reused, A10).
+#[derive(Debug)]
+pub enum ViewWeights<'w> {
+    /// Compute them from this stage's similarities into `(sources, n)`.
+    Compute(&'w mut [f32]),
+    /// Reuse earlier ones, `(sources, n)`.
+    Reuse(&'w [f32]),
+}
+
+/// A stage's fused cost volume `cost` `(depth, h, w)`: warp + correlation of every source at
+/// `candidates` `(depth, h, w)`, the view weights ([`ViewWeights`]), then [`fuse_cost`].
+/// Scratch from `arena`: the `(sources, depth, n)` similarities plus `C` and, when computing
+/// weights, `25 n` floats.
+///
+/// # Errors
+/// `ZeroDimension` for no sources; `LengthMismatch` for a wrong slice length;
+/// `ArenaTooSmall`; the operators' errors otherwise.
+#[allow(clippy::too_many_arguments)]
+pub fn stage_cost(
+    view_net: &ViewWeightWeights<'_>,
+    reference: &[f32],
+    sources: &[Source<'_>],
+    dims: MapDims,
+    candidates: &[f32],
+    depth: usize,
+    weights: ViewWeights<'_>,
+    arena: &mut Arena<'_>,
+    cost: &mut [f32],
+) -> Result<()> {
+    let n = dims
+        .height
+        .checked_mul(dims.width)
+        .ok_or(ShapeError::Overflow)?;
+    let vol = volume_len(depth, n)?;
+    if sources.is_empty() {
+        return Err(ShapeError::ZeroDimension { what: "sources" }.into());
+    }
+    let wlen = sources.len().checked_mul(n).ok_or(ShapeError::Overflow)?;
+    match &weights {
+        ViewWeights::Compute(w) => check_len("view weights", w.len(), wlen)?,
+        ViewWeights::Reuse(w) => check_len("view weights", w.len(), wlen)?,
+    }
+    check_len("cost", cost.len(), vol)?;
+    let mut s = arena.scope();
+    let sims = s.alloc::<f32>(vol.checked_mul(sources.len()).ok_or(ShapeError::Overflow)?)?;
+    let scratch = s.alloc::<f32>(dims.channels)?;
+    for (src, out) in sources.iter().zip(sims.chunks_exact_mut(vol)) {
+        similarity(
+            reference,
+            src.features,
+            dims,
+            src.homography,
+            candidates,
+            depth,
+            scratch,
+            out,
+        )?;
+    }
+    let weights: &[f32] = match weights {
+        ViewWeights::Compute(w) => {
+            for (sim, out) in sims.chunks_exact(vol).zip(w.chunks_exact_mut(n)) {
+                view_weight(view_net, sim, depth, n, &mut s, out)?;
+            }
+            w
+        }
+        ViewWeights::Reuse(w) => w,
+    };
+    fuse_cost(sims, weights, sources.len(), depth, n, cost)
 }
