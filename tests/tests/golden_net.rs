@@ -16,15 +16,18 @@
 
 use std::path::PathBuf;
 
-use adr_mvs_kernel::arena::Arena;
+use adr_mvs_kernel::arena::{Arena, ArenaPlan};
 use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
 use adr_mvs_kernel::error::{Error, ModelError, TensorPart};
 use adr_mvs_kernel::geometry::{Camera, Intrinsics, Mat3, Mat3d, PairHomography, Vec3d};
 use adr_mvs_kernel::net::cost::{
-    fuse_cost, range_candidates, similarity, stage_cost, view_weight, Source, ViewWeights,
+    fuse_cost, range_candidates, similarity, stage_cost, stage_cost_plan, view_weight, Source,
+    ViewWeights,
 };
-use adr_mvs_kernel::net::drp::{combine_ranges, depth_range, dpm_raw, mfe_features, RangeScale};
-use adr_mvs_kernel::net::fpn::{feature_len, fpn_features, ImageStats};
+use adr_mvs_kernel::net::drp::{
+    combine_ranges, depth_range, depth_range_plan, dpm_raw, mfe_features, RangeScale,
+};
+use adr_mvs_kernel::net::fpn::{feature_len, fpn_features, fpn_plan, ImageStats};
 use adr_mvs_kernel::net::ModelWeights;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
@@ -325,7 +328,7 @@ fn fpn_features_match_the_twin() {
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
-    let mut mem = vec![0u8; ARENA_BYTES];
+    let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
     for g in cases() {
         let (images, is) = g.f32("input.images");
@@ -337,14 +340,18 @@ fn fpn_features_match_the_twin() {
         for v in 0..views {
             let img = &images[v * plane..(v + 1) * plane];
             let stats = ImageStats::of(img, hh, ww).unwrap();
-            let mut arena = Arena::new(&mut mem);
+            let mut arena = Arena::new(mem.bytes_mut());
             let mut got = vec![0.0f32; fplane];
             fpn_features(&w.fpn, img, (hh, ww), &stats, &mut arena, &mut got).unwrap();
-            println!(
-                "     {} view {v}: arena high water {} bytes",
-                g.what,
-                arena.high_water()
-            );
+            let plan = fpn_plan(ArenaPlan::new(), w.fpn.base, hh, ww);
+            assert_eq!(arena.high_water(), plan.bytes(), "fpn_plan is exact");
+            if v == 0 {
+                println!(
+                    "     {} FPN scratch {} bytes (= fpn_plan)",
+                    g.what,
+                    plan.bytes()
+                );
+            }
             report.check(
                 format!("{} features[{v}]", g.what),
                 &got,
@@ -362,7 +369,7 @@ fn depth_range_predictor_matches_the_twin() {
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
-    let mut mem = vec![0u8; ARENA_BYTES];
+    let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
     for g in cases() {
         let case = g.what.clone();
@@ -380,7 +387,7 @@ fn depth_range_predictor_matches_the_twin() {
             let drp = &w.drp[k - 1];
             let c = drp.channels;
             let p = format!("stage{k}.drp");
-            let mut arena = Arena::new(&mut mem);
+            let mut arena = Arena::new(mem.bytes_mut());
 
             let mut f_d = vec![0.0; c * n];
             let twin_nd = g.v(&format!("stage{k}.normal_d"));
@@ -445,7 +452,7 @@ fn depth_range_predictor_matches_the_twin() {
             );
 
             let d_cur = g.v(&d_cur_name(k));
-            let mut arena = Arena::new(&mut mem);
+            let mut arena = Arena::new(mem.bytes_mut());
             depth_range(
                 drp,
                 &d_cur,
@@ -463,10 +470,18 @@ fn depth_range_predictor_matches_the_twin() {
                 &want_range,
                 REL_L2,
             );
-            println!(
-                "     {case} stage{k} DRP arena high water {} bytes",
-                arena.high_water()
+            let plan = depth_range_plan(ArenaPlan::new(), drp.channels, n);
+            assert_eq!(
+                arena.high_water(),
+                plan.bytes(),
+                "depth_range_plan is exact"
             );
+            if k == 1 {
+                println!(
+                    "     {case} DRP scratch {} bytes (= depth_range_plan)",
+                    plan.bytes()
+                );
+            }
         }
     }
     report.finish();
@@ -478,7 +493,7 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
-    let mut mem = vec![0u8; ARENA_BYTES];
+    let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
     for g in cases() {
         let case = g.what.clone();
@@ -540,7 +555,7 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
                     .chunks_exact(d * n)
                     .zip(weights.chunks_exact_mut(n))
                 {
-                    let mut arena = Arena::new(&mut mem);
+                    let mut arena = Arena::new(mem.bytes_mut());
                     view_weight(&w.view_weight, s, d, n, &mut arena, out).unwrap();
                 }
                 report.check(
@@ -573,7 +588,7 @@ fn chained_stage_costs_match_the_twin() {
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
-    let mut mem = vec![0u8; ARENA_BYTES];
+    let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
     for g in cases() {
         let case = g.what.clone();
@@ -592,7 +607,7 @@ fn chained_stage_costs_match_the_twin() {
                 img,
                 (hh, ww),
                 &stats,
-                &mut Arena::new(&mut mem),
+                &mut Arena::new(mem.bytes_mut()),
                 out,
             )
             .unwrap();
@@ -621,7 +636,7 @@ fn chained_stage_costs_match_the_twin() {
             let d = w.config.candidates[k - 1];
             let d_cur = g.v(&d_cur_name(k));
             let mut range = vec![0.0; n];
-            let mut arena = Arena::new(&mut mem);
+            let mut arena = Arena::new(mem.bytes_mut());
             depth_range(
                 &w.drp[k - 1],
                 &d_cur,
@@ -673,9 +688,16 @@ fn chained_stage_costs_match_the_twin() {
                 &g.v(&format!("stage{k}.cost")),
                 REL_L2,
             );
+            let cost_plan = stage_cost_plan(ArenaPlan::new(), views - 1, ch, d, n, k == 1);
+            let drp_plan = depth_range_plan(ArenaPlan::new(), w.drp[k - 1].channels, n);
+            assert_eq!(
+                arena.high_water(),
+                cost_plan.bytes().max(drp_plan.bytes()),
+                "stage_cost_plan / depth_range_plan are exact"
+            );
             println!(
-                "     {case} stage{k} chain arena high water {} bytes",
-                arena.high_water()
+                "     {case} stage{k} cost scratch {} bytes (= stage_cost_plan)",
+                cost_plan.bytes()
             );
         }
     }
@@ -689,7 +711,7 @@ fn bad_inputs_are_typed_errors() {
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
-    let mut mem = vec![0u8; 1 << 20];
+    let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);
     let img = vec![0.5f32; 3 * 12 * 20];
     let stats = ImageStats::of(&img, 12, 20).unwrap();
     assert_eq!(stats.mean, [0.5; 3]);
@@ -701,7 +723,7 @@ fn bad_inputs_are_typed_errors() {
         &img,
         (12, 20),
         &stats,
-        &mut Arena::new(&mut mem),
+        &mut Arena::new(mem.bytes_mut()),
         &mut out,
     )
     .unwrap();
@@ -711,7 +733,7 @@ fn bad_inputs_are_typed_errors() {
         &img,
         (10, 24),
         &stats,
-        &mut Arena::new(&mut mem),
+        &mut Arena::new(mem.bytes_mut()),
         &mut out,
     );
     assert!(matches!(err, Err(Error::Shape(_))), "{err:?}");
@@ -720,7 +742,7 @@ fn bad_inputs_are_typed_errors() {
         &img[1..],
         (12, 20),
         &stats,
-        &mut Arena::new(&mut mem),
+        &mut Arena::new(mem.bytes_mut()),
         &mut out,
     );
     assert!(matches!(err, Err(Error::Shape(_))), "{err:?}");
@@ -745,7 +767,7 @@ fn bad_inputs_are_typed_errors() {
         (6, 10),
         &k,
         &RangeScale::new(1.0, 2.0, 0.1).unwrap(),
-        &mut Arena::new(&mut mem),
+        &mut Arena::new(mem.bytes_mut()),
         &mut range,
     );
     assert!(matches!(err, Err(Error::Shape(_))), "{err:?}");

@@ -10,7 +10,7 @@
 //! Volumes are depth-major `(D, h, w)`; feature maps `(C, h, w)`.
 
 use super::weights::{ViewWeightWeights, VIEW_WEIGHT_CHANNELS};
-use crate::arena::Arena;
+use crate::arena::{Arena, ArenaPlan};
 use crate::error::{Result, ShapeError};
 use crate::geometry::PairHomography;
 use crate::ops::check_len;
@@ -121,6 +121,38 @@ pub fn similarity(
     Ok(())
 }
 
+/// `parent` followed by [`view_weight`]'s scratch for `n` pixels.
+pub const fn view_weight_plan(parent: ArenaPlan, n: usize) -> ArenaPlan {
+    let child = parent
+        .child()
+        .with::<f32>(n.saturating_mul(VIEW_WEIGHT_CHANNELS[0]))
+        .with::<f32>(n.saturating_mul(VIEW_WEIGHT_CHANNELS[1]))
+        .with::<f32>(n);
+    parent.join(child)
+}
+
+/// `parent` followed by [`stage_cost`]'s scratch: `sources` source views of `channels`
+/// channels, `depth` candidates, `n` pixels, with the view weights computed or reused.
+pub const fn stage_cost_plan(
+    parent: ArenaPlan,
+    sources: usize,
+    channels: usize,
+    depth: usize,
+    n: usize,
+    compute_weights: bool,
+) -> ArenaPlan {
+    let child = parent
+        .child()
+        .with::<f32>(sources.saturating_mul(depth).saturating_mul(n))
+        .with::<f32>(channels);
+    let child = if compute_weights {
+        view_weight_plan(child, n)
+    } else {
+        child
+    };
+    parent.join(child)
+}
+
 /// The view weight `(n)` of one source's similarity volume `(depth, n)`: the 1x1x1 net
 /// `1 -> 16 -> 8 -> 1` (ReLU, ReLU, sigmoid) per sample, then the maximum over depth.
 /// Scratch: `(16 + 8 + 1) n` floats from `arena`.
@@ -224,8 +256,7 @@ pub enum ViewWeights<'w> {
 
 /// A stage's fused cost volume `cost` `(depth, h, w)`: warp + correlation of every source at
 /// `candidates` `(depth, h, w)`, the view weights ([`ViewWeights`]), then [`fuse_cost`].
-/// Scratch from `arena`: the `(sources, depth, n)` similarities plus `C` and, when computing
-/// weights, `25 n` floats.
+/// Scratch from `arena`: exactly [`stage_cost_plan`].
 ///
 /// # Errors
 /// `ZeroDimension` for no sources; `LengthMismatch` for a wrong slice length;

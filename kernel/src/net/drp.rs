@@ -13,7 +13,7 @@
 //! just a smaller map with its K shifted.
 
 use super::weights::{DpmWeights, DrpWeights, Layer, MfeWeights, DPM_MLP_RATIO};
-use crate::arena::Arena;
+use crate::arena::{Arena, ArenaPlan};
 use crate::error::{Error, Result, ShapeError};
 use crate::geometry::{depth_to_normal, Intrinsics, NormalOrientation};
 use crate::math;
@@ -93,11 +93,43 @@ fn conv_same(
     conv2d(p, input, layer.weights, layer.bias, out)
 }
 
+/// `parent` followed by [`mfe_features`]'s scratch (`c` channels, `n` pixels).
+pub const fn mfe_plan(parent: ArenaPlan, c: usize, n: usize) -> ArenaPlan {
+    let cn = c.saturating_mul(n);
+    parent.join(parent.child().with::<f32>(cn).with::<f32>(cn))
+}
+
+/// `parent` followed by [`dpm_raw`]'s scratch (`c` channels, `n` pixels).
+pub const fn dpm_plan(parent: ArenaPlan, c: usize, n: usize) -> ArenaPlan {
+    let cn = c.saturating_mul(n);
+    let child = parent
+        .child()
+        .with::<f32>(cn)
+        .with::<f32>(cn)
+        .with::<f32>(cn)
+        .with::<f32>(cn)
+        .with::<f32>(cn.saturating_mul(DPM_MLP_RATIO))
+        .with::<f32>(attention_scratch_len(c));
+    parent.join(child)
+}
+
+/// `parent` followed by [`depth_range`]'s scratch (`c` channels, `n` pixels): the exact
+/// bytes it takes from an arena in that state.
+pub const fn depth_range_plan(parent: ArenaPlan, c: usize, n: usize) -> ArenaPlan {
+    let cn = c.saturating_mul(n);
+    let outer = parent.child().with::<f32>(cn).with::<f32>(cn);
+    let normals = mfe_plan(outer.child().with::<f32>(n.saturating_mul(3)), c, n);
+    let outer = mfe_plan(outer.join(normals), c, n)
+        .with::<f32>(n)
+        .with::<f32>(n);
+    parent.join(dpm_plan(dpm_plan(outer, c, n), c, n))
+}
+
 /// The MFE on a `(3, h, w)` normal map into `out` `(c, h, w)`; `c` is the DRP width.
 ///
 /// # Errors
-/// `LengthMismatch` for a wrong slice length, `ArenaTooSmall` if the `2 c h w` floats of
-/// scratch do not fit, the convolution's errors otherwise.
+/// `LengthMismatch` for a wrong slice length, `ArenaTooSmall` if the scratch ([`mfe_plan`])
+/// does not fit, the convolution's errors otherwise.
 pub fn mfe_features(
     w: &MfeWeights<'_>,
     c: usize,
@@ -123,8 +155,8 @@ pub fn mfe_features(
 /// `f_dif` `(c, n)` receives the attention discrepancy.
 ///
 /// # Errors
-/// `LengthMismatch` for a wrong slice length, `ArenaTooSmall` if the `(4 + 2 * 2) c n + 2 c`
-/// floats of scratch do not fit, the operators' errors otherwise.
+/// `LengthMismatch` for a wrong slice length, `ArenaTooSmall` if the scratch ([`dpm_plan`])
+/// does not fit, the operators' errors otherwise.
 #[allow(clippy::too_many_arguments)]
 pub fn dpm_raw(
     w: &DpmWeights<'_>,
@@ -194,6 +226,7 @@ pub fn combine_ranges(
 
 /// The whole DRP of one stage: R_k `(h, w)` (metres) from D_cur `(h, w)` and the unit prior
 /// normals N_m `(3, h, w)`, with `k_half` the intrinsics of this (half-resolution) map.
+/// Scratch: [`depth_range_plan`].
 ///
 /// # Errors
 /// `LengthMismatch` for a wrong slice length, `ArenaTooSmall` if the scratch does not fit,

@@ -12,7 +12,7 @@
 //! image's ([`ImageStats::of`] on the whole image, once).
 
 use super::weights::{FpnWeights, Layer};
-use crate::arena::Arena;
+use crate::arena::{Arena, ArenaPlan};
 use crate::error::{Result, ShapeError};
 use crate::ops::check_len;
 use crate::ops::conv2d::{conv2d, Conv2dParams, FusedActivation};
@@ -89,6 +89,30 @@ pub fn feature_len(w: &FpnWeights<'_>, height: usize, width: usize) -> usize {
     2 * w.base * (height / 2) * (width / 2)
 }
 
+/// `parent` followed by [`fpn_features`]'s scratch for FPN base `base` on a
+/// `height x width` image: the exact bytes it takes from an arena in that state
+/// ([`ArenaPlan::bytes`] of the result is the peak).
+pub const fn fpn_plan(parent: ArenaPlan, base: usize, height: usize, width: usize) -> ArenaPlan {
+    let plane = height.saturating_mul(width);
+    let half = (height / 2).saturating_mul(width / 2);
+    let quarter = (height / 4).saturating_mul(width / 4);
+    let b = base;
+    let outer = parent.child().with::<f32>((2 * b).saturating_mul(half));
+    let first = outer
+        .child()
+        .with::<f32>(plane.saturating_mul(3))
+        .with::<f32>(b.saturating_mul(plane))
+        .with::<f32>(b.saturating_mul(plane))
+        .with::<f32>((2 * b).saturating_mul(half))
+        .with::<f32>((2 * b).saturating_mul(half));
+    let outer = outer.join(first).with::<f32>((4 * b).saturating_mul(half));
+    let second = outer
+        .child()
+        .with::<f32>((4 * b).saturating_mul(quarter))
+        .with::<f32>((4 * b).saturating_mul(quarter));
+    parent.join(outer.join(second))
+}
+
 /// One zero-padded `k x k` convolution, stride `s`, optional ReLU, `(cin, h, w)` -> `out`.
 #[allow(clippy::too_many_arguments)]
 fn conv(
@@ -115,8 +139,7 @@ fn conv(
 /// `image` is `(3, height, width)` RGB (any scale; the twin's loader gives [0, 1]); `stats`
 /// the normalisation statistics (the whole image's for a tile); `out` receives
 /// `(F, height / 2, width / 2)` with `F = 2 * base` ([`feature_len`]). Scratch comes from
-/// `arena` and is released on return (peak about `(3 + 2 b) H W + 4 b (H W / 4) + ...`
-/// floats).
+/// `arena` and is released on return ([`fpn_plan`] gives its exact size).
 ///
 /// # Errors
 /// `Unsupported` unless `height` and `width` are positive multiples of 4 (the two stride-2
