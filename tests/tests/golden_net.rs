@@ -780,3 +780,143 @@ fn bad_inputs_are_typed_errors() {
     assert!(fuse_cost(&[0.0; 16], &[1.0; 4], 2, 2, 4, &mut [0.0; 8]).is_err());
     assert!(fuse_cost(&[0.0; 16], &[1.0; 8], 0, 2, 4, &mut [0.0; 8]).is_err());
 }
+
+/// Naive f64 conv2d (zero padding `k / 2`, one group) with optional bias and ReLU.
+#[allow(clippy::too_many_arguments)]
+fn conv_f64(
+    x: &[f64],
+    (cin, h, w): (usize, usize, usize),
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    relu: bool,
+) -> (Vec<f64>, usize, usize) {
+    let pad = (k / 2) as isize;
+    let (oh, ow) = (
+        (h + 2 * (k / 2) - k) / stride + 1,
+        (w + 2 * (k / 2) - k) / stride + 1,
+    );
+    let mut out = vec![0.0; cout * oh * ow];
+    for o in 0..cout {
+        for oy in 0..oh {
+            for ox in 0..ow {
+                let mut acc = bias.map_or(0.0, |b| f64::from(b[o]));
+                for c in 0..cin {
+                    for ky in 0..k {
+                        for kx in 0..k {
+                            let iy = (oy * stride + ky) as isize - pad;
+                            let ix = (ox * stride + kx) as isize - pad;
+                            if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+                                continue;
+                            }
+                            let wv = weight[((o * cin + c) * k + ky) * k + kx];
+                            acc += f64::from(wv) * x[(c * h + iy as usize) * w + ix as usize];
+                        }
+                    }
+                }
+                out[(o * oh + oy) * ow + ox] = if relu { acc.max(0.0) } else { acc };
+            }
+        }
+    }
+    (out, oh, ow)
+}
+
+/// The FPN on a non-square, awkward 12 x 20 seeded image against a naive f64 oracle built
+/// from the raw safetensors weights (independent of the blob binding).
+#[test]
+fn fpn_on_an_awkward_size_matches_an_f64_oracle() {
+    let specs = weight_specs();
+    let get = |name: &str| -> &[f32] {
+        &specs
+            .iter()
+            .find(|(n, _, _)| n == name)
+            .unwrap_or_else(|| panic!("{name}"))
+            .2
+    };
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = ModelWeights::bind(&blob).unwrap();
+    let (hh, ww) = (12, 20);
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let img: Vec<f32> = (0..3 * hh * ww)
+        .map(|_| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        })
+        .collect();
+    let stats = ImageStats::of(&img, hh, ww).unwrap();
+    let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);
+    let mut got = vec![0.0; feature_len(&w.fpn, hh, ww)];
+    fpn_features(
+        &w.fpn,
+        &img,
+        (hh, ww),
+        &stats,
+        &mut Arena::new(mem.bytes_mut()),
+        &mut got,
+    )
+    .unwrap();
+
+    // Oracle: f64 statistics and convolutions.
+    let plane = hh * ww;
+    let mut x = vec![0.0f64; 3 * plane];
+    for c in 0..3 {
+        let ch: Vec<f64> = img[c * plane..(c + 1) * plane]
+            .iter()
+            .map(|&v| f64::from(v))
+            .collect();
+        let mean = ch.iter().sum::<f64>() / plane as f64;
+        let std = (ch.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / plane as f64).sqrt();
+        for (i, v) in ch.iter().enumerate() {
+            x[c * plane + i] = (v - mean) / (std + 1e-8);
+        }
+    }
+    let b = 8;
+    let layer = |x: &[f64], dims, name: &str, cout, k, s, relu, bias: bool| {
+        let bias = bias.then(|| get(&format!("{name}.bias")));
+        conv_f64(
+            x,
+            dims,
+            get(&format!("{name}.weight")),
+            bias,
+            cout,
+            k,
+            s,
+            relu,
+        )
+    };
+    let (a, h0, w0) = layer(&x, (3, hh, ww), "fpn.conv0.0", b, 3, 1, true, true);
+    let (a, ..) = layer(&a, (b, h0, w0), "fpn.conv0.1", b, 3, 1, true, true);
+    let (a, h1, w1) = layer(&a, (b, h0, w0), "fpn.conv1.0", 2 * b, 5, 2, true, true);
+    let (a, ..) = layer(&a, (2 * b, h1, w1), "fpn.conv1.1", 2 * b, 3, 1, true, true);
+    let (c1, ..) = layer(&a, (2 * b, h1, w1), "fpn.conv1.2", 2 * b, 3, 1, true, true);
+    let (a, h2, w2) = layer(&c1, (2 * b, h1, w1), "fpn.conv2.0", 4 * b, 5, 2, true, true);
+    let (a, ..) = layer(&a, (4 * b, h2, w2), "fpn.conv2.1", 4 * b, 3, 1, true, true);
+    let (c2, ..) = layer(&a, (4 * b, h2, w2), "fpn.conv2.2", 4 * b, 3, 1, true, true);
+    let (mut merged, ..) = layer(&c1, (2 * b, h1, w1), "fpn.inner1", 4 * b, 1, 1, false, true);
+    for c in 0..4 * b {
+        for y in 0..h1 {
+            for xx in 0..w1 {
+                merged[(c * h1 + y) * w1 + xx] += c2[(c * h2 + y / 2) * w2 + xx / 2];
+            }
+        }
+    }
+    let (want, ..) = layer(
+        &merged,
+        (4 * b, h1, w1),
+        "fpn.out2",
+        2 * b,
+        3,
+        1,
+        false,
+        false,
+    );
+    let want: Vec<f32> = want.iter().map(|&v| v as f32).collect();
+    let mut report = Report::default();
+    report.check("12x20 FPN vs f64 oracle".to_string(), &got, &want, 1e-5);
+    report.finish();
+}
