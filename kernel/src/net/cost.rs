@@ -172,8 +172,8 @@ pub fn view_weight(
     let [c0, c1] = VIEW_WEIGHT_CHANNELS;
     let [l0, l1, l2] = &w.convs;
     let mut s = arena.scope();
-    let h0 = s.alloc::<f32>(c0 * n)?;
-    let h1 = s.alloc::<f32>(c1 * n)?;
+    let h0 = s.alloc::<f32>(n.saturating_mul(c0))?;
+    let h1 = s.alloc::<f32>(n.saturating_mul(c1))?;
     let o = s.alloc::<f32>(n)?;
     weight.fill(f32::NEG_INFINITY);
     for slice in similarity.chunks_exact(n) {

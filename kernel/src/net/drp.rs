@@ -139,12 +139,13 @@ pub fn mfe_features(
     out: &mut [f32],
 ) -> Result<()> {
     let n = pixels(height, width)?;
-    check_len("mfe normals", normals.len(), 3 * n)?;
-    check_len("mfe output", out.len(), c * n)?;
+    let cn = c.checked_mul(n).ok_or(ShapeError::Overflow)?;
+    check_len("mfe normals", normals.len(), n.saturating_mul(3))?;
+    check_len("mfe output", out.len(), cn)?;
     let size = (height, width);
     let mut s = arena.scope();
-    let a = s.alloc::<f32>(c * n)?;
-    let b = s.alloc::<f32>(c * n)?;
+    let a = s.alloc::<f32>(cn)?;
+    let b = s.alloc::<f32>(cn)?;
     conv_same(&w.conv0, (3, c, 1), size, 3, true, normals, a)?;
     conv_same(&w.dw, (c, c, c), size, 3, false, a, b)?;
     conv_same(&w.pw, (c, c, 1), size, 1, true, b, a)?;
@@ -175,13 +176,13 @@ pub fn dpm_raw(
     if let Some(f) = &f_dif_out {
         check_len("dpm f_dif", f.len(), cn)?;
     }
-    let hidden = DPM_MLP_RATIO * c;
+    let hidden = c.saturating_mul(DPM_MLP_RATIO);
     let mut s = arena.scope();
     let q = s.alloc::<f32>(cn)?;
     let k = s.alloc::<f32>(cn)?;
     let v = s.alloc::<f32>(cn)?;
     let f_dif = s.alloc::<f32>(cn)?;
-    let h = s.alloc::<f32>(hidden * n)?;
+    let h = s.alloc::<f32>(hidden.saturating_mul(n))?;
     let scratch = s.alloc::<f32>(attention_scratch_len(c))?;
     linear(query, c, n, w.q.weights, w.q.bias, c, q)?;
     linear(key_value, c, n, w.k.weights, w.k.bias, c, k)?;
@@ -245,15 +246,20 @@ pub fn depth_range(
     let n = pixels(height, width)?;
     let c = w.channels;
     check_len("drp depth", d_cur.len(), n)?;
-    check_len("drp prior normals", prior_normals.len(), 3 * n)?;
+    check_len(
+        "drp prior normals",
+        prior_normals.len(),
+        n.saturating_mul(3),
+    )?;
+    let cn = c.checked_mul(n).ok_or(ShapeError::Overflow)?;
     check_len("drp range", range.len(), n)?;
     let size = (height, width);
     let mut s = arena.scope();
-    let f_d = s.alloc::<f32>(c * n)?;
-    let f_m = s.alloc::<f32>(c * n)?;
+    let f_d = s.alloc::<f32>(cn)?;
+    let f_m = s.alloc::<f32>(cn)?;
     {
         let mut t = s.scope();
-        let n_d = t.alloc::<f32>(3 * n)?;
+        let n_d = t.alloc::<f32>(n.saturating_mul(3))?;
         depth_to_normal(
             d_cur,
             height,

@@ -13,6 +13,7 @@
 
 use super::weights::{FpnWeights, Layer};
 use crate::arena::{Arena, ArenaPlan};
+use crate::blob::MAX_CHANNELS;
 use crate::error::{Result, ShapeError};
 use crate::ops::check_len;
 use crate::ops::conv2d::{conv2d, Conv2dParams, FusedActivation};
@@ -36,7 +37,7 @@ impl ImageStats {
     /// `ZeroDimension` for an empty image; `LengthMismatch` if `image` is not `3 h w` long.
     pub fn of(image: &[f32], height: usize, width: usize) -> Result<Self> {
         let plane = plane_len(height, width)?;
-        check_len("image", image.len(), 3 * plane)?;
+        check_len("image", image.len(), plane.saturating_mul(3))?;
         let mut stats = ImageStats {
             mean: [0.0; 3],
             std: [0.0; 3],
@@ -86,7 +87,10 @@ fn normalize(image: &[f32], stats: &ImageStats, plane: usize, out: &mut [f32]) {
 
 /// Elements of the feature map [`fpn_features`] writes: `F * (H/2) * (W/2)`.
 pub fn feature_len(w: &FpnWeights<'_>, height: usize, width: usize) -> usize {
-    2 * w.base * (height / 2) * (width / 2)
+    w.base
+        .saturating_mul(2)
+        .saturating_mul(height / 2)
+        .saturating_mul(width / 2)
 }
 
 /// `parent` followed by [`fpn_features`]'s scratch for FPN base `base` on a
@@ -97,19 +101,20 @@ pub const fn fpn_plan(parent: ArenaPlan, base: usize, height: usize, width: usiz
     let half = (height / 2).saturating_mul(width / 2);
     let quarter = (height / 4).saturating_mul(width / 4);
     let b = base;
-    let outer = parent.child().with::<f32>((2 * b).saturating_mul(half));
+    let (b2, b4) = (b.saturating_mul(2), b.saturating_mul(4));
+    let outer = parent.child().with::<f32>(b2.saturating_mul(half));
     let first = outer
         .child()
         .with::<f32>(plane.saturating_mul(3))
         .with::<f32>(b.saturating_mul(plane))
         .with::<f32>(b.saturating_mul(plane))
-        .with::<f32>((2 * b).saturating_mul(half))
-        .with::<f32>((2 * b).saturating_mul(half));
-    let outer = outer.join(first).with::<f32>((4 * b).saturating_mul(half));
+        .with::<f32>(b2.saturating_mul(half))
+        .with::<f32>(b2.saturating_mul(half));
+    let outer = outer.join(first).with::<f32>(b4.saturating_mul(half));
     let second = outer
         .child()
-        .with::<f32>((4 * b).saturating_mul(quarter))
-        .with::<f32>((4 * b).saturating_mul(quarter));
+        .with::<f32>(b4.saturating_mul(quarter))
+        .with::<f32>(b4.saturating_mul(quarter));
     parent.join(outer.join(second))
 }
 
@@ -143,7 +148,7 @@ fn conv(
 ///
 /// # Errors
 /// `Unsupported` unless `height` and `width` are positive multiples of 4 (the two stride-2
-/// levels); `LengthMismatch` for a wrong `image` or `out` length; `ArenaTooSmall` if the
+/// levels), or for a `base` outside `1..=MAX_CHANNELS`; `LengthMismatch` for a wrong `image` or `out` length; `ArenaTooSmall` if the
 /// scratch does not fit; the operators' errors otherwise.
 pub fn fpn_features(
     w: &FpnWeights<'_>,
@@ -159,38 +164,48 @@ pub fn fpn_features(
         }
     }
     let plane = plane_len(height, width)?;
-    check_len("image", image.len(), 3 * plane)?;
+    check_len("image", image.len(), plane.saturating_mul(3))?;
     check_len("features", out.len(), feature_len(w, height, width))?;
     let b = w.base;
+    if b == 0 || b > MAX_CHANNELS {
+        return Err(ShapeError::Unsupported {
+            what: "FPN base channels",
+            got: b,
+        }
+        .into());
+    }
     let full = (height, width);
     let half = (height / 2, width / 2);
     let quarter = (height / 4, width / 4);
+    // b <= MAX_CHANNELS / 2 (bound by the config), so only the plane factors can overflow;
+    // saturated counts fail in the arena with an error.
     let half_plane = half.0 * half.1;
     let quarter_plane = quarter.0 * quarter.1;
+    let m = |ch: usize, px: usize| ch.saturating_mul(px);
     let [c00, c01, c10, c11, c12, c20, c21, c22] = &w.convs;
 
     let mut scope = arena.scope();
     // c1 (2b at half resolution) feeds both conv2 and inner1, so it outlives the first block.
-    let c1 = scope.alloc::<f32>(2 * b * half_plane)?;
+    let c1 = scope.alloc::<f32>(m(2 * b, half_plane))?;
     {
         let mut s = scope.scope();
-        let x = s.alloc::<f32>(3 * plane)?;
+        let x = s.alloc::<f32>(m(3, plane))?;
         normalize(image, stats, plane, x);
-        let a = s.alloc::<f32>(b * plane)?;
-        let a2 = s.alloc::<f32>(b * plane)?;
+        let a = s.alloc::<f32>(m(b, plane))?;
+        let a2 = s.alloc::<f32>(m(b, plane))?;
         conv(c00, (3, b), full, 3, 1, true, x, a)?;
         conv(c01, (b, b), full, 3, 1, true, a, a2)?;
-        let h1 = s.alloc::<f32>(2 * b * half_plane)?;
-        let h2 = s.alloc::<f32>(2 * b * half_plane)?;
+        let h1 = s.alloc::<f32>(m(2 * b, half_plane))?;
+        let h2 = s.alloc::<f32>(m(2 * b, half_plane))?;
         conv(c10, (b, 2 * b), full, 5, 2, true, a2, h1)?;
         conv(c11, (2 * b, 2 * b), half, 3, 1, true, h1, h2)?;
         conv(c12, (2 * b, 2 * b), half, 3, 1, true, h2, c1)?;
     }
-    let merged = scope.alloc::<f32>(4 * b * half_plane)?;
+    let merged = scope.alloc::<f32>(m(4 * b, half_plane))?;
     {
         let mut s = scope.scope();
-        let q1 = s.alloc::<f32>(4 * b * quarter_plane)?;
-        let q2 = s.alloc::<f32>(4 * b * quarter_plane)?;
+        let q1 = s.alloc::<f32>(m(4 * b, quarter_plane))?;
+        let q2 = s.alloc::<f32>(m(4 * b, quarter_plane))?;
         conv(c20, (2 * b, 4 * b), half, 5, 2, true, c1, q1)?;
         conv(c21, (4 * b, 4 * b), quarter, 3, 1, true, q1, q2)?;
         conv(c22, (4 * b, 4 * b), quarter, 3, 1, true, q2, q1)?;
