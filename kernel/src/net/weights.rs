@@ -236,6 +236,42 @@ impl<'a> Binder<'_, 'a> {
     }
 }
 
+impl<'a> Binder<'_, 'a> {
+    /// One stage's DRP, `c` channels.
+    fn drp(&self, names: &DrpNames, c: usize) -> Result<DrpWeights<'a>> {
+        let [conv0, dw, pw, conv2] = names.mfe;
+        let [n1, n2] = &names.dpm;
+        Ok(DrpWeights {
+            mfe: MfeWeights {
+                conv0: self.layer(conv0, &[c, 3, 3, 3], true)?,
+                dw: self.layer(dw, &[c, 1, 3, 3], false)?,
+                pw: self.layer(pw, &[c, c, 1, 1], true)?,
+                conv2: self.layer(conv2, &[c, c, 3, 3], true)?,
+            },
+            dpm: [self.dpm(n1, c)?, self.dpm(n2, c)?],
+            channels: c,
+        })
+    }
+
+    /// One DPM (`names`: q, k, v, norm, fc1, fc2, head), `c` channels.
+    fn dpm(&self, names: &[&'static str; 7], c: usize) -> Result<DpmWeights<'a>> {
+        let [q, k, v, norm, fc1, fc2, head] = *names;
+        let hidden = DPM_MLP_RATIO * c;
+        Ok(DpmWeights {
+            q: self.layer(q, &[c, c], true)?,
+            k: self.layer(k, &[c, c], true)?,
+            v: self.layer(v, &[c, c], true)?,
+            norm: NormParams {
+                gamma: self.vector(norm, TensorPart::Weight, c)?,
+                beta: self.vector(norm, TensorPart::Bias, c)?,
+            },
+            fc1: self.layer(fc1, &[hidden, c], true)?,
+            fc2: self.layer(fc2, &[c, hidden], true)?,
+            head: self.layer(head, &[1, c], true)?,
+        })
+    }
+}
+
 /// `layer + "." + suffix` in `buf`, or `None` if it does not fit a blob name.
 fn join_name<'b>(buf: &'b mut [u8; NAME_CAP], layer: &str, suffix: &str) -> Option<&'b str> {
     let (l, s) = (layer.as_bytes(), suffix.as_bytes());
@@ -315,52 +351,13 @@ impl<'a> ModelWeights<'a> {
         };
 
         let c = config.drp_channels;
-        let hidden = DPM_MLP_RATIO * c;
-        let mut drp = [None; STAGES];
-        for (slot, names) in drp.iter_mut().zip(&DRP_NAMES) {
-            let [conv0, dw, pw, conv2] = names.mfe;
-            let mfe = MfeWeights {
-                conv0: bind.layer(conv0, &[c, 3, 3, 3], true)?,
-                dw: bind.layer(dw, &[c, 1, 3, 3], false)?,
-                pw: bind.layer(pw, &[c, c, 1, 1], true)?,
-                conv2: bind.layer(conv2, &[c, c, 3, 3], true)?,
-            };
-            let mut dpm = [None; 2];
-            for (d, n) in dpm.iter_mut().zip(&names.dpm) {
-                *d = Some(DpmWeights {
-                    q: bind.layer(n[0], &[c, c], true)?,
-                    k: bind.layer(n[1], &[c, c], true)?,
-                    v: bind.layer(n[2], &[c, c], true)?,
-                    norm: NormParams {
-                        gamma: bind.vector(n[3], TensorPart::Weight, c)?,
-                        beta: bind.vector(n[3], TensorPart::Bias, c)?,
-                    },
-                    fc1: bind.layer(n[4], &[hidden, c], true)?,
-                    fc2: bind.layer(n[5], &[c, hidden], true)?,
-                    head: bind.layer(n[6], &[1, c], true)?,
-                });
-            }
-            if let [Some(d1), Some(d2)] = dpm {
-                *slot = Some(DrpWeights {
-                    mfe,
-                    dpm: [d1, d2],
-                    channels: c,
-                });
-            }
-        }
-        let [Some(d1), Some(d2), Some(d3)] = drp else {
-            // Unreachable: every slot was filled or an error returned above.
-            return Err(ModelError::UnsupportedConfig {
-                field: "drp_channels",
-                got: c,
-            }
-            .into());
-        };
+        let [s1, s2, s3] = &DRP_NAMES;
+        let drp = [bind.drp(s1, c)?, bind.drp(s2, c)?, bind.drp(s3, c)?];
         Ok(ModelWeights {
             config,
             fpn,
             view_weight,
-            drp: [d1, d2, d3],
+            drp,
         })
     }
 
