@@ -13,9 +13,10 @@
 pub mod cost;
 pub mod drp;
 pub mod fpn;
+pub mod unet;
 pub mod weights;
 
 pub use weights::{
-    DpmWeights, DrpWeights, FpnWeights, Layer, MfeWeights, ModelWeights, NormParams,
-    ViewWeightWeights,
+    DpmWeights, DrpWeights, FpnWeights, Layer, MfeWeights, ModelWeights, NdrWeights,
+    NetworkWeights, NormParams, UnetWeights, ViewWeightWeights,
 };

@@ -8,6 +8,7 @@
 
 use crate::blob::{Architecture, Blob, ModelConfig, Tensor, MAX_RANK};
 use crate::error::{ModelError, Result, TensorPart};
+use crate::ops::nca::{NcaWeights, NEIGHBOURS, OFFSET_CHANNELS};
 use crate::weights::{DType, Weights};
 
 /// Stages of the cascade (fixed by the architecture).
@@ -382,5 +383,245 @@ impl<'a> ModelWeights<'a> {
     /// The configuration's architecture id.
     pub fn architecture(&self) -> Architecture {
         self.config.architecture
+    }
+}
+
+/// Layers of the NCA U-Net, in run order: conv0..conv6, conv7, conv9, conv11 (the up
+/// layers), prob.
+pub const UNET_LAYERS: usize = 11;
+
+/// One U-Net layer's shape in units of the base width `B`: (input channels, output
+/// channels, stride, up, has bias and ReLU). `0` input/output multipliers mean one channel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnetLayerShape {
+    /// Input channels as a multiple of `B` (`0`: the single-channel cost volume).
+    pub in_mult: usize,
+    /// Output channels as a multiple of `B` (`0`: the single logit channel).
+    pub out_mult: usize,
+    /// Stride 1 or 2.
+    pub stride: usize,
+    /// Up layer (conv to 4x the output channels, pixel shuffle, skip added).
+    pub up: bool,
+    /// Folded-BN bias plus ReLU (every layer but `prob`).
+    pub bn_relu: bool,
+}
+
+impl UnetLayerShape {
+    /// Input channels for base `b`.
+    pub const fn in_channels(&self, b: usize) -> usize {
+        if self.in_mult == 0 {
+            1
+        } else {
+            self.in_mult.saturating_mul(b)
+        }
+    }
+
+    /// Output channels (after the shuffle) for base `b`.
+    pub const fn out_channels(&self, b: usize) -> usize {
+        if self.out_mult == 0 {
+            1
+        } else {
+            self.out_mult.saturating_mul(b)
+        }
+    }
+
+    /// Channels of the `(3,1,1)` convolution: 4x the output channels for an up layer.
+    pub const fn conv_channels(&self, b: usize) -> usize {
+        let c = self.out_channels(b);
+        if self.up {
+            c.saturating_mul(4)
+        } else {
+            c
+        }
+    }
+}
+
+const fn unet_layer(
+    in_mult: usize,
+    out_mult: usize,
+    stride: usize,
+    up: bool,
+    bn_relu: bool,
+) -> UnetLayerShape {
+    UnetLayerShape {
+        in_mult,
+        out_mult,
+        stride,
+        up,
+        bn_relu,
+    }
+}
+
+/// The U-Net's layers (train/adrmvs/nca.py `NCARegNet`): widths B, 2B, 4B, 8B, depth never
+/// downsampled.
+pub const UNET_SHAPES: [UnetLayerShape; UNET_LAYERS] = [
+    unet_layer(0, 1, 1, false, true),
+    unet_layer(1, 2, 2, false, true),
+    unet_layer(2, 2, 1, false, true),
+    unet_layer(2, 4, 2, false, true),
+    unet_layer(4, 4, 1, false, true),
+    unet_layer(4, 8, 2, false, true),
+    unet_layer(8, 8, 1, false, true),
+    unet_layer(8, 4, 1, true, true),
+    unet_layer(4, 2, 1, true, true),
+    unet_layer(2, 1, 1, true, true),
+    unet_layer(1, 0, 1, false, false),
+];
+
+/// One stage's NCA U-Net (`stage{k}.reg.*`).
+#[derive(Debug, Clone, Copy)]
+pub struct UnetWeights<'a> {
+    /// Per layer in [`UNET_SHAPES`] order: conv `[C, 9 C_in, 3, 1, 1]`, its bias (not for
+    /// `prob`), the offset conv `[18, 3, 3, 3]` and its bias `[18]`.
+    pub layers: [NcaWeights<'a>; UNET_LAYERS],
+    /// Base width `B`.
+    pub base: usize,
+}
+
+/// The normal-guided depth refinement (`ndr.*`, train/adrmvs/ndr.py).
+#[derive(Debug, Clone, Copy)]
+pub struct NdrWeights<'a> {
+    /// Depth branch: 3x3 `1 -> C` (ReLU).
+    pub rd0: Layer<'a>,
+    /// Depth branch: 3x3 `C -> C` (ReLU).
+    pub rd1: Layer<'a>,
+    /// Normal branch: 3x3 `3 -> C` (ReLU).
+    pub rn0: Layer<'a>,
+    /// Fusion: 3x3 `2C -> C` (ReLU).
+    pub r0: Layer<'a>,
+    /// Residual head: 3x3 `C -> 1`, no bias.
+    pub r1: Layer<'a>,
+    /// `C` (the config's `ndr_channels`).
+    pub channels: usize,
+}
+
+/// Every tensor of the whole network: [`ModelWeights`] plus the three U-Nets and NDR.
+#[derive(Debug, Clone, Copy)]
+pub struct NetworkWeights<'a> {
+    /// FPN, view weights, DRPs.
+    pub model: ModelWeights<'a>,
+    /// U-Net of stage 1, 2, 3.
+    pub reg: [UnetWeights<'a>; STAGES],
+    /// The refinement.
+    pub ndr: NdrWeights<'a>,
+}
+
+macro_rules! unet_names {
+    ($s:literal) => {
+        [
+            concat!($s, ".reg.conv0"),
+            concat!($s, ".reg.conv1"),
+            concat!($s, ".reg.conv2"),
+            concat!($s, ".reg.conv3"),
+            concat!($s, ".reg.conv4"),
+            concat!($s, ".reg.conv5"),
+            concat!($s, ".reg.conv6"),
+            concat!($s, ".reg.conv7"),
+            concat!($s, ".reg.conv9"),
+            concat!($s, ".reg.conv11"),
+            concat!($s, ".reg.prob"),
+        ]
+    };
+}
+
+macro_rules! unet_offset_names {
+    ($s:literal) => {
+        [
+            concat!($s, ".reg.conv0.offset"),
+            concat!($s, ".reg.conv1.offset"),
+            concat!($s, ".reg.conv2.offset"),
+            concat!($s, ".reg.conv3.offset"),
+            concat!($s, ".reg.conv4.offset"),
+            concat!($s, ".reg.conv5.offset"),
+            concat!($s, ".reg.conv6.offset"),
+            concat!($s, ".reg.conv7.offset"),
+            concat!($s, ".reg.conv9.offset"),
+            concat!($s, ".reg.conv11.offset"),
+            concat!($s, ".reg.prob.offset"),
+        ]
+    };
+}
+
+const UNET_NAMES: [[&str; UNET_LAYERS]; STAGES] = [
+    unet_names!("stage1"),
+    unet_names!("stage2"),
+    unet_names!("stage3"),
+];
+const UNET_OFFSET_NAMES: [[&str; UNET_LAYERS]; STAGES] = [
+    unet_offset_names!("stage1"),
+    unet_offset_names!("stage2"),
+    unet_offset_names!("stage3"),
+];
+
+/// Taps of the offset convolution's kernel (3x3 over the 3 normal channels).
+const OFFSET_KERNEL: [usize; 3] = [3, 3, 3];
+
+impl<'a> Binder<'_, 'a> {
+    /// Stage `stage`'s U-Net (index 0..3), base `b`.
+    fn unet(&self, stage: usize, b: usize) -> Result<UnetWeights<'a>> {
+        let (names, offsets) = match (UNET_NAMES.get(stage), UNET_OFFSET_NAMES.get(stage)) {
+            (Some(n), Some(o)) => (n, o),
+            _ => {
+                return Err(ModelError::UnsupportedConfig {
+                    field: "stage",
+                    got: stage,
+                }
+                .into())
+            }
+        };
+        let empty = NcaWeights {
+            conv: Weights::f32(&[]),
+            bias: None,
+            offset: Weights::f32(&[]),
+            offset_bias: &[],
+        };
+        let mut layers = [empty; UNET_LAYERS];
+        for (((slot, shape), &name), &oname) in
+            layers.iter_mut().zip(&UNET_SHAPES).zip(names).zip(offsets)
+        {
+            let conv = shape.conv_channels(b);
+            let gathered = shape.in_channels(b).saturating_mul(NEIGHBOURS);
+            let main = self.layer(name, &[conv, gathered, 3, 1, 1], shape.bn_relu)?;
+            let [k0, k1, k2] = OFFSET_KERNEL;
+            let off = self.layer(oname, &[OFFSET_CHANNELS, k0, k1, k2], true)?;
+            *slot = NcaWeights {
+                conv: main.weights,
+                bias: main.bias,
+                offset: off.weights,
+                offset_bias: off.bias.unwrap_or(&[]),
+            };
+        }
+        Ok(UnetWeights { layers, base: b })
+    }
+
+    /// The refinement, `c` channels.
+    fn ndr(&self, c: usize) -> Result<NdrWeights<'a>> {
+        Ok(NdrWeights {
+            rd0: self.layer("ndr.rd0", &[c, 1, 3, 3], true)?,
+            rd1: self.layer("ndr.rd1", &[c, c, 3, 3], true)?,
+            rn0: self.layer("ndr.rn0", &[c, 3, 3, 3], true)?,
+            r0: self.layer("ndr.r0", &[c, c.saturating_mul(2), 3, 3], true)?,
+            r1: self.layer("ndr.r1", &[1, c, 3, 3], false)?,
+            channels: c,
+        })
+    }
+}
+
+impl<'a> NetworkWeights<'a> {
+    /// Bind every tensor of the network, checking shapes against `blob.config()`: first as
+    /// [`ModelWeights::bind`], then `stage{1,2,3}.reg.*` (conv + offset conv per layer, in
+    /// [`UNET_SHAPES`] order) and `ndr.*`.
+    ///
+    /// # Errors
+    /// As [`ModelWeights::bind`], then [`ModelError::MissingTensor`],
+    /// [`ModelError::WrongShape`] or [`ModelError::NotF32`] naming the first U-Net or NDR
+    /// tensor that does not fit.
+    pub fn bind(blob: &Blob<'a>) -> Result<Self> {
+        let model = ModelWeights::bind(blob)?;
+        let bind = Binder { blob };
+        let b = model.config.unet_base_channels;
+        let reg = [bind.unet(0, b)?, bind.unet(1, b)?, bind.unet(2, b)?];
+        let ndr = bind.ndr(model.config.ndr_channels)?;
+        Ok(NetworkWeights { model, reg, ndr })
     }
 }

@@ -1,0 +1,282 @@
+//! One stage's cost regularisation: the NCA U-Net (train/adrmvs/nca.py `NCARegNet`) from the
+//! fused cost `(D, h, w)` to the raw logits `(D, h, w)`.
+//!
+//! The level pyramid is the twin's `Level.down`: level `l + 1` is the even-pixel subsample of
+//! level `l`'s hypothesis start and step, normals and reference features, with K halved. The
+//! eleven layers run at levels 0, 0, 1, 1, 2, 2, 3 (down path), 3, 2, 1 (up layers, skip added
+//! after their ReLU: conv4, conv2, conv0) and 0 (`prob`, no BN, no ReLU).
+//!
+//! Memory: the three pyramid levels below the input, the three skip volumes (conv0, conv2,
+//! conv4 outputs), three working volumes one per level 0..2 that the down path's strided
+//! outputs and the up path's outputs take turns in, and one layer's NCA scratch; exactly
+//! [`unet_plan`].
+
+use super::weights::{UnetLayerShape, UnetWeights, UNET_LAYERS, UNET_SHAPES};
+use crate::arena::{Arena, ArenaPlan};
+use crate::error::{Result, ShapeError};
+use crate::ops::check_len;
+use crate::ops::nca::{nca, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NEIGHBOURS};
+
+/// Levels of the pyramid (the input level and three below it).
+pub const UNET_LEVELS: usize = 4;
+/// Height and width must be multiples of this (three halvings).
+pub const UNET_DIVISOR: usize = 1 << (UNET_LEVELS - 1);
+/// Input level of each layer, in [`UNET_SHAPES`] order.
+const LAYER_LEVEL: [usize; UNET_LAYERS] = [0, 0, 1, 1, 2, 2, 3, 3, 2, 1, 0];
+/// Depth taps of the NCA convolution (its scratch holds one channel's `9 C x 3` weights).
+const DEPTH_TAPS: usize = 3;
+
+/// The sizes of one U-Net run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct UnetDims {
+    /// Base width `B` (widths B, 2B, 4B, 8B).
+    pub base: usize,
+    /// Depth candidates `D`.
+    pub depth: usize,
+    /// Height of the input level (a multiple of [`UNET_DIVISOR`]).
+    pub height: usize,
+    /// Width of the input level (a multiple of [`UNET_DIVISOR`]).
+    pub width: usize,
+    /// Channels `F` of the reference features.
+    pub feat_channels: usize,
+}
+
+/// Pixels of level `l`.
+const fn level_pixels(d: &UnetDims, l: usize) -> usize {
+    (d.height >> l).saturating_mul(d.width >> l)
+}
+
+/// `parent` followed by [`unet`]'s scratch for `dims`.
+pub const fn unet_plan(parent: ArenaPlan, dims: &UnetDims) -> ArenaPlan {
+    let mut child = parent.child();
+    let mut l = 1;
+    while l < UNET_LEVELS {
+        let n = level_pixels(dims, l);
+        child = child
+            .with::<f32>(n)
+            .with::<f32>(n)
+            .with::<f32>(n.saturating_mul(3))
+            .with::<f32>(n.saturating_mul(dims.feat_channels));
+        l += 1;
+    }
+    // Skips c0, c2, c4, then the working volumes of levels 0, 1, 2 (same sizes).
+    let mut round = 0;
+    while round < 2 {
+        let mut l = 0;
+        while l < 3 {
+            child = child.with::<f32>(volume(dims, l));
+            l += 1;
+        }
+        round += 1;
+    }
+    child = child.with::<f32>(scratch_len(dims));
+    parent.join(child)
+}
+
+/// Elements of the level-`l` volume `(2^l B, D, h_l, w_l)` (conv0, conv2, conv4 outputs).
+const fn volume(d: &UnetDims, l: usize) -> usize {
+    (d.base << l)
+        .saturating_mul(d.depth)
+        .saturating_mul(level_pixels(d, l))
+}
+
+/// The NCA scratch of the widest layer (`8B` input channels).
+const fn scratch_len(d: &UnetDims) -> usize {
+    let gathered = (d.base << 3).saturating_mul(NEIGHBOURS);
+    gathered.saturating_mul(d.depth.saturating_add(DEPTH_TAPS))
+}
+
+/// One level's geometry in arena buffers.
+struct LevelBufs<'a> {
+    start: &'a mut [f32],
+    step: &'a mut [f32],
+    normal: &'a mut [f32],
+    feat: &'a mut [f32],
+    k: [f32; 4],
+}
+
+/// Even-pixel subsample of `channels` planes `h x w` into `out` `(channels, h/2, w/2)`.
+fn subsample2(x: &[f32], channels: usize, h: usize, w: usize, out: &mut [f32]) {
+    let (ho, wo) = (h / 2, w / 2);
+    // `x` has `channels * h * w` and `out` `channels * ho * wo` elements (allocated so).
+    for (c, plane) in out.chunks_exact_mut(ho * wo).take(channels).enumerate() {
+        for (i, row) in plane.chunks_exact_mut(wo).enumerate() {
+            let src = (c * h + 2 * i) * w;
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = x.get(src + 2 * j).copied().unwrap_or(0.0);
+            }
+        }
+    }
+}
+
+/// The NCA parameters of layer `i` for `dims`.
+fn layer_params(dims: &UnetDims, shape: &UnetLayerShape, level: usize) -> NcaParams {
+    NcaParams {
+        in_channels: shape.in_channels(dims.base),
+        out_channels: shape.out_channels(dims.base),
+        depth: dims.depth,
+        height: dims.height >> level,
+        width: dims.width >> level,
+        feat_channels: dims.feat_channels,
+        stride: shape.stride,
+        up: shape.up,
+        relu: shape.bn_relu,
+        mode: Aggregation::Nca,
+    }
+}
+
+/// Raw logits `(D, h, w)` of stage `weights` from the fused cost `(D, h, w)` and the input
+/// level's geometry `level0` (start, step, normal, reference features at `h x w`, K of that
+/// resolution). Scratch from `arena`: exactly [`unet_plan`].
+///
+/// # Errors
+/// `ZeroDimension` for a zero size; `Unsupported` if `h` or `w` is not a multiple of
+/// [`UNET_DIVISOR`] or `dims.base` differs from the weights'; `LengthMismatch` for a wrong
+/// slice length; `ArenaTooSmall`; the NCA layer's errors otherwise.
+pub fn unet(
+    weights: &UnetWeights<'_>,
+    dims: &UnetDims,
+    level0: &NcaLevel<'_>,
+    cost: &[f32],
+    arena: &mut Arena<'_>,
+    logits: &mut [f32],
+) -> Result<()> {
+    let zero = |what| Err(ShapeError::ZeroDimension { what }.into());
+    if dims.base == 0 {
+        return zero("unet base");
+    }
+    if dims.depth == 0 {
+        return zero("unet depth");
+    }
+    if dims.height == 0 || dims.width == 0 {
+        return zero("unet size");
+    }
+    if dims.feat_channels == 0 {
+        return zero("unet feature channels");
+    }
+    if dims.base != weights.base {
+        return Err(ShapeError::Unsupported {
+            what: "unet base differs from the weights'",
+            got: dims.base,
+        }
+        .into());
+    }
+    if !dims.height.is_multiple_of(UNET_DIVISOR) || !dims.width.is_multiple_of(UNET_DIVISOR) {
+        return Err(ShapeError::Unsupported {
+            what: "unet size not a multiple of 8",
+            got: if dims.height.is_multiple_of(UNET_DIVISOR) {
+                dims.width
+            } else {
+                dims.height
+            },
+        }
+        .into());
+    }
+    let n0 = dims
+        .height
+        .checked_mul(dims.width)
+        .ok_or(ShapeError::Overflow)?;
+    let fn0 = n0
+        .checked_mul(dims.feat_channels)
+        .ok_or(ShapeError::Overflow)?;
+    check_len("unet start", level0.start.len(), n0)?;
+    check_len("unet step", level0.step.len(), n0)?;
+    check_len("unet normal", level0.normal.len(), 3 * n0)?;
+    check_len("unet features", level0.feat.len(), fn0)?;
+    let vol = n0.checked_mul(dims.depth).ok_or(ShapeError::Overflow)?;
+    check_len("unet cost", cost.len(), vol)?;
+    check_len("unet logits", logits.len(), vol)?;
+    arena.check(&unet_plan(ArenaPlan::new(), dims))?;
+    // Every layer's sizes must be representable (the plan saturates, the layers check).
+    for (shape, &l) in UNET_SHAPES.iter().zip(&LAYER_LEVEL) {
+        nca_scratch_len(&layer_params(dims, shape, l))?;
+    }
+
+    let mut s = arena.scope();
+    let mut below: [Option<LevelBufs<'_>>; UNET_LEVELS - 1] = [None, None, None];
+    for l in 1..UNET_LEVELS {
+        let n = level_pixels(dims, l);
+        let (ph, pw) = (dims.height >> (l - 1), dims.width >> (l - 1));
+        let lv = LevelBufs {
+            start: s.alloc::<f32>(n)?,
+            step: s.alloc::<f32>(n)?,
+            normal: s.alloc::<f32>(3 * n)?,
+            feat: s.alloc::<f32>(dims.feat_channels * n)?,
+            k: [0.0; 4],
+        };
+        let (prev, k): (NcaLevel<'_>, [f32; 4]) = match l
+            .checked_sub(2)
+            .and_then(|i| below.get(i))
+            .and_then(Option::as_ref)
+        {
+            Some(p) => (view(p), p.k),
+            None => (*level0, [level0.fx, level0.fy, level0.cx, level0.cy]),
+        };
+        subsample2(prev.start, 1, ph, pw, lv.start);
+        subsample2(prev.step, 1, ph, pw, lv.step);
+        subsample2(prev.normal, 3, ph, pw, lv.normal);
+        subsample2(prev.feat, dims.feat_channels, ph, pw, lv.feat);
+        if let Some(slot) = below.get_mut(l - 1) {
+            *slot = Some(LevelBufs {
+                k: k.map(|v| v * 0.5),
+                ..lv
+            });
+        }
+    }
+    let [Some(l1), Some(l2), Some(l3)] = &below else {
+        return Err(ShapeError::ZeroDimension { what: "unet level" }.into());
+    };
+    let levels = [*level0, view(l1), view(l2), view(l3)];
+
+    let c0 = s.alloc::<f32>(volume(dims, 0))?;
+    let c2 = s.alloc::<f32>(volume(dims, 1))?;
+    let c4 = s.alloc::<f32>(volume(dims, 2))?;
+    let w0 = s.alloc::<f32>(volume(dims, 0))?;
+    let w1 = s.alloc::<f32>(volume(dims, 1))?;
+    let w2 = s.alloc::<f32>(volume(dims, 2))?;
+    let scratch = s.alloc::<f32>(scratch_len(dims))?;
+
+    let run = |i: usize, x: &[f32], skip: Option<&[f32]>, out: &mut [f32], sc: &mut [f32]| {
+        let (Some(shape), Some(&l), Some(w)) = (
+            UNET_SHAPES.get(i),
+            LAYER_LEVEL.get(i),
+            weights.layers.get(i),
+        ) else {
+            return Err(ShapeError::ZeroDimension { what: "unet layer" }.into());
+        };
+        let p = layer_params(dims, shape, l);
+        let (out_len, sc_len) = (p.output_len()?, nca_scratch_len(&p)?);
+        let out = out.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
+        let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
+        let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
+        let level = levels.get(l).ok_or(ShapeError::Overflow)?;
+        nca(&p, x, level, w, skip, out, sc)
+    };
+    run(0, cost, None, c0, scratch)?;
+    run(1, c0, None, w1, scratch)?;
+    run(2, w1, None, c2, scratch)?;
+    run(3, c2, None, w2, scratch)?;
+    run(4, w2, None, c4, scratch)?;
+    // conv5 (level 3 output) and conv6 live in the level-0 and level-1 working volumes.
+    run(5, c4, None, w0, scratch)?;
+    run(6, w0, None, w1, scratch)?;
+    run(7, w1, Some(c4), w2, scratch)?;
+    run(8, w2, Some(c2), w1, scratch)?;
+    run(9, w1, Some(c0), w0, scratch)?;
+    run(10, w0, None, logits, scratch)
+}
+
+/// A level's buffers as the NCA layer's view.
+fn view<'b>(l: &'b LevelBufs<'_>) -> NcaLevel<'b> {
+    NcaLevel {
+        start: l.start,
+        step: l.step,
+        normal: l.normal,
+        feat: l.feat,
+        fx: l.k[0],
+        fy: l.k[1],
+        cx: l.k[2],
+        cy: l.k[3],
+    }
+}

@@ -1,0 +1,329 @@
+//! The whole-network pieces of `adr_mvs_kernel::net` past the cost volume against the PyTorch
+//! twin's golden vectors (`tests/golden/`, seeded `paper` weights turned into a kernel blob):
+//!
+//! - binding: `NetworkWeights::bind` finds every `stage{k}.reg.*` and `ndr.*` tensor and names
+//!   a missing or wrongly shaped one;
+//! - per stage and case, the NCA U-Net driver (`net::unet`) from the twin's fused cost and the
+//!   twin's level geometry vs `stage{k}.logits` (rel. L2 <= 1e-4), in an arena of exactly
+//!   `unet_plan` bytes.
+//!
+//! Figures print with `--nocapture`.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::PathBuf;
+
+use adr_mvs_kernel::arena::{Arena, ArenaPlan};
+use adr_mvs_kernel::blob::{Blob, ModelConfig};
+use adr_mvs_kernel::error::{Error, ModelError, TensorPart};
+use adr_mvs_kernel::net::unet::{unet, unet_plan, UnetDims};
+use adr_mvs_kernel::net::NetworkWeights;
+use adr_mvs_kernel::ops::nca::NcaLevel;
+use adr_mvs_kernel::weights::DType;
+use adr_mvs_quantize::{write_blob, TensorSpec};
+use adr_mvs_tests::AlignedBuf;
+use safetensors::{Dtype, SafeTensors};
+
+const CASES: [&str; 3] = ["whole", "corner", "far"];
+const STEM: &str = "paper-seed0";
+const STAGES: usize = 3;
+const REL_L2: f64 = 1e-4;
+
+fn golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
+}
+
+/// A safetensors file in memory.
+struct St {
+    what: String,
+    bytes: Vec<u8>,
+}
+
+impl St {
+    fn load(file: &str) -> Self {
+        let path = golden_dir().join(file);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        St {
+            what: file.to_string(),
+            bytes,
+        }
+    }
+
+    fn tensors(&self) -> SafeTensors<'_> {
+        SafeTensors::deserialize(&self.bytes).expect("golden file parses")
+    }
+
+    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        let st = self.tensors();
+        let t = st
+            .tensor(name)
+            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.what));
+        assert_eq!(t.dtype(), Dtype::F32, "{}: {name} dtype", self.what);
+        let v = t
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        (v, t.shape().to_vec())
+    }
+}
+
+type Spec = (String, Vec<usize>, Vec<f32>);
+
+/// Every tensor of the seeded weights file, sorted by name.
+fn weight_specs() -> Vec<Spec> {
+    let st = St::load(&format!("{STEM}.safetensors"));
+    let mut names: Vec<String> = st
+        .tensors()
+        .names()
+        .into_iter()
+        .map(str::to_string)
+        .collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|n| {
+            let (v, s) = st.f32(&n);
+            (n, s, v)
+        })
+        .collect()
+}
+
+/// A kernel blob of `specs` under `config`, all f32.
+fn make_blob(config: &ModelConfig, specs: &[Spec]) -> AlignedBuf {
+    let tensors: Vec<TensorSpec<'_>> = specs
+        .iter()
+        .map(|(n, s, v)| TensorSpec::new(n, s, v, DType::F32))
+        .collect();
+    AlignedBuf::new(&write_blob(config, &tensors).unwrap())
+}
+
+/// Relative L2 and max abs error of `got` against `want`.
+fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
+    assert_eq!(got.len(), want.len());
+    let (mut num, mut den, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
+    for (&g, &w) in got.iter().zip(want) {
+        if !(g.is_finite() && w.is_finite()) {
+            return (f64::INFINITY, f64::INFINITY);
+        }
+        let e = f64::from(g) - f64::from(w);
+        num += e * e;
+        den += f64::from(w) * f64::from(w);
+        max_abs = max_abs.max(e.abs());
+    }
+    ((num / den.max(1e-300)).sqrt(), max_abs)
+}
+
+#[test]
+fn network_binding_finds_the_unets_and_ndr_and_names_a_bad_tensor() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    assert_eq!(w.reg[2].base, 8);
+    assert_eq!(w.reg[0].layers[6].conv.len(), 64 * 576 * 3);
+    assert!(w.reg[1].layers[10].bias.is_none() && w.reg[1].layers[9].bias.is_some());
+    assert_eq!(w.reg[0].layers[0].offset_bias.len(), 18);
+    assert_eq!((w.ndr.channels, w.ndr.r0.weights.len()), (8, 8 * 16 * 9));
+    assert!(w.ndr.r1.bias.is_none());
+
+    let fewer: Vec<Spec> = specs
+        .iter()
+        .filter(|(n, _, _)| n != "stage3.reg.conv9.offset.bias")
+        .cloned()
+        .collect();
+    let buf = make_blob(&ModelConfig::PAPER, &fewer);
+    let err = NetworkWeights::bind(&Blob::parse(buf.bytes()).unwrap()).unwrap_err();
+    println!("missing: {err}");
+    assert_eq!(
+        err,
+        Error::Model(ModelError::MissingTensor {
+            layer: "stage3.reg.conv9.offset",
+            part: TensorPart::Bias,
+        })
+    );
+
+    let wrong: Vec<Spec> = specs
+        .iter()
+        .map(|(n, s, v)| {
+            if n == "ndr.rn0.weight" {
+                (n.clone(), vec![8, 2, 3, 3], v[..8 * 2 * 9].to_vec())
+            } else {
+                (n.clone(), s.clone(), v.clone())
+            }
+        })
+        .collect();
+    let buf = make_blob(&ModelConfig::PAPER, &wrong);
+    let err = NetworkWeights::bind(&Blob::parse(buf.bytes()).unwrap()).unwrap_err();
+    println!("wrong shape: {err}");
+    assert_eq!(
+        err,
+        Error::Model(ModelError::WrongShape {
+            layer: "ndr.rn0",
+            part: TensorPart::Weight,
+            got: [8, 2, 3, 3, 0],
+            expected: [8, 3, 3, 3, 0],
+        })
+    );
+}
+
+/// The twin's level-0 geometry of stage `stage` (1-based): start `D_cur - R`, step
+/// `2 R / (D - 1)`, the prior normal, the reference features, K at half resolution.
+struct Level0 {
+    start: Vec<f32>,
+    step: Vec<f32>,
+    normal: Vec<f32>,
+    feat: Vec<f32>,
+    k: [f32; 4],
+}
+
+fn level0(golden: &St, stage: usize, d: usize, n: usize, fc: usize) -> Level0 {
+    let (feats, _) = golden.f32("features");
+    let (normal, _) = golden.f32("prior.normal");
+    let (kk, _) = golden.f32("input.intrinsics");
+    let d_cur = if stage == 1 {
+        "prior.depth".to_string()
+    } else {
+        format!("stage{}.depth", stage - 1)
+    };
+    let (d_cur, _) = golden.f32(&d_cur);
+    let (range, _) = golden.f32(&format!("stage{stage}.range"));
+    Level0 {
+        start: d_cur.iter().zip(&range).map(|(a, r)| a - r).collect(),
+        step: range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect(),
+        normal,
+        feat: feats[..fc * n].to_vec(),
+        k: [kk[0] * 0.5, kk[4] * 0.5, kk[2] * 0.5, kk[5] * 0.5],
+    }
+}
+
+#[test]
+fn unet_logits_match_the_twin_in_every_case() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let mut failures = Vec::new();
+    for case in CASES {
+        let golden = St::load(&format!("{STEM}-{case}.safetensors"));
+        let fs = golden.f32("features").1;
+        let (fc, h, wd) = (fs[1], fs[2], fs[3]);
+        for stage in 1..=STAGES {
+            let p = format!("stage{stage}");
+            let (cost, cs) = golden.f32(&format!("{p}.cost"));
+            let d = cs[0];
+            let lv = level0(&golden, stage, d, h * wd, fc);
+            let view = NcaLevel {
+                start: &lv.start,
+                step: &lv.step,
+                normal: &lv.normal,
+                feat: &lv.feat,
+                fx: lv.k[0],
+                fy: lv.k[1],
+                cx: lv.k[2],
+                cy: lv.k[3],
+            };
+            let dims = UnetDims {
+                base: w.reg[stage - 1].base,
+                depth: d,
+                height: h,
+                width: wd,
+                feat_channels: fc,
+            };
+            let bytes = unet_plan(ArenaPlan::new(), &dims).bytes();
+            let mut mem = AlignedBuf::new(&vec![0u8; bytes]);
+            let mut arena = Arena::new(mem.bytes_mut());
+            let mut logits = vec![f32::NAN; d * h * wd];
+            unet(
+                &w.reg[stage - 1],
+                &dims,
+                &view,
+                &cost,
+                &mut arena,
+                &mut logits,
+            )
+            .unwrap();
+            assert_eq!(arena.high_water(), bytes, "{case} {p}: plan is exact");
+            let (want, _) = golden.f32(&format!("{p}.logits"));
+            let (rel, abs) = errors(&logits, &want);
+            println!("{case:<6} {p}.logits rel.L2 {rel:.3e} max|e| {abs:.3e} (arena {bytes} B)");
+            if rel.is_nan() || rel > REL_L2 {
+                failures.push(format!("{case} {p}.logits: rel. L2 {rel:e}"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+#[test]
+fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let (h, wd, d, fc) = (12, 16, 8, 16);
+    let n = h * wd;
+    let (start, step, normal, feat) = (
+        vec![1.0; n],
+        vec![0.1; n],
+        vec![0.0; 3 * n],
+        vec![0.5; fc * n],
+    );
+    let view = NcaLevel {
+        start: &start,
+        step: &step,
+        normal: &normal,
+        feat: &feat,
+        fx: 10.0,
+        fy: 10.0,
+        cx: 8.0,
+        cy: 6.0,
+    };
+    let mut dims = UnetDims {
+        base: 8,
+        depth: d,
+        height: h,
+        width: wd,
+        feat_channels: fc,
+    };
+    let cost = vec![0.0; d * n];
+    let mut logits = vec![0.0; d * n];
+    let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let err = unet(&w.reg[0], &dims, &view, &cost, &mut arena, &mut logits).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Error::Shape(adr_mvs_kernel::error::ShapeError::Unsupported { got: 12, .. })
+        ),
+        "{err:?}"
+    );
+    // 16 x 16 is fine but the arena is one byte short of the plan.
+    dims.height = 16;
+    let n = 16 * 16;
+    let (start, step, normal, feat) = (
+        vec![1.0; n],
+        vec![0.1; n],
+        vec![0.0; 3 * n],
+        vec![0.5; fc * n],
+    );
+    let view = NcaLevel {
+        start: &start,
+        step: &step,
+        normal: &normal,
+        feat: &feat,
+        ..view
+    };
+    let cost = vec![0.0; d * n];
+    let mut logits = vec![0.0; d * n];
+    let need = unet_plan(ArenaPlan::new(), &dims).bytes();
+    let mut mem = AlignedBuf::new(&vec![0u8; need - 1]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let err = unet(&w.reg[0], &dims, &view, &cost, &mut arena, &mut logits).unwrap_err();
+    assert_eq!(
+        err,
+        Error::ArenaTooSmall {
+            need,
+            have: need - 1
+        }
+    );
+}
