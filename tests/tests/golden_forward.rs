@@ -15,9 +15,18 @@ use std::path::PathBuf;
 use adr_mvs_kernel::arena::{Arena, ArenaPlan};
 use adr_mvs_kernel::blob::{Blob, ModelConfig};
 use adr_mvs_kernel::error::{Error, ModelError, TensorPart};
+use adr_mvs_kernel::geometry::{Camera, Mat3, Mat3d, PairHomography, Vec3d};
+use adr_mvs_kernel::net::cost::Source;
+use adr_mvs_kernel::net::drp::RangeScale;
+use adr_mvs_kernel::net::fpn::{fpn_features, ImageStats};
+use adr_mvs_kernel::net::stages::{
+    prior_depth, prior_normals, run_stages, stages_plan, MonoKind, MonoRange, StageInputs,
+    StageOutputs,
+};
 use adr_mvs_kernel::net::unet::{unet, unet_plan, UnetDims};
 use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::ops::nca::NcaLevel;
+use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::{write_blob, TensorSpec};
 use adr_mvs_tests::AlignedBuf;
@@ -326,4 +335,206 @@ fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
             have: need - 1
         }
     );
+}
+
+impl St {
+    fn v(&self, name: &str) -> Vec<f32> {
+        self.f32(name).0
+    }
+
+    fn f64(&self, name: &str) -> Vec<f64> {
+        let st = self.tensors();
+        let t = st.tensor(name).unwrap();
+        assert_eq!(t.dtype(), Dtype::F64, "{name} dtype");
+        t.data()
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+            .collect()
+    }
+
+    fn scalar(&self, name: &str) -> f32 {
+        self.v(name)[0]
+    }
+
+    /// View `view`'s camera at half resolution (K scaled corner-aligned by 0.5).
+    fn half_camera(&self, view: usize) -> Camera {
+        let k = self.v("input.intrinsics");
+        let t = self.f64("input.extrinsics");
+        let k: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
+        let t = &t[view * 16..view * 16 + 16];
+        let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
+        let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
+        Camera::from_matrices(&k, rot, trans)
+            .and_then(|c| c.scaled(0.5))
+            .unwrap()
+    }
+}
+
+/// Agreement of one tensor, printed and collected.
+#[derive(Default)]
+struct Report {
+    failures: Vec<String>,
+}
+
+impl Report {
+    fn check(&mut self, what: &str, got: &[f32], want: &[f32], max_abs: Option<f64>) {
+        self.check_rel(what, got, want, REL_L2, max_abs);
+    }
+
+    fn check_rel(
+        &mut self,
+        what: &str,
+        got: &[f32],
+        want: &[f32],
+        rel_l2: f64,
+        max_abs: Option<f64>,
+    ) {
+        let (rel, abs) = errors(got, want);
+        println!("{what:<32} rel.L2 {rel:.3e} max|e| {abs:.3e}");
+        let abs_ok = max_abs.is_none_or(|m| abs <= m);
+        if rel.is_nan() || rel > rel_l2 || !abs_ok {
+            self.failures
+                .push(format!("{what}: rel. L2 {rel:e}, max abs {abs:e}"));
+        }
+    }
+}
+
+/// Chained max-probability confidence: the one tensor above 1e-4 (corner stage 3: 1.13e-4,
+/// max abs 9.4e-5, from the 0.3 mm stage-2 depth drift moving stage 3's narrow candidate
+/// window; with the twin's own cost the corner stage-3 logits agree to 8e-6).
+const CHAINED_CONFIDENCE_REL_L2: f64 = 2e-4;
+
+/// Depth budget: 1 cm.
+const DEPTH_ABS: f64 = 0.01;
+
+#[test]
+fn stages_chained_from_the_images_match_the_twin_in_every_case() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let mut report = Report::default();
+    for case in CASES {
+        let g = St::load(&format!("{STEM}-{case}.safetensors"));
+        let (images, is) = g.f32("input.images");
+        let (views, hh, ww) = (is[0], is[2], is[3]);
+        let (h, wd) = (hh / 2, ww / 2);
+        let n = h * wd;
+        let fc = w.model.config.feature_channels;
+        let fplane = fc * n;
+        let mut mem = AlignedBuf::new(&vec![0u8; 32 << 20]);
+        let mut feats = vec![0.0f32; views * fplane];
+        for (v, out) in feats.chunks_exact_mut(fplane).enumerate() {
+            let img = &images[v * 3 * hh * ww..(v + 1) * 3 * hh * ww];
+            let stats = ImageStats::of(img, hh, ww).unwrap();
+            let mut arena = Arena::new(mem.bytes_mut());
+            fpn_features(&w.model.fpn, img, (hh, ww), &stats, &mut arena, out).unwrap();
+        }
+        let (d_min, d_max) = (g.scalar("input.d_min"), g.scalar("input.d_max"));
+        let mono_range = g.v("input.mono_range");
+        let mono = MonoRange {
+            r_min: mono_range[0],
+            r_max: mono_range[1],
+            kind: MonoKind::Inverse,
+        };
+        let mut d_m = vec![0.0f32; n];
+        prior_depth(
+            &g.v("input.mono_depth"),
+            (hh, ww),
+            &mono,
+            d_min,
+            d_max,
+            &mut d_m,
+        )
+        .unwrap();
+        report.check(
+            &format!("{case} prior.depth"),
+            &d_m,
+            &g.v("prior.depth"),
+            Some(DEPTH_ABS),
+        );
+        let mut n_full = vec![0.0f32; 3 * hh * ww];
+        let mut n_half = vec![0.0f32; 3 * n];
+        prior_normals(
+            &g.v("input.mono_normal"),
+            (hh, ww),
+            &mut n_full,
+            &mut n_half,
+        )
+        .unwrap();
+        report.check(
+            &format!("{case} prior.normal_full"),
+            &n_full,
+            &g.v("prior.normal_full"),
+            None,
+        );
+        report.check(
+            &format!("{case} prior.normal"),
+            &n_half,
+            &g.v("prior.normal"),
+            None,
+        );
+
+        let reference = g.half_camera(0);
+        let homs: Vec<PairHomography> = (1..views)
+            .map(|i| PairHomography::new(&reference, &g.half_camera(i)).unwrap())
+            .collect();
+        let sources: Vec<Source<'_>> = homs
+            .iter()
+            .enumerate()
+            .map(|(i, hom)| Source {
+                features: &feats[(i + 1) * fplane..(i + 2) * fplane],
+                homography: hom,
+            })
+            .collect();
+        let scale = RangeScale::new(d_min, d_max, g.scalar("input.interval")).unwrap();
+        let inputs = StageInputs {
+            reference: &feats[..fplane],
+            sources: &sources,
+            dims: MapDims::new(fc, h, wd),
+            k_half: reference.intrinsics(),
+            scale: &scale,
+            prior_normal: &n_half,
+        };
+        let mut bufs = vec![vec![0.0f32; n]; 9];
+        let (dep, rest) = bufs.split_at_mut(3);
+        let (rng, conf) = rest.split_at_mut(3);
+        let [d1, d2, d3] = dep else { unreachable!() };
+        let [r1, r2, r3] = rng else { unreachable!() };
+        let [c1, c2, c3] = conf else { unreachable!() };
+        let mut out = StageOutputs {
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+            confidence: [c1, c2, c3],
+        };
+        let plan = stages_plan(ArenaPlan::new(), &w.model.config, views - 1, h, wd);
+        let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+        let mut arena = Arena::new(mem.bytes_mut());
+        run_stages(&w, &inputs, &d_m, &mut arena, &mut out).unwrap();
+        assert_eq!(arena.high_water(), plan.bytes(), "stages_plan is exact");
+        println!("{case} stage loop arena {} bytes", plan.bytes());
+        for k in 0..STAGES {
+            let p = format!("stage{}", k + 1);
+            report.check(
+                &format!("{case} {p}.range"),
+                out.range[k],
+                &g.v(&format!("{p}.range")),
+                None,
+            );
+            report.check(
+                &format!("{case} {p}.depth"),
+                out.depth[k],
+                &g.v(&format!("{p}.depth")),
+                Some(DEPTH_ABS),
+            );
+            report.check_rel(
+                &format!("{case} {p}.confidence"),
+                out.confidence[k],
+                &g.v(&format!("{p}.confidence")),
+                CHAINED_CONFIDENCE_REL_L2,
+                None,
+            );
+        }
+    }
+    assert!(report.failures.is_empty(), "{:#?}", report.failures);
 }
