@@ -19,6 +19,7 @@ use adr_mvs_kernel::geometry::{Camera, Mat3, Mat3d, PairHomography, Vec3d};
 use adr_mvs_kernel::net::cost::Source;
 use adr_mvs_kernel::net::drp::RangeScale;
 use adr_mvs_kernel::net::fpn::{fpn_features, ImageStats};
+use adr_mvs_kernel::net::ndr::{ndr_plan, refine_depth};
 use adr_mvs_kernel::net::stages::{
     prior_depth, prior_normals, run_stages, stages_plan, MonoKind, MonoRange, StageInputs,
     StageOutputs,
@@ -533,6 +534,35 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
                 &g.v(&format!("{p}.confidence")),
                 CHAINED_CONFIDENCE_REL_L2,
                 None,
+            );
+        }
+        // NDR on our own stage-3 depth and on the twin's (isolated).
+        let plan = ndr_plan(ArenaPlan::new(), w.ndr.channels, hh, ww);
+        let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+        let want = g.v("depth_ref");
+        for (what, d3) in [
+            ("chained", out.depth[2].to_vec()),
+            ("twin D_pred", g.v("stage3.depth")),
+        ] {
+            let mut d_ref = vec![f32::NAN; hh * ww];
+            let mut arena = Arena::new(mem.bytes_mut());
+            refine_depth(
+                &w.ndr,
+                &d3,
+                (h, wd),
+                &n_full,
+                d_min,
+                d_max,
+                &mut arena,
+                &mut d_ref,
+            )
+            .unwrap();
+            assert_eq!(arena.high_water(), plan.bytes(), "ndr_plan is exact");
+            report.check(
+                &format!("{case} depth_ref ({what})"),
+                &d_ref,
+                &want,
+                Some(DEPTH_ABS),
             );
         }
     }

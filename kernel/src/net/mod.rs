@@ -13,6 +13,7 @@
 pub mod cost;
 pub mod drp;
 pub mod fpn;
+pub mod ndr;
 pub mod stages;
 pub mod unet;
 pub mod weights;
