@@ -14,10 +14,11 @@ use std::path::PathBuf;
 
 use adr_mvs_kernel::arena::{Arena, ArenaPlan};
 use adr_mvs_kernel::blob::{Blob, ModelConfig};
-use adr_mvs_kernel::error::{Error, ModelError, TensorPart};
-use adr_mvs_kernel::geometry::{Camera, Mat3, Mat3d, PairHomography, Vec3d};
+use adr_mvs_kernel::error::{CameraError, Error, ModelError, ShapeError, TensorPart};
+use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, PairHomography, Vec3d};
 use adr_mvs_kernel::net::cost::Source;
 use adr_mvs_kernel::net::drp::RangeScale;
+use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs};
 use adr_mvs_kernel::net::fpn::{fpn_features, ImageStats};
 use adr_mvs_kernel::net::ndr::{ndr_plan, refine_depth};
 use adr_mvs_kernel::net::stages::{
@@ -301,10 +302,7 @@ fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
     let mut arena = Arena::new(mem.bytes_mut());
     let err = unet(&w.reg[0], &dims, &view, &cost, &mut arena, &mut logits).unwrap_err();
     assert!(
-        matches!(
-            err,
-            Error::Shape(adr_mvs_kernel::error::ShapeError::Unsupported { got: 12, .. })
-        ),
+        matches!(err, Error::Shape(ShapeError::Unsupported { got: 12, .. })),
         "{err:?}"
     );
     // 16 x 16 is fine but the arena is one byte short of the plan.
@@ -567,4 +565,325 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
         }
     }
     assert!(report.failures.is_empty(), "{:#?}", report.failures);
+}
+
+/// Owned inputs of one golden case for `forward`.
+struct Job {
+    images: Vec<f32>,
+    views: usize,
+    hh: usize,
+    ww: usize,
+    cameras: Vec<Camera>,
+    range: DepthRange,
+    interval: f32,
+    mono: Vec<f32>,
+    mono_range: MonoRange,
+    normal: Vec<f32>,
+    stats: Vec<ImageStats>,
+}
+
+impl Job {
+    fn from_golden(g: &St) -> Self {
+        let (images, is) = g.f32("input.images");
+        let (views, hh, ww) = (is[0], is[2], is[3]);
+        let stats = images
+            .chunks_exact(3 * hh * ww)
+            .map(|img| ImageStats::of(img, hh, ww).unwrap())
+            .collect();
+        let k = g.v("input.intrinsics");
+        let t = g.f64("input.extrinsics");
+        let cameras = (0..views)
+            .map(|view| {
+                let k: Mat3 =
+                    std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
+                let t = &t[view * 16..view * 16 + 16];
+                let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
+                let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
+                Camera::from_matrices(&k, rot, trans).unwrap()
+            })
+            .collect();
+        let mr = g.v("input.mono_range");
+        Job {
+            images,
+            views,
+            hh,
+            ww,
+            cameras,
+            range: DepthRange::new(g.scalar("input.d_min"), g.scalar("input.d_max")).unwrap(),
+            interval: g.scalar("input.interval"),
+            mono: g.v("input.mono_depth"),
+            mono_range: MonoRange {
+                r_min: mr[0],
+                r_max: mr[1],
+                kind: MonoKind::Inverse,
+            },
+            normal: g.v("input.mono_normal"),
+            stats,
+        }
+    }
+
+    fn job(&self) -> ForwardJob<'_> {
+        ForwardJob {
+            images: &self.images,
+            views: self.views,
+            height: self.hh,
+            width: self.ww,
+            cameras: &self.cameras,
+            range: self.range,
+            interval: self.interval,
+            mono_depth: &self.mono,
+            mono_range: self.mono_range,
+            mono_normal: &self.normal,
+            stats: &self.stats,
+        }
+    }
+}
+
+/// Owned outputs of `forward`.
+struct Outs {
+    d_ref: Vec<f32>,
+    conf: Vec<f32>,
+    depth: Vec<Vec<f32>>,
+    range: Vec<Vec<f32>>,
+}
+
+impl Outs {
+    fn new(hh: usize, ww: usize) -> Self {
+        let n = hh * ww / 4;
+        Outs {
+            d_ref: vec![f32::NAN; hh * ww],
+            conf: vec![f32::NAN; n],
+            depth: vec![vec![f32::NAN; n]; 3],
+            range: vec![vec![f32::NAN; n]; 3],
+        }
+    }
+
+    fn view(&mut self) -> ForwardOutputs<'_> {
+        let [d1, d2, d3] = &mut self.depth[..] else {
+            unreachable!()
+        };
+        let [r1, r2, r3] = &mut self.range[..] else {
+            unreachable!()
+        };
+        ForwardOutputs {
+            depth_ref: &mut self.d_ref,
+            confidence: &mut self.conf,
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+        }
+    }
+}
+
+fn paper_weights() -> AlignedBuf {
+    make_blob(&ModelConfig::PAPER, &weight_specs())
+}
+
+#[test]
+fn forward_matches_the_twin_end_to_end() {
+    let buf = paper_weights();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let mut report = Report::default();
+    for case in CASES {
+        let g = St::load(&format!("{STEM}-{case}.safetensors"));
+        let job = Job::from_golden(&g);
+        let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
+        println!(
+            "{case}: forward arena {} bytes for {}x{}, {} views",
+            plan.bytes(),
+            job.ww,
+            job.hh,
+            job.views
+        );
+        let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+        let mut arena = Arena::new(mem.bytes_mut());
+        let mut outs = Outs::new(job.hh, job.ww);
+        forward(&w, &job.job(), &mut arena, &mut outs.view()).unwrap();
+        assert_eq!(arena.high_water(), plan.bytes(), "forward_plan is exact");
+        for k in 0..STAGES {
+            let p = format!("stage{}", k + 1);
+            report.check(
+                &format!("{case} fwd {p}.range"),
+                &outs.range[k],
+                &g.v(&format!("{p}.range")),
+                None,
+            );
+            report.check(
+                &format!("{case} fwd {p}.depth"),
+                &outs.depth[k],
+                &g.v(&format!("{p}.depth")),
+                Some(DEPTH_ABS),
+            );
+        }
+        report.check_rel(
+            &format!("{case} fwd stage3.confidence"),
+            &outs.conf,
+            &g.v("stage3.confidence"),
+            CHAINED_CONFIDENCE_REL_L2,
+            None,
+        );
+        report.check(
+            &format!("{case} fwd depth_ref"),
+            &outs.d_ref,
+            &g.v("depth_ref"),
+            Some(DEPTH_ABS),
+        );
+    }
+    assert!(report.failures.is_empty(), "{:#?}", report.failures);
+}
+
+/// `forward` on the whole case with `edit` applied to the job, and an arena of `bytes`
+/// (the plan's if `None`).
+fn forward_err(edit: impl FnOnce(&mut Job), bytes: Option<usize>) -> Error {
+    let buf = paper_weights();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let g = St::load(&format!("{STEM}-whole.safetensors"));
+    let mut job = Job::from_golden(&g);
+    let mut outs = Outs::new(job.hh, job.ww);
+    edit(&mut job);
+    let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views).bytes();
+    let mut mem = AlignedBuf::new(&vec![0u8; bytes.unwrap_or(plan.min(64 << 20))]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let err = forward(&w, &job.job(), &mut arena, &mut outs.view()).unwrap_err();
+    assert_eq!(arena.high_water(), 0, "no work before the error");
+    println!("{err}");
+    err
+}
+
+#[test]
+fn a_nan_camera_is_refused_by_camera_validation() {
+    let mut k: Mat3 = [[100.0, 0.0, 16.0], [0.0, 100.0, 16.0], [0.0, 0.0, 1.0]];
+    k[0][2] = f32::NAN;
+    let id: Mat3d = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let err = Camera::from_matrices(&k, id, [0.0; 3]).unwrap_err();
+    assert_eq!(err, Error::Camera(CameraError::NonFinite));
+    k[0][2] = 16.0;
+    let err = Camera::from_matrices(&k, id, [f64::NAN, 0.0, 0.0]).unwrap_err();
+    assert_eq!(err, Error::Camera(CameraError::NonFinite));
+}
+
+#[test]
+fn a_singular_camera_is_refused_by_camera_validation() {
+    let k: Mat3 = [[0.0, 0.0, 16.0], [0.0, 100.0, 16.0], [0.0, 0.0, 1.0]];
+    let id: Mat3d = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let err = Camera::from_matrices(&k, id, [0.0; 3]).unwrap_err();
+    assert_eq!(err, Error::Camera(CameraError::SingularIntrinsics));
+}
+
+#[test]
+fn an_empty_depth_range_is_refused() {
+    assert_eq!(
+        DepthRange::new(5.0, 5.0).unwrap_err(),
+        Error::DepthRange {
+            d_min: 5.0,
+            d_max: 5.0
+        }
+    );
+    assert!(DepthRange::new(6.0, 5.0).is_err());
+}
+
+#[test]
+fn forward_refuses_a_wrong_image_length() {
+    let err = forward_err(|j| j.images.truncate(j.images.len() - 1), None);
+    assert!(
+        matches!(
+            err,
+            Error::Shape(ShapeError::LengthMismatch { what: "images", .. })
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_refuses_a_wrong_camera_count() {
+    let err = forward_err(|j| j.cameras.truncate(2), None);
+    assert!(
+        matches!(
+            err,
+            Error::Shape(ShapeError::LengthMismatch {
+                what: "cameras",
+                ..
+            })
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_refuses_a_wrong_mono_length() {
+    let err = forward_err(|j| j.mono.push(0.0), None);
+    assert!(
+        matches!(
+            err,
+            Error::Shape(ShapeError::LengthMismatch {
+                what: "mono depth",
+                ..
+            })
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_refuses_a_wrong_output_length() {
+    let buf = paper_weights();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let g = St::load(&format!("{STEM}-whole.safetensors"));
+    let job = Job::from_golden(&g);
+    let mut outs = Outs::new(job.hh, job.ww);
+    outs.range[1].pop();
+    let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let err = forward(&w, &job.job(), &mut arena, &mut outs.view()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Error::Shape(ShapeError::LengthMismatch {
+                what: "stage range",
+                ..
+            })
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_refuses_a_size_not_divisible_by_sixteen() {
+    // 24 x 32: the images keep their own length, so the size is refused first.
+    let err = forward_err(|j| j.hh = 24, None);
+    assert_eq!(
+        err,
+        Error::Shape(ShapeError::Unsupported {
+            what: "image height not a multiple of 16",
+            got: 24
+        })
+    );
+}
+
+#[test]
+fn forward_refuses_a_single_view() {
+    let err = forward_err(|j| j.views = 1, None);
+    assert!(
+        matches!(err, Error::Shape(ShapeError::Unsupported { got: 1, .. })),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_reports_a_short_arena_before_any_work() {
+    let need = {
+        let g = St::load(&format!("{STEM}-whole.safetensors"));
+        let j = Job::from_golden(&g);
+        forward_plan(&ModelConfig::PAPER, j.hh, j.ww, j.views).bytes()
+    };
+    let err = forward_err(|_| {}, Some(need - 1));
+    assert_eq!(
+        err,
+        Error::ArenaTooSmall {
+            need,
+            have: need - 1
+        }
+    );
 }

@@ -1,9 +1,11 @@
 //! The ADR-MVS network, layer by layer on the kernel's operators (docs/architecture.md).
 //!
-//! Done so far: binding a blob's tensors ([`ModelWeights`]), the FPN half-resolution head
-//! ([`fpn`]), the per-stage depth range predictor ([`drp`]) and the candidates, warp +
-//! correlation, view weights and fused cost ([`cost`]). The NCA U-Net, the read-out chaining
-//! of stages, NDR, tiling and the memory plan come later.
+//! Binding a blob's tensors ([`ModelWeights`], the whole [`NetworkWeights`]), the FPN
+//! half-resolution head ([`fpn`]), the per-stage depth range predictor ([`drp`]), the
+//! candidates, warp + correlation, view weights and fused cost ([`cost`]), the NCA U-Net
+//! ([`unet`]), the mono prior and the stage cascade ([`stages`]), the refinement ([`ndr`])
+//! and the whole network on one small image ([`forward`]). Tiling with halos and source
+//! windows comes later.
 //!
 //! Every function takes channel-first `(C, h, w)` slices with their size, an [`Arena`] for
 //! its scratch and a caller output slice; a tile is a smaller image with its K shifted.
@@ -12,6 +14,7 @@
 
 pub mod cost;
 pub mod drp;
+pub mod forward;
 pub mod fpn;
 pub mod ndr;
 pub mod stages;
