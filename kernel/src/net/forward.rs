@@ -168,12 +168,18 @@ pub fn forward(
     }
 
     let fc = config.feature_channels;
+    if fc == 0 {
+        return Err(ShapeError::ZeroDimension {
+            what: "feature channels",
+        }
+        .into());
+    }
     let fplane = fc.checked_mul(n).ok_or(ShapeError::Overflow)?;
     let mut s = arena.scope();
     let feats = s.alloc::<f32>(fplane.checked_mul(v).ok_or(ShapeError::Overflow)?)?;
     let d_m = s.alloc::<f32>(n)?;
     let n_full = s.alloc::<f32>(image_len)?;
-    let n_half = s.alloc::<f32>(3 * n)?;
+    let n_half = s.alloc::<f32>(n.saturating_mul(3))?;
     let conf1 = s.alloc::<f32>(n)?;
     let conf2 = s.alloc::<f32>(n)?;
     for ((img, stats), f) in job

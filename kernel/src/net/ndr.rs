@@ -85,9 +85,9 @@ pub fn refine_depth(
 
     let mut s = arena.scope();
     let d_s = s.alloc::<f32>(n)?;
-    let n_s = s.alloc::<f32>(3 * n)?;
+    let n_s = s.alloc::<f32>(n.saturating_mul(3))?;
     let tmp = s.alloc::<f32>(cn)?;
-    let cat = s.alloc::<f32>(2 * cn)?;
+    let cat = s.alloc::<f32>(cn.saturating_mul(2))?;
     resize_bilinear(
         ResizeParams::new(1, (height, width), (hh, ww)),
         Alignment::HalfPixel,
@@ -105,7 +105,7 @@ pub fn refine_depth(
     conv3(&w.rd0, 1, c, (hh, ww), true, d_s, tmp)?;
     conv3(&w.rd1, c, c, (hh, ww), true, tmp, f_d)?;
     conv3(&w.rn0, 3, c, (hh, ww), true, n_s, f_n)?;
-    conv3(&w.r0, 2 * c, c, (hh, ww), true, cat, tmp)?;
+    conv3(&w.r0, c.saturating_mul(2), c, (hh, ww), true, cat, tmp)?;
     let res = n_s.get_mut(..n).ok_or(ShapeError::Overflow)?;
     conv3(&w.r1, c, 1, (hh, ww), false, tmp, res)?;
     for ((o, &d), &r) in d_ref.iter_mut().zip(&*d_s).zip(&*res) {

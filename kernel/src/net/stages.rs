@@ -252,7 +252,11 @@ pub fn run_stages(
         .ok_or(ShapeError::Overflow)?;
     check_len("stage reference features", inputs.reference.len(), fl)?;
     check_len("stage prior depth", prior_depth.len(), n)?;
-    check_len("stage prior normals", inputs.prior_normal.len(), 3 * n)?;
+    check_len(
+        "stage prior normals",
+        inputs.prior_normal.len(),
+        n.saturating_mul(3),
+    )?;
     for k in 0..STAGES {
         check_len("stage depth", out.depth[k].len(), n)?;
         check_len("stage range", out.range[k].len(), n)?;

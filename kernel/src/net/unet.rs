@@ -182,7 +182,7 @@ pub fn unet(
         .ok_or(ShapeError::Overflow)?;
     check_len("unet start", level0.start.len(), n0)?;
     check_len("unet step", level0.step.len(), n0)?;
-    check_len("unet normal", level0.normal.len(), 3 * n0)?;
+    check_len("unet normal", level0.normal.len(), n0.saturating_mul(3))?;
     check_len("unet features", level0.feat.len(), fn0)?;
     let vol = n0.checked_mul(dims.depth).ok_or(ShapeError::Overflow)?;
     check_len("unet cost", cost.len(), vol)?;
@@ -201,7 +201,7 @@ pub fn unet(
         let lv = LevelBufs {
             start: s.alloc::<f32>(n)?,
             step: s.alloc::<f32>(n)?,
-            normal: s.alloc::<f32>(3 * n)?,
+            normal: s.alloc::<f32>(n.saturating_mul(3))?,
             feat: s.alloc::<f32>(dims.feat_channels * n)?,
             k: [0.0; 4],
         };
