@@ -1,0 +1,889 @@
+//! The whole-network pieces of `adr_mvs_kernel::net` past the cost volume against the PyTorch
+//! twin's golden vectors (`tests/golden/`, seeded `paper` weights turned into a kernel blob):
+//!
+//! - binding: `NetworkWeights::bind` finds every `stage{k}.reg.*` and `ndr.*` tensor and names
+//!   a missing or wrongly shaped one;
+//! - per stage and case, the NCA U-Net driver (`net::unet`) from the twin's fused cost and the
+//!   twin's level geometry vs `stage{k}.logits` (rel. L2 <= 1e-4), in an arena of exactly
+//!   `unet_plan` bytes.
+//!
+//! Figures print with `--nocapture`.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::PathBuf;
+
+use adr_mvs_kernel::arena::{Arena, ArenaPlan};
+use adr_mvs_kernel::blob::{Blob, ModelConfig};
+use adr_mvs_kernel::error::{CameraError, Error, ModelError, ShapeError, TensorPart};
+use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, PairHomography, Vec3d};
+use adr_mvs_kernel::net::cost::Source;
+use adr_mvs_kernel::net::drp::RangeScale;
+use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs};
+use adr_mvs_kernel::net::fpn::{fpn_features, ImageStats};
+use adr_mvs_kernel::net::ndr::{ndr_plan, refine_depth};
+use adr_mvs_kernel::net::stages::{
+    prior_depth, prior_normals, run_stages, stages_plan, MonoKind, MonoRange, StageInputs,
+    StageOutputs,
+};
+use adr_mvs_kernel::net::unet::{unet, unet_plan, UnetDims};
+use adr_mvs_kernel::net::NetworkWeights;
+use adr_mvs_kernel::ops::nca::NcaLevel;
+use adr_mvs_kernel::ops::sample::MapDims;
+use adr_mvs_kernel::weights::DType;
+use adr_mvs_quantize::{write_blob, TensorSpec};
+use adr_mvs_tests::AlignedBuf;
+use safetensors::{Dtype, SafeTensors};
+
+const CASES: [&str; 3] = ["whole", "corner", "far"];
+const STEM: &str = "paper-seed0";
+const STAGES: usize = 3;
+const REL_L2: f64 = 1e-4;
+
+fn golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
+}
+
+/// A safetensors file in memory.
+struct St {
+    what: String,
+    bytes: Vec<u8>,
+}
+
+impl St {
+    fn load(file: &str) -> Self {
+        let path = golden_dir().join(file);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        St {
+            what: file.to_string(),
+            bytes,
+        }
+    }
+
+    fn tensors(&self) -> SafeTensors<'_> {
+        SafeTensors::deserialize(&self.bytes).expect("golden file parses")
+    }
+
+    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        let st = self.tensors();
+        let t = st
+            .tensor(name)
+            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.what));
+        assert_eq!(t.dtype(), Dtype::F32, "{}: {name} dtype", self.what);
+        let v = t
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        (v, t.shape().to_vec())
+    }
+}
+
+type Spec = (String, Vec<usize>, Vec<f32>);
+
+/// Every tensor of the seeded weights file, sorted by name.
+fn weight_specs() -> Vec<Spec> {
+    let st = St::load(&format!("{STEM}.safetensors"));
+    let mut names: Vec<String> = st
+        .tensors()
+        .names()
+        .into_iter()
+        .map(str::to_string)
+        .collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|n| {
+            let (v, s) = st.f32(&n);
+            (n, s, v)
+        })
+        .collect()
+}
+
+/// A kernel blob of `specs` under `config`, all f32.
+fn make_blob(config: &ModelConfig, specs: &[Spec]) -> AlignedBuf {
+    let tensors: Vec<TensorSpec<'_>> = specs
+        .iter()
+        .map(|(n, s, v)| TensorSpec::new(n, s, v, DType::F32))
+        .collect();
+    AlignedBuf::new(&write_blob(config, &tensors).unwrap())
+}
+
+/// Relative L2 and max abs error of `got` against `want`.
+fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
+    assert_eq!(got.len(), want.len());
+    let (mut num, mut den, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
+    for (&g, &w) in got.iter().zip(want) {
+        if !(g.is_finite() && w.is_finite()) {
+            return (f64::INFINITY, f64::INFINITY);
+        }
+        let e = f64::from(g) - f64::from(w);
+        num += e * e;
+        den += f64::from(w) * f64::from(w);
+        max_abs = max_abs.max(e.abs());
+    }
+    ((num / den.max(1e-300)).sqrt(), max_abs)
+}
+
+#[test]
+fn network_binding_finds_the_unets_and_ndr_and_names_a_bad_tensor() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    assert_eq!(w.reg[2].base, 8);
+    assert_eq!(w.reg[0].layers[6].conv.len(), 64 * 576 * 3);
+    assert!(w.reg[1].layers[10].bias.is_none() && w.reg[1].layers[9].bias.is_some());
+    assert_eq!(w.reg[0].layers[0].offset_bias.len(), 18);
+    assert_eq!((w.ndr.channels, w.ndr.r0.weights.len()), (8, 8 * 16 * 9));
+    assert!(w.ndr.r1.bias.is_none());
+
+    let fewer: Vec<Spec> = specs
+        .iter()
+        .filter(|(n, _, _)| n != "stage3.reg.conv9.offset.bias")
+        .cloned()
+        .collect();
+    let buf = make_blob(&ModelConfig::PAPER, &fewer);
+    let err = NetworkWeights::bind(&Blob::parse(buf.bytes()).unwrap()).unwrap_err();
+    println!("missing: {err}");
+    assert_eq!(
+        err,
+        Error::Model(ModelError::MissingTensor {
+            layer: "stage3.reg.conv9.offset",
+            part: TensorPart::Bias,
+        })
+    );
+
+    let wrong: Vec<Spec> = specs
+        .iter()
+        .map(|(n, s, v)| {
+            if n == "ndr.rn0.weight" {
+                (n.clone(), vec![8, 2, 3, 3], v[..8 * 2 * 9].to_vec())
+            } else {
+                (n.clone(), s.clone(), v.clone())
+            }
+        })
+        .collect();
+    let buf = make_blob(&ModelConfig::PAPER, &wrong);
+    let err = NetworkWeights::bind(&Blob::parse(buf.bytes()).unwrap()).unwrap_err();
+    println!("wrong shape: {err}");
+    assert_eq!(
+        err,
+        Error::Model(ModelError::WrongShape {
+            layer: "ndr.rn0",
+            part: TensorPart::Weight,
+            got: [8, 2, 3, 3, 0],
+            expected: [8, 3, 3, 3, 0],
+        })
+    );
+}
+
+/// The twin's level-0 geometry of stage `stage` (1-based): start `D_cur - R`, step
+/// `2 R / (D - 1)`, the prior normal, the reference features, K at half resolution.
+struct Level0 {
+    start: Vec<f32>,
+    step: Vec<f32>,
+    normal: Vec<f32>,
+    feat: Vec<f32>,
+    k: [f32; 4],
+}
+
+fn level0(golden: &St, stage: usize, d: usize, n: usize, fc: usize) -> Level0 {
+    let (feats, _) = golden.f32("features");
+    let (normal, _) = golden.f32("prior.normal");
+    let (kk, _) = golden.f32("input.intrinsics");
+    let d_cur = if stage == 1 {
+        "prior.depth".to_string()
+    } else {
+        format!("stage{}.depth", stage - 1)
+    };
+    let (d_cur, _) = golden.f32(&d_cur);
+    let (range, _) = golden.f32(&format!("stage{stage}.range"));
+    Level0 {
+        start: d_cur.iter().zip(&range).map(|(a, r)| a - r).collect(),
+        step: range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect(),
+        normal,
+        feat: feats[..fc * n].to_vec(),
+        k: [kk[0] * 0.5, kk[4] * 0.5, kk[2] * 0.5, kk[5] * 0.5],
+    }
+}
+
+#[test]
+fn unet_logits_match_the_twin_in_every_case() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let mut failures = Vec::new();
+    for case in CASES {
+        let golden = St::load(&format!("{STEM}-{case}.safetensors"));
+        let fs = golden.f32("features").1;
+        let (fc, h, wd) = (fs[1], fs[2], fs[3]);
+        for stage in 1..=STAGES {
+            let p = format!("stage{stage}");
+            let (cost, cs) = golden.f32(&format!("{p}.cost"));
+            let d = cs[0];
+            let lv = level0(&golden, stage, d, h * wd, fc);
+            let view = NcaLevel {
+                start: &lv.start,
+                step: &lv.step,
+                normal: &lv.normal,
+                feat: &lv.feat,
+                fx: lv.k[0],
+                fy: lv.k[1],
+                cx: lv.k[2],
+                cy: lv.k[3],
+            };
+            let dims = UnetDims {
+                base: w.reg[stage - 1].base,
+                depth: d,
+                height: h,
+                width: wd,
+                feat_channels: fc,
+            };
+            let bytes = unet_plan(ArenaPlan::new(), &dims).bytes();
+            let mut mem = AlignedBuf::new(&vec![0u8; bytes]);
+            let mut arena = Arena::new(mem.bytes_mut());
+            let mut logits = vec![f32::NAN; d * h * wd];
+            unet(
+                &w.reg[stage - 1],
+                &dims,
+                &view,
+                &cost,
+                &mut arena,
+                &mut logits,
+            )
+            .unwrap();
+            assert_eq!(arena.high_water(), bytes, "{case} {p}: plan is exact");
+            let (want, _) = golden.f32(&format!("{p}.logits"));
+            let (rel, abs) = errors(&logits, &want);
+            println!("{case:<6} {p}.logits rel.L2 {rel:.3e} max|e| {abs:.3e} (arena {bytes} B)");
+            if rel.is_nan() || rel > REL_L2 {
+                failures.push(format!("{case} {p}.logits: rel. L2 {rel:e}"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+#[test]
+fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let (h, wd, d, fc) = (12, 16, 8, 16);
+    let n = h * wd;
+    let (start, step, normal, feat) = (
+        vec![1.0; n],
+        vec![0.1; n],
+        vec![0.0; 3 * n],
+        vec![0.5; fc * n],
+    );
+    let view = NcaLevel {
+        start: &start,
+        step: &step,
+        normal: &normal,
+        feat: &feat,
+        fx: 10.0,
+        fy: 10.0,
+        cx: 8.0,
+        cy: 6.0,
+    };
+    let mut dims = UnetDims {
+        base: 8,
+        depth: d,
+        height: h,
+        width: wd,
+        feat_channels: fc,
+    };
+    let cost = vec![0.0; d * n];
+    let mut logits = vec![0.0; d * n];
+    let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let err = unet(&w.reg[0], &dims, &view, &cost, &mut arena, &mut logits).unwrap_err();
+    assert!(
+        matches!(err, Error::Shape(ShapeError::Unsupported { got: 12, .. })),
+        "{err:?}"
+    );
+    // 16 x 16 is fine but the arena is one byte short of the plan.
+    dims.height = 16;
+    let n = 16 * 16;
+    let (start, step, normal, feat) = (
+        vec![1.0; n],
+        vec![0.1; n],
+        vec![0.0; 3 * n],
+        vec![0.5; fc * n],
+    );
+    let view = NcaLevel {
+        start: &start,
+        step: &step,
+        normal: &normal,
+        feat: &feat,
+        ..view
+    };
+    let cost = vec![0.0; d * n];
+    let mut logits = vec![0.0; d * n];
+    let need = unet_plan(ArenaPlan::new(), &dims).bytes();
+    let mut mem = AlignedBuf::new(&vec![0u8; need - 1]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let err = unet(&w.reg[0], &dims, &view, &cost, &mut arena, &mut logits).unwrap_err();
+    assert_eq!(
+        err,
+        Error::ArenaTooSmall {
+            need,
+            have: need - 1
+        }
+    );
+}
+
+impl St {
+    fn v(&self, name: &str) -> Vec<f32> {
+        self.f32(name).0
+    }
+
+    fn f64(&self, name: &str) -> Vec<f64> {
+        let st = self.tensors();
+        let t = st.tensor(name).unwrap();
+        assert_eq!(t.dtype(), Dtype::F64, "{name} dtype");
+        t.data()
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+            .collect()
+    }
+
+    fn scalar(&self, name: &str) -> f32 {
+        self.v(name)[0]
+    }
+
+    /// View `view`'s camera at half resolution (K scaled corner-aligned by 0.5).
+    fn half_camera(&self, view: usize) -> Camera {
+        let k = self.v("input.intrinsics");
+        let t = self.f64("input.extrinsics");
+        let k: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
+        let t = &t[view * 16..view * 16 + 16];
+        let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
+        let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
+        Camera::from_matrices(&k, rot, trans)
+            .and_then(|c| c.scaled(0.5))
+            .unwrap()
+    }
+}
+
+/// Agreement of one tensor, printed and collected.
+#[derive(Default)]
+struct Report {
+    failures: Vec<String>,
+}
+
+impl Report {
+    fn check(&mut self, what: &str, got: &[f32], want: &[f32], max_abs: Option<f64>) {
+        self.check_rel(what, got, want, REL_L2, max_abs);
+    }
+
+    fn check_rel(
+        &mut self,
+        what: &str,
+        got: &[f32],
+        want: &[f32],
+        rel_l2: f64,
+        max_abs: Option<f64>,
+    ) {
+        let (rel, abs) = errors(got, want);
+        println!("{what:<32} rel.L2 {rel:.3e} max|e| {abs:.3e}");
+        let abs_ok = max_abs.is_none_or(|m| abs <= m);
+        if rel.is_nan() || rel > rel_l2 || !abs_ok {
+            self.failures
+                .push(format!("{what}: rel. L2 {rel:e}, max abs {abs:e}"));
+        }
+    }
+}
+
+/// Chained max-probability confidence: the one tensor above 1e-4 (corner stage 3: 1.13e-4,
+/// max abs 9.4e-5, from the 0.3 mm stage-2 depth drift moving stage 3's narrow candidate
+/// window; with the twin's own cost the corner stage-3 logits agree to 8e-6).
+const CHAINED_CONFIDENCE_REL_L2: f64 = 2e-4;
+
+/// Depth budget: 1 cm.
+const DEPTH_ABS: f64 = 0.01;
+
+#[test]
+fn stages_chained_from_the_images_match_the_twin_in_every_case() {
+    let specs = weight_specs();
+    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let mut report = Report::default();
+    for case in CASES {
+        let g = St::load(&format!("{STEM}-{case}.safetensors"));
+        let (images, is) = g.f32("input.images");
+        let (views, hh, ww) = (is[0], is[2], is[3]);
+        let (h, wd) = (hh / 2, ww / 2);
+        let n = h * wd;
+        let fc = w.model.config.feature_channels;
+        let fplane = fc * n;
+        let mut mem = AlignedBuf::new(&vec![0u8; 32 << 20]);
+        let mut feats = vec![0.0f32; views * fplane];
+        for (v, out) in feats.chunks_exact_mut(fplane).enumerate() {
+            let img = &images[v * 3 * hh * ww..(v + 1) * 3 * hh * ww];
+            let stats = ImageStats::of(img, hh, ww).unwrap();
+            let mut arena = Arena::new(mem.bytes_mut());
+            fpn_features(&w.model.fpn, img, (hh, ww), &stats, &mut arena, out).unwrap();
+        }
+        let (d_min, d_max) = (g.scalar("input.d_min"), g.scalar("input.d_max"));
+        let mono_range = g.v("input.mono_range");
+        let mono = MonoRange {
+            r_min: mono_range[0],
+            r_max: mono_range[1],
+            kind: MonoKind::Inverse,
+        };
+        let mut d_m = vec![0.0f32; n];
+        prior_depth(
+            &g.v("input.mono_depth"),
+            (hh, ww),
+            &mono,
+            d_min,
+            d_max,
+            &mut d_m,
+        )
+        .unwrap();
+        report.check(
+            &format!("{case} prior.depth"),
+            &d_m,
+            &g.v("prior.depth"),
+            Some(DEPTH_ABS),
+        );
+        let mut n_full = vec![0.0f32; 3 * hh * ww];
+        let mut n_half = vec![0.0f32; 3 * n];
+        prior_normals(
+            &g.v("input.mono_normal"),
+            (hh, ww),
+            &mut n_full,
+            &mut n_half,
+        )
+        .unwrap();
+        report.check(
+            &format!("{case} prior.normal_full"),
+            &n_full,
+            &g.v("prior.normal_full"),
+            None,
+        );
+        report.check(
+            &format!("{case} prior.normal"),
+            &n_half,
+            &g.v("prior.normal"),
+            None,
+        );
+
+        let reference = g.half_camera(0);
+        let homs: Vec<PairHomography> = (1..views)
+            .map(|i| PairHomography::new(&reference, &g.half_camera(i)).unwrap())
+            .collect();
+        let sources: Vec<Source<'_>> = homs
+            .iter()
+            .enumerate()
+            .map(|(i, hom)| Source {
+                features: &feats[(i + 1) * fplane..(i + 2) * fplane],
+                homography: hom,
+            })
+            .collect();
+        let scale = RangeScale::new(d_min, d_max, g.scalar("input.interval")).unwrap();
+        let inputs = StageInputs {
+            reference: &feats[..fplane],
+            sources: &sources,
+            dims: MapDims::new(fc, h, wd),
+            k_half: reference.intrinsics(),
+            scale: &scale,
+            prior_normal: &n_half,
+        };
+        let mut bufs = vec![vec![0.0f32; n]; 9];
+        let (dep, rest) = bufs.split_at_mut(3);
+        let (rng, conf) = rest.split_at_mut(3);
+        let [d1, d2, d3] = dep else { unreachable!() };
+        let [r1, r2, r3] = rng else { unreachable!() };
+        let [c1, c2, c3] = conf else { unreachable!() };
+        let mut out = StageOutputs {
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+            confidence: [c1, c2, c3],
+        };
+        let plan = stages_plan(ArenaPlan::new(), &w.model.config, views - 1, h, wd);
+        let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+        let mut arena = Arena::new(mem.bytes_mut());
+        run_stages(&w, &inputs, &d_m, &mut arena, &mut out).unwrap();
+        assert_eq!(arena.high_water(), plan.bytes(), "stages_plan is exact");
+        println!("{case} stage loop arena {} bytes", plan.bytes());
+        for k in 0..STAGES {
+            let p = format!("stage{}", k + 1);
+            report.check(
+                &format!("{case} {p}.range"),
+                out.range[k],
+                &g.v(&format!("{p}.range")),
+                None,
+            );
+            report.check(
+                &format!("{case} {p}.depth"),
+                out.depth[k],
+                &g.v(&format!("{p}.depth")),
+                Some(DEPTH_ABS),
+            );
+            report.check_rel(
+                &format!("{case} {p}.confidence"),
+                out.confidence[k],
+                &g.v(&format!("{p}.confidence")),
+                CHAINED_CONFIDENCE_REL_L2,
+                None,
+            );
+        }
+        // NDR on our own stage-3 depth and on the twin's (isolated).
+        let plan = ndr_plan(ArenaPlan::new(), w.ndr.channels, hh, ww);
+        let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+        let want = g.v("depth_ref");
+        for (what, d3) in [
+            ("chained", out.depth[2].to_vec()),
+            ("twin D_pred", g.v("stage3.depth")),
+        ] {
+            let mut d_ref = vec![f32::NAN; hh * ww];
+            let mut arena = Arena::new(mem.bytes_mut());
+            refine_depth(
+                &w.ndr,
+                &d3,
+                (h, wd),
+                &n_full,
+                d_min,
+                d_max,
+                &mut arena,
+                &mut d_ref,
+            )
+            .unwrap();
+            assert_eq!(arena.high_water(), plan.bytes(), "ndr_plan is exact");
+            report.check(
+                &format!("{case} depth_ref ({what})"),
+                &d_ref,
+                &want,
+                Some(DEPTH_ABS),
+            );
+        }
+    }
+    assert!(report.failures.is_empty(), "{:#?}", report.failures);
+}
+
+/// Owned inputs of one golden case for `forward`.
+struct Job {
+    images: Vec<f32>,
+    views: usize,
+    hh: usize,
+    ww: usize,
+    cameras: Vec<Camera>,
+    range: DepthRange,
+    interval: f32,
+    mono: Vec<f32>,
+    mono_range: MonoRange,
+    normal: Vec<f32>,
+    stats: Vec<ImageStats>,
+}
+
+impl Job {
+    fn from_golden(g: &St) -> Self {
+        let (images, is) = g.f32("input.images");
+        let (views, hh, ww) = (is[0], is[2], is[3]);
+        let stats = images
+            .chunks_exact(3 * hh * ww)
+            .map(|img| ImageStats::of(img, hh, ww).unwrap())
+            .collect();
+        let k = g.v("input.intrinsics");
+        let t = g.f64("input.extrinsics");
+        let cameras = (0..views)
+            .map(|view| {
+                let k: Mat3 =
+                    std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
+                let t = &t[view * 16..view * 16 + 16];
+                let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
+                let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
+                Camera::from_matrices(&k, rot, trans).unwrap()
+            })
+            .collect();
+        let mr = g.v("input.mono_range");
+        Job {
+            images,
+            views,
+            hh,
+            ww,
+            cameras,
+            range: DepthRange::new(g.scalar("input.d_min"), g.scalar("input.d_max")).unwrap(),
+            interval: g.scalar("input.interval"),
+            mono: g.v("input.mono_depth"),
+            mono_range: MonoRange {
+                r_min: mr[0],
+                r_max: mr[1],
+                kind: MonoKind::Inverse,
+            },
+            normal: g.v("input.mono_normal"),
+            stats,
+        }
+    }
+
+    fn job(&self) -> ForwardJob<'_> {
+        ForwardJob {
+            images: &self.images,
+            views: self.views,
+            height: self.hh,
+            width: self.ww,
+            cameras: &self.cameras,
+            range: self.range,
+            interval: self.interval,
+            mono_depth: &self.mono,
+            mono_range: self.mono_range,
+            mono_normal: &self.normal,
+            stats: &self.stats,
+        }
+    }
+}
+
+/// Owned outputs of `forward`.
+struct Outs {
+    d_ref: Vec<f32>,
+    conf: Vec<f32>,
+    depth: Vec<Vec<f32>>,
+    range: Vec<Vec<f32>>,
+}
+
+impl Outs {
+    fn new(hh: usize, ww: usize) -> Self {
+        let n = hh * ww / 4;
+        Outs {
+            d_ref: vec![f32::NAN; hh * ww],
+            conf: vec![f32::NAN; n],
+            depth: vec![vec![f32::NAN; n]; 3],
+            range: vec![vec![f32::NAN; n]; 3],
+        }
+    }
+
+    fn view(&mut self) -> ForwardOutputs<'_> {
+        let [d1, d2, d3] = &mut self.depth[..] else {
+            unreachable!()
+        };
+        let [r1, r2, r3] = &mut self.range[..] else {
+            unreachable!()
+        };
+        ForwardOutputs {
+            depth_ref: &mut self.d_ref,
+            confidence: &mut self.conf,
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+        }
+    }
+}
+
+fn paper_weights() -> AlignedBuf {
+    make_blob(&ModelConfig::PAPER, &weight_specs())
+}
+
+#[test]
+fn forward_matches_the_twin_end_to_end() {
+    let buf = paper_weights();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let mut report = Report::default();
+    for case in CASES {
+        let g = St::load(&format!("{STEM}-{case}.safetensors"));
+        let job = Job::from_golden(&g);
+        let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
+        println!(
+            "{case}: forward arena {} bytes for {}x{}, {} views",
+            plan.bytes(),
+            job.ww,
+            job.hh,
+            job.views
+        );
+        let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+        let mut arena = Arena::new(mem.bytes_mut());
+        let mut outs = Outs::new(job.hh, job.ww);
+        forward(&w, &job.job(), &mut arena, &mut outs.view()).unwrap();
+        assert_eq!(arena.high_water(), plan.bytes(), "forward_plan is exact");
+        for k in 0..STAGES {
+            let p = format!("stage{}", k + 1);
+            report.check(
+                &format!("{case} fwd {p}.range"),
+                &outs.range[k],
+                &g.v(&format!("{p}.range")),
+                None,
+            );
+            report.check(
+                &format!("{case} fwd {p}.depth"),
+                &outs.depth[k],
+                &g.v(&format!("{p}.depth")),
+                Some(DEPTH_ABS),
+            );
+        }
+        report.check_rel(
+            &format!("{case} fwd stage3.confidence"),
+            &outs.conf,
+            &g.v("stage3.confidence"),
+            CHAINED_CONFIDENCE_REL_L2,
+            None,
+        );
+        report.check(
+            &format!("{case} fwd depth_ref"),
+            &outs.d_ref,
+            &g.v("depth_ref"),
+            Some(DEPTH_ABS),
+        );
+    }
+    assert!(report.failures.is_empty(), "{:#?}", report.failures);
+}
+
+/// `forward` on the whole case with `edit` applied to the job, and an arena of `bytes`
+/// (the plan's if `None`).
+fn forward_err(edit: impl FnOnce(&mut Job), bytes: Option<usize>) -> Error {
+    let buf = paper_weights();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let g = St::load(&format!("{STEM}-whole.safetensors"));
+    let mut job = Job::from_golden(&g);
+    let mut outs = Outs::new(job.hh, job.ww);
+    edit(&mut job);
+    let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views).bytes();
+    let mut mem = AlignedBuf::new(&vec![0u8; bytes.unwrap_or(plan.min(64 << 20))]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let err = forward(&w, &job.job(), &mut arena, &mut outs.view()).unwrap_err();
+    assert_eq!(arena.high_water(), 0, "no work before the error");
+    println!("{err}");
+    err
+}
+
+#[test]
+fn a_nan_camera_is_refused_by_camera_validation() {
+    let mut k: Mat3 = [[100.0, 0.0, 16.0], [0.0, 100.0, 16.0], [0.0, 0.0, 1.0]];
+    k[0][2] = f32::NAN;
+    let id: Mat3d = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let err = Camera::from_matrices(&k, id, [0.0; 3]).unwrap_err();
+    assert_eq!(err, Error::Camera(CameraError::NonFinite));
+    k[0][2] = 16.0;
+    let err = Camera::from_matrices(&k, id, [f64::NAN, 0.0, 0.0]).unwrap_err();
+    assert_eq!(err, Error::Camera(CameraError::NonFinite));
+}
+
+#[test]
+fn a_singular_camera_is_refused_by_camera_validation() {
+    let k: Mat3 = [[0.0, 0.0, 16.0], [0.0, 100.0, 16.0], [0.0, 0.0, 1.0]];
+    let id: Mat3d = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let err = Camera::from_matrices(&k, id, [0.0; 3]).unwrap_err();
+    assert_eq!(err, Error::Camera(CameraError::SingularIntrinsics));
+}
+
+#[test]
+fn an_empty_depth_range_is_refused() {
+    assert_eq!(
+        DepthRange::new(5.0, 5.0).unwrap_err(),
+        Error::DepthRange {
+            d_min: 5.0,
+            d_max: 5.0
+        }
+    );
+    assert!(DepthRange::new(6.0, 5.0).is_err());
+}
+
+#[test]
+fn forward_refuses_a_wrong_image_length() {
+    let err = forward_err(|j| j.images.truncate(j.images.len() - 1), None);
+    assert!(
+        matches!(
+            err,
+            Error::Shape(ShapeError::LengthMismatch { what: "images", .. })
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_refuses_a_wrong_camera_count() {
+    let err = forward_err(|j| j.cameras.truncate(2), None);
+    assert!(
+        matches!(
+            err,
+            Error::Shape(ShapeError::LengthMismatch {
+                what: "cameras",
+                ..
+            })
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_refuses_a_wrong_mono_length() {
+    let err = forward_err(|j| j.mono.push(0.0), None);
+    assert!(
+        matches!(
+            err,
+            Error::Shape(ShapeError::LengthMismatch {
+                what: "mono depth",
+                ..
+            })
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_refuses_a_wrong_output_length() {
+    let buf = paper_weights();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let g = St::load(&format!("{STEM}-whole.safetensors"));
+    let job = Job::from_golden(&g);
+    let mut outs = Outs::new(job.hh, job.ww);
+    outs.range[1].pop();
+    let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let err = forward(&w, &job.job(), &mut arena, &mut outs.view()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Error::Shape(ShapeError::LengthMismatch {
+                what: "stage range",
+                ..
+            })
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_refuses_a_size_not_divisible_by_sixteen() {
+    // 24 x 32: the images keep their own length, so the size is refused first.
+    let err = forward_err(|j| j.hh = 24, None);
+    assert_eq!(
+        err,
+        Error::Shape(ShapeError::Unsupported {
+            what: "image height not a multiple of 16",
+            got: 24
+        })
+    );
+}
+
+#[test]
+fn forward_refuses_a_single_view() {
+    let err = forward_err(|j| j.views = 1, None);
+    assert!(
+        matches!(err, Error::Shape(ShapeError::Unsupported { got: 1, .. })),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn forward_reports_a_short_arena_before_any_work() {
+    let need = {
+        let g = St::load(&format!("{STEM}-whole.safetensors"));
+        let j = Job::from_golden(&g);
+        forward_plan(&ModelConfig::PAPER, j.hh, j.ww, j.views).bytes()
+    };
+    let err = forward_err(|_| {}, Some(need - 1));
+    assert_eq!(
+        err,
+        Error::ArenaTooSmall {
+            need,
+            have: need - 1
+        }
+    );
+}
