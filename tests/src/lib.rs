@@ -7,6 +7,8 @@
 //! - [`walk_blob`]: read every weight of every tensor of a parsed blob and check the views.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+pub mod golden;
+
 use adr_mvs_kernel::blob::{Blob, ModelConfig};
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::{write_blob, TensorSpec};

@@ -10,8 +10,6 @@
 //! Figures print with `--nocapture`.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::PathBuf;
-
 use adr_mvs_kernel::arena::{Arena, ArenaPlan};
 use adr_mvs_kernel::blob::{Blob, ModelConfig};
 use adr_mvs_kernel::error::{CameraError, Error, ModelError, ShapeError, TensorPart};
@@ -30,104 +28,18 @@ use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_quantize::{write_blob, TensorSpec};
+use adr_mvs_tests::golden::{errors, make_blob, weight_specs, GoldenFile, Spec};
 use adr_mvs_tests::AlignedBuf;
-use safetensors::{Dtype, SafeTensors};
 
 const CASES: [&str; 3] = ["whole", "corner", "far"];
 const STEM: &str = "paper-seed0";
 const STAGES: usize = 3;
 const REL_L2: f64 = 1e-4;
 
-fn golden_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
-}
-
-/// A safetensors file in memory.
-struct St {
-    what: String,
-    bytes: Vec<u8>,
-}
-
-impl St {
-    fn load(file: &str) -> Self {
-        let path = golden_dir().join(file);
-        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        St {
-            what: file.to_string(),
-            bytes,
-        }
-    }
-
-    fn tensors(&self) -> SafeTensors<'_> {
-        SafeTensors::deserialize(&self.bytes).expect("golden file parses")
-    }
-
-    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
-        let st = self.tensors();
-        let t = st
-            .tensor(name)
-            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.what));
-        assert_eq!(t.dtype(), Dtype::F32, "{}: {name} dtype", self.what);
-        let v = t
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        (v, t.shape().to_vec())
-    }
-}
-
-type Spec = (String, Vec<usize>, Vec<f32>);
-
-/// Every tensor of the seeded weights file, sorted by name.
-fn weight_specs() -> Vec<Spec> {
-    let st = St::load(&format!("{STEM}.safetensors"));
-    let mut names: Vec<String> = st
-        .tensors()
-        .names()
-        .into_iter()
-        .map(str::to_string)
-        .collect();
-    names.sort();
-    names
-        .into_iter()
-        .map(|n| {
-            let (v, s) = st.f32(&n);
-            (n, s, v)
-        })
-        .collect()
-}
-
-/// A kernel blob of `specs` under `config`, all f32.
-fn make_blob(config: &ModelConfig, specs: &[Spec]) -> AlignedBuf {
-    let tensors: Vec<TensorSpec<'_>> = specs
-        .iter()
-        .map(|(n, s, v)| TensorSpec::new(n, s, v, DType::F32))
-        .collect();
-    AlignedBuf::new(&write_blob(config, &tensors).unwrap())
-}
-
-/// Relative L2 and max abs error of `got` against `want`.
-fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
-    assert_eq!(got.len(), want.len());
-    let (mut num, mut den, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
-    for (&g, &w) in got.iter().zip(want) {
-        if !(g.is_finite() && w.is_finite()) {
-            return (f64::INFINITY, f64::INFINITY);
-        }
-        let e = f64::from(g) - f64::from(w);
-        num += e * e;
-        den += f64::from(w) * f64::from(w);
-        max_abs = max_abs.max(e.abs());
-    }
-    ((num / den.max(1e-300)).sqrt(), max_abs)
-}
-
 #[test]
 fn network_binding_finds_the_unets_and_ndr_and_names_a_bad_tensor() {
-    let specs = weight_specs();
-    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     assert_eq!(w.reg[2].base, 8);
@@ -142,7 +54,7 @@ fn network_binding_finds_the_unets_and_ndr_and_names_a_bad_tensor() {
         .filter(|(n, _, _)| n != "stage3.reg.conv9.offset.bias")
         .cloned()
         .collect();
-    let buf = make_blob(&ModelConfig::PAPER, &fewer);
+    let buf = make_blob(&ModelConfig::PAPER, &fewer, DType::F32, DType::F32);
     let err = NetworkWeights::bind(&Blob::parse(buf.bytes()).unwrap()).unwrap_err();
     println!("missing: {err}");
     assert_eq!(
@@ -163,7 +75,7 @@ fn network_binding_finds_the_unets_and_ndr_and_names_a_bad_tensor() {
             }
         })
         .collect();
-    let buf = make_blob(&ModelConfig::PAPER, &wrong);
+    let buf = make_blob(&ModelConfig::PAPER, &wrong, DType::F32, DType::F32);
     let err = NetworkWeights::bind(&Blob::parse(buf.bytes()).unwrap()).unwrap_err();
     println!("wrong shape: {err}");
     assert_eq!(
@@ -187,7 +99,7 @@ struct Level0 {
     k: [f32; 4],
 }
 
-fn level0(golden: &St, stage: usize, d: usize, n: usize, fc: usize) -> Level0 {
+fn level0(golden: &GoldenFile, stage: usize, d: usize, n: usize, fc: usize) -> Level0 {
     let (feats, _) = golden.f32("features");
     let (normal, _) = golden.f32("prior.normal");
     let (kk, _) = golden.f32("input.intrinsics");
@@ -209,13 +121,13 @@ fn level0(golden: &St, stage: usize, d: usize, n: usize, fc: usize) -> Level0 {
 
 #[test]
 fn unet_logits_match_the_twin_in_every_case() {
-    let specs = weight_specs();
-    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     let mut failures = Vec::new();
     for case in CASES {
-        let golden = St::load(&format!("{STEM}-{case}.safetensors"));
+        let golden = GoldenFile::load(&format!("{STEM}-{case}.safetensors"));
         let fs = golden.f32("features").1;
         let (fc, h, wd) = (fs[1], fs[2], fs[3]);
         for stage in 1..=STAGES {
@@ -267,8 +179,8 @@ fn unet_logits_match_the_twin_in_every_case() {
 
 #[test]
 fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
-    let specs = weight_specs();
-    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     let (h, wd, d, fc) = (12, 16, 8, 16);
@@ -336,39 +248,6 @@ fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
     );
 }
 
-impl St {
-    fn v(&self, name: &str) -> Vec<f32> {
-        self.f32(name).0
-    }
-
-    fn f64(&self, name: &str) -> Vec<f64> {
-        let st = self.tensors();
-        let t = st.tensor(name).unwrap();
-        assert_eq!(t.dtype(), Dtype::F64, "{name} dtype");
-        t.data()
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
-            .collect()
-    }
-
-    fn scalar(&self, name: &str) -> f32 {
-        self.v(name)[0]
-    }
-
-    /// View `view`'s camera at half resolution (K scaled corner-aligned by 0.5).
-    fn half_camera(&self, view: usize) -> Camera {
-        let k = self.v("input.intrinsics");
-        let t = self.f64("input.extrinsics");
-        let k: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
-        let t = &t[view * 16..view * 16 + 16];
-        let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
-        let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
-        Camera::from_matrices(&k, rot, trans)
-            .and_then(|c| c.scaled(0.5))
-            .unwrap()
-    }
-}
-
 /// Agreement of one tensor, printed and collected.
 #[derive(Default)]
 struct Report {
@@ -408,13 +287,13 @@ const DEPTH_ABS: f64 = 0.01;
 
 #[test]
 fn stages_chained_from_the_images_match_the_twin_in_every_case() {
-    let specs = weight_specs();
-    let buf = make_blob(&ModelConfig::PAPER, &specs);
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
+    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     let mut report = Report::default();
     for case in CASES {
-        let g = St::load(&format!("{STEM}-{case}.safetensors"));
+        let g = GoldenFile::load(&format!("{STEM}-{case}.safetensors"));
         let (images, is) = g.f32("input.images");
         let (views, hh, ww) = (is[0], is[2], is[3]);
         let (h, wd) = (hh / 2, ww / 2);
@@ -583,7 +462,7 @@ struct Job {
 }
 
 impl Job {
-    fn from_golden(g: &St) -> Self {
+    fn from_golden(g: &GoldenFile) -> Self {
         let (images, is) = g.f32("input.images");
         let (views, hh, ww) = (is[0], is[2], is[3]);
         let stats = images
@@ -675,7 +554,12 @@ impl Outs {
 }
 
 fn paper_weights() -> AlignedBuf {
-    make_blob(&ModelConfig::PAPER, &weight_specs())
+    make_blob(
+        &ModelConfig::PAPER,
+        &weight_specs(&format!("{STEM}.safetensors")),
+        DType::F32,
+        DType::F32,
+    )
 }
 
 #[test]
@@ -685,7 +569,7 @@ fn forward_matches_the_twin_end_to_end() {
     let w = NetworkWeights::bind(&blob).unwrap();
     let mut report = Report::default();
     for case in CASES {
-        let g = St::load(&format!("{STEM}-{case}.safetensors"));
+        let g = GoldenFile::load(&format!("{STEM}-{case}.safetensors"));
         let job = Job::from_golden(&g);
         let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
         println!(
@@ -738,7 +622,7 @@ fn forward_err(edit: impl FnOnce(&mut Job), bytes: Option<usize>) -> Error {
     let buf = paper_weights();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
-    let g = St::load(&format!("{STEM}-whole.safetensors"));
+    let g = GoldenFile::load(&format!("{STEM}-whole.safetensors"));
     let mut job = Job::from_golden(&g);
     let mut outs = Outs::new(job.hh, job.ww);
     edit(&mut job);
@@ -830,7 +714,7 @@ fn forward_refuses_a_wrong_output_length() {
     let buf = paper_weights();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
-    let g = St::load(&format!("{STEM}-whole.safetensors"));
+    let g = GoldenFile::load(&format!("{STEM}-whole.safetensors"));
     let job = Job::from_golden(&g);
     let mut outs = Outs::new(job.hh, job.ww);
     outs.range[1].pop();
@@ -874,7 +758,7 @@ fn forward_refuses_a_single_view() {
 #[test]
 fn forward_reports_a_short_arena_before_any_work() {
     let need = {
-        let g = St::load(&format!("{STEM}-whole.safetensors"));
+        let g = GoldenFile::load(&format!("{STEM}-whole.safetensors"));
         let j = Job::from_golden(&g);
         forward_plan(&ModelConfig::PAPER, j.hh, j.ww, j.views).bytes()
     };

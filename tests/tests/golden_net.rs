@@ -14,12 +14,10 @@
 //! first diverging tensor.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::PathBuf;
-
 use adr_mvs_kernel::arena::{Arena, ArenaPlan};
 use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
 use adr_mvs_kernel::error::{Error, ModelError, TensorPart};
-use adr_mvs_kernel::geometry::{Camera, Intrinsics, Mat3, Mat3d, PairHomography, Vec3d};
+use adr_mvs_kernel::geometry::{Intrinsics, PairHomography};
 use adr_mvs_kernel::net::cost::{
     fuse_cost, range_candidates, similarity, stage_cost, stage_cost_plan, view_weight, Source,
     ViewWeights,
@@ -31,9 +29,8 @@ use adr_mvs_kernel::net::fpn::{feature_len, fpn_features, fpn_plan, ImageStats};
 use adr_mvs_kernel::net::ModelWeights;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_quantize::{write_blob, TensorSpec};
+use adr_mvs_tests::golden::{d_cur_name, errors, make_blob, weight_specs, GoldenFile};
 use adr_mvs_tests::AlignedBuf;
-use safetensors::{Dtype, SafeTensors};
 
 const CASES: [&str; 3] = ["whole", "corner", "far"];
 const STEM: &str = "paper-seed0";
@@ -44,115 +41,6 @@ const REL_L2: f64 = 1e-4;
 const CANDIDATE_REL_L2: f64 = 1e-6;
 const ARENA_BYTES: usize = 16 << 20;
 
-fn golden_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
-}
-
-/// A safetensors file in memory.
-struct St {
-    what: String,
-    bytes: Vec<u8>,
-}
-
-impl St {
-    fn load(file: &str) -> Self {
-        let path = golden_dir().join(file);
-        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        St {
-            what: file.to_string(),
-            bytes,
-        }
-    }
-
-    fn tensors(&self) -> SafeTensors<'_> {
-        SafeTensors::deserialize(&self.bytes).expect("golden file parses")
-    }
-
-    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
-        let st = self.tensors();
-        let t = st
-            .tensor(name)
-            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.what));
-        assert_eq!(t.dtype(), Dtype::F32, "{}: {name} dtype", self.what);
-        let v = t
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        (v, t.shape().to_vec())
-    }
-
-    fn v(&self, name: &str) -> Vec<f32> {
-        self.f32(name).0
-    }
-
-    fn scalar(&self, name: &str) -> f32 {
-        self.v(name)[0]
-    }
-
-    fn f64(&self, name: &str) -> Vec<f64> {
-        let st = self.tensors();
-        let t = st.tensor(name).unwrap();
-        assert_eq!(t.dtype(), Dtype::F64);
-        t.data()
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
-            .collect()
-    }
-
-    /// The view's camera at half resolution (K times 0.5, as the twin).
-    fn half_camera(&self, view: usize) -> Camera {
-        let k = self.v("input.intrinsics");
-        let t = self.f64("input.extrinsics");
-        let k: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
-        let t = &t[view * 16..view * 16 + 16];
-        let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
-        let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
-        Camera::from_matrices(&k, rot, trans)
-            .and_then(|c| c.scaled(0.5))
-            .unwrap()
-    }
-}
-
-/// The seeded weights as (name, shape, values), in file order.
-fn weight_specs() -> Vec<(String, Vec<usize>, Vec<f32>)> {
-    let st = St::load(&format!("{STEM}.safetensors"));
-    let names: Vec<String> = {
-        let t = st.tensors();
-        let mut n: Vec<String> = t.names().into_iter().map(str::to_string).collect();
-        n.sort();
-        n
-    };
-    names
-        .into_iter()
-        .map(|n| {
-            let (v, s) = st.f32(&n);
-            (n, s, v)
-        })
-        .collect()
-}
-
-/// A kernel blob of `specs` under `config`; weights of layers (not biases) in `weight_dtype`.
-fn make_blob(
-    config: &ModelConfig,
-    specs: &[(String, Vec<usize>, Vec<f32>)],
-    weight_dtype: DType,
-    bias_dtype: DType,
-) -> AlignedBuf {
-    let tensors: Vec<TensorSpec<'_>> = specs
-        .iter()
-        .map(|(n, s, v)| {
-            let dtype = if n.ends_with(".bias") || n.contains(".norm.") {
-                bias_dtype
-            } else {
-                weight_dtype
-            };
-            TensorSpec::new(n, s, v, dtype)
-        })
-        .collect();
-    AlignedBuf::new(&write_blob(config, &tensors).unwrap())
-}
-
 fn edge_config() -> ModelConfig {
     ModelConfig {
         architecture: Architecture::Edge,
@@ -162,21 +50,6 @@ fn edge_config() -> ModelConfig {
         candidates: [48, 32, 8],
         ndr_channels: 4,
     }
-}
-
-fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
-    assert_eq!(got.len(), want.len());
-    let (mut num, mut den, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
-    for (&g, &w) in got.iter().zip(want) {
-        if !(g.is_finite() && w.is_finite()) {
-            return (f64::INFINITY, f64::INFINITY);
-        }
-        let e = f64::from(g) - f64::from(w);
-        num += e * e;
-        den += f64::from(w) * f64::from(w);
-        max_abs = max_abs.max(e.abs());
-    }
-    ((num / den.max(1e-300)).sqrt(), max_abs)
 }
 
 /// Collects every check's figures; fails naming the first tensor over its tolerance.
@@ -206,24 +79,16 @@ impl Report {
     }
 }
 
-fn d_cur_name(k: usize) -> String {
-    if k == 1 {
-        "prior.depth".to_string()
-    } else {
-        format!("stage{}.depth", k - 1)
-    }
-}
-
-fn cases() -> Vec<St> {
+fn cases() -> Vec<GoldenFile> {
     CASES
         .iter()
-        .map(|c| St::load(&format!("{STEM}-{c}.safetensors")))
+        .map(|c| GoldenFile::load(&format!("{STEM}-{c}.safetensors")))
         .collect()
 }
 
 #[test]
 fn binding_finds_every_tensor_and_rejects_the_wrong_config() {
-    let specs = weight_specs();
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
     let paper = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(paper.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
@@ -324,7 +189,7 @@ fn binding_finds_every_tensor_and_rejects_the_wrong_config() {
 
 #[test]
 fn fpn_features_match_the_twin() {
-    let specs = weight_specs();
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
@@ -348,12 +213,12 @@ fn fpn_features_match_the_twin() {
             if v == 0 {
                 println!(
                     "     {} FPN scratch {} bytes (= fpn_plan)",
-                    g.what,
+                    g.name(),
                     plan.bytes()
                 );
             }
             report.check(
-                format!("{} features[{v}]", g.what),
+                format!("{} features[{v}]", g.name()),
                 &got,
                 &want[v * fplane..(v + 1) * fplane],
                 REL_L2,
@@ -365,14 +230,14 @@ fn fpn_features_match_the_twin() {
 
 #[test]
 fn depth_range_predictor_matches_the_twin() {
-    let specs = weight_specs();
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
     for g in cases() {
-        let case = g.what.clone();
+        let case = g.name().to_string();
         let (prior_normal, ps) = g.f32("prior.normal");
         let (h, wd) = (ps[1], ps[2]);
         let n = h * wd;
@@ -489,14 +354,14 @@ fn depth_range_predictor_matches_the_twin() {
 
 #[test]
 fn candidates_similarity_view_weights_and_cost_match_the_twin() {
-    let specs = weight_specs();
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
     for g in cases() {
-        let case = g.what.clone();
+        let case = g.name().to_string();
         let (feats, fs) = g.f32("features");
         let (views, ch, h, wd) = (fs[0], fs[1], fs[2], fs[3]);
         let (n, plane) = (h * wd, ch * h * wd);
@@ -584,14 +449,14 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
 /// candidates, warp + correlation, stage-1 view weights (reused), fusion.
 #[test]
 fn chained_stage_costs_match_the_twin() {
-    let specs = weight_specs();
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
     for g in cases() {
-        let case = g.what.clone();
+        let case = g.name().to_string();
         let (images, is) = g.f32("input.images");
         let (views, hh, ww) = (is[0], is[2], is[3]);
         let (h, wd) = (hh / 2, ww / 2);
@@ -707,7 +572,7 @@ fn chained_stage_costs_match_the_twin() {
 /// Wrong sizes and lengths come back as typed errors (never a panic), before any work.
 #[test]
 fn bad_inputs_are_typed_errors() {
-    let specs = weight_specs();
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
     let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
@@ -827,7 +692,7 @@ fn conv_f64(
 /// from the raw safetensors weights (independent of the blob binding).
 #[test]
 fn fpn_on_an_awkward_size_matches_an_f64_oracle() {
-    let specs = weight_specs();
+    let specs = weight_specs(&format!("{STEM}.safetensors"));
     let get = |name: &str| -> &[f32] {
         &specs
             .iter()
