@@ -41,6 +41,8 @@ pub enum Error {
     },
     /// A blob's tensors do not form the network its config describes (`net::ModelWeights`).
     Model(ModelError),
+    /// A tile layout or a tile's source footprint cannot be built (`net::tile`).
+    Tile(TileError),
 }
 
 /// Shape and length problems in operator arguments.
@@ -381,6 +383,111 @@ impl fmt::Display for ModelError {
 
 impl core::error::Error for ModelError {}
 
+/// Laying out tiles or computing a tile's source windows failed (`net::tile`). Sizes are in
+/// the pixels the variant names (half-resolution grid for cores, full resolution for source
+/// windows).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum TileError {
+    /// A tile or image size is zero.
+    ZeroSize {
+        /// Which size.
+        what: &'static str,
+    },
+    /// The image is not a multiple of the network's size divisor, so no aligned window can
+    /// cover its edge (full-resolution pixels).
+    ImageNotAligned {
+        /// Image width given.
+        width: usize,
+        /// Image height given.
+        height: usize,
+        /// Required multiple.
+        multiple: usize,
+    },
+    /// A core rectangle does not fit in the half-resolution grid.
+    CoreExceedsImage {
+        /// Core right edge (exclusive) or width needed.
+        need_w: usize,
+        /// Core bottom edge (exclusive) or height needed.
+        need_h: usize,
+        /// Half-resolution grid width.
+        have_w: usize,
+        /// Half-resolution grid height.
+        have_h: usize,
+    },
+    /// A tile index past the end of the grid.
+    IndexOutOfRange {
+        /// Index asked for.
+        index: usize,
+        /// Number of tiles.
+        count: usize,
+    },
+    /// Some candidate point of the tile is not in front of the source camera, so its
+    /// footprint in the source image is unbounded.
+    BehindSource,
+    /// The tile's source window (clamped to the source image) exceeds the caller's budget;
+    /// the driver should split the tile.
+    FootprintTooLarge {
+        /// Window width needed (full-resolution source pixels).
+        need_w: usize,
+        /// Window height needed.
+        need_h: usize,
+        /// Largest width allowed.
+        max_w: usize,
+        /// Largest height allowed.
+        max_h: usize,
+    },
+}
+
+impl From<TileError> for Error {
+    fn from(e: TileError) -> Self {
+        Error::Tile(e)
+    }
+}
+
+impl fmt::Display for TileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TileError::ZeroSize { what } => write!(f, "{what} must be at least 1"),
+            TileError::ImageNotAligned {
+                width,
+                height,
+                multiple,
+            } => write!(
+                f,
+                "image {width}x{height} is not a multiple of {multiple} in both dimensions"
+            ),
+            TileError::CoreExceedsImage {
+                need_w,
+                need_h,
+                have_w,
+                have_h,
+            } => write!(
+                f,
+                "tile core needs {need_w}x{need_h} but the half-resolution grid is {have_w}x{have_h}"
+            ),
+            TileError::IndexOutOfRange { index, count } => {
+                write!(f, "tile index {index} out of range (grid has {count} tiles)")
+            }
+            TileError::BehindSource => {
+                write!(f, "a tile candidate lies behind the source camera (unbounded footprint)")
+            }
+            TileError::FootprintTooLarge {
+                need_w,
+                need_h,
+                max_w,
+                max_h,
+            } => write!(
+                f,
+                "source window {need_w}x{need_h} exceeds the budget {max_w}x{max_h}; split the tile"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for TileError {}
+
 impl From<CameraError> for Error {
     fn from(e: CameraError) -> Self {
         Error::Camera(e)
@@ -404,6 +511,7 @@ impl fmt::Display for Error {
             }
             Error::InvalidParameter { what } => write!(f, "invalid parameter: {what}"),
             Error::Model(e) => write!(f, "model error: {e}"),
+            Error::Tile(e) => write!(f, "tile error: {e}"),
         }
     }
 }

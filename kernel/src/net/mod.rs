@@ -18,6 +18,7 @@ pub mod forward;
 pub mod fpn;
 pub mod ndr;
 pub mod stages;
+pub mod tile;
 pub mod unet;
 pub mod weights;
 
