@@ -129,6 +129,7 @@ fn source_windows_contain_and_are_tight_on_aerial_cameras() {
     let mut rng = Rng::new(0x7113);
     let mut worst_slack = 0i64;
     let mut checked = 0;
+    let mut unclamped = 0;
     for _ in 0..12 {
         let alt = 550.0;
         let r = aerial(
@@ -150,46 +151,62 @@ fn source_windows_contain_and_are_tight_on_aerial_cameras() {
             [rng.range(-0.08, 0.08) as f64, rng.range(-0.08, 0.08) as f64],
         );
         let z = (450.0f32, 650.0f32);
-        let (rc, sc) = (r.camera(), s.camera());
-        for idx in [0, 5, grid.len() / 2, grid.len() - 1] {
-            let tile = grid.tile(idx).unwrap();
-            let got = source_window(
-                &tile,
-                &rc,
-                &sc,
-                w,
-                h,
-                DepthRange::new(z.0, z.1).unwrap(),
-                BIG,
-            )
-            .unwrap();
-            let want = oracle(&tile, &r, &s, w, h, (f64::from(z.0), f64::from(z.1)));
-            match (got, want) {
-                (None, None) => {}
-                (Some(g), Some([x0, x1, y0, y1])) => {
-                    let g = [
-                        g.x0 as i64,
-                        (g.x0 + g.w) as i64,
-                        g.y0 as i64,
-                        (g.y0 + g.h) as i64,
-                    ];
-                    // Contains: the computed window is no smaller on any side.
-                    assert!(
-                        g[0] <= x0 && g[1] >= x1 && g[2] <= y0 && g[3] >= y1,
-                        "{g:?} vs {:?}",
-                        [x0, x1, y0, y1]
-                    );
-                    let slack = (x0 - g[0]).max(g[1] - x1).max(y0 - g[2]).max(g[3] - y1);
-                    assert!(slack <= 2, "slack {slack}: {g:?} vs {:?}", [x0, x1, y0, y1]);
-                    worst_slack = worst_slack.max(slack);
-                    checked += 1;
+        // pad 0: the real source image (windows clamp at its edges); pad 4000: the same
+        // camera on a canvas large enough that nothing clamps, so tightness is measured raw.
+        for pad in [0usize, 4000] {
+            let mut s = s;
+            s.cx += pad as f64;
+            s.cy += pad as f64;
+            let (sw, sh) = (w + 2 * pad, h + 2 * pad);
+            let (rc, sc) = (r.camera(), s.camera());
+            for idx in [0, 5, grid.len() / 2, grid.len() - 1] {
+                let tile = grid.tile(idx).unwrap();
+                let got = source_window(
+                    &tile,
+                    &rc,
+                    &sc,
+                    sw,
+                    sh,
+                    DepthRange::new(z.0, z.1).unwrap(),
+                    BIG,
+                )
+                .unwrap();
+                let want = oracle(&tile, &r, &s, sw, sh, (f64::from(z.0), f64::from(z.1)));
+                match (got, want) {
+                    (None, None) => {}
+                    (Some(g), Some([x0, x1, y0, y1])) => {
+                        let g = [
+                            g.x0 as i64,
+                            (g.x0 + g.w) as i64,
+                            g.y0 as i64,
+                            (g.y0 + g.h) as i64,
+                        ];
+                        // Contains: the computed window is no smaller on any side.
+                        assert!(
+                            g[0] <= x0 && g[1] >= x1 && g[2] <= y0 && g[3] >= y1,
+                            "{g:?} vs {:?}",
+                            [x0, x1, y0, y1]
+                        );
+                        let slack = (x0 - g[0]).max(g[1] - x1).max(y0 - g[2]).max(g[3] - y1);
+                        assert!(slack <= 2, "slack {slack}: {g:?} vs {:?}", [x0, x1, y0, y1]);
+                        worst_slack = worst_slack.max(slack);
+                        checked += 1;
+                        if pad > 0 {
+                            assert!(x0 > 0 && y0 > 0 && x1 < sw as i64 && y1 < sh as i64);
+                            unclamped += 1;
+                        }
+                    }
+                    (g, o) => panic!("tile {idx}: kernel {g:?}, oracle {o:?}"),
                 }
-                (g, o) => panic!("tile {idx}: kernel {g:?}, oracle {o:?}"),
             }
         }
     }
     assert!(checked > 10, "only {checked} windows hit the source image");
-    println!("checked {checked} windows, worst slack {worst_slack} px");
+    assert_eq!(
+        unclamped, 48,
+        "every padded-canvas window must be unclamped"
+    );
+    println!("checked {checked} windows ({unclamped} unclamped), worst slack {worst_slack} px");
 }
 
 #[test]
