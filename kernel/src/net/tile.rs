@@ -112,11 +112,12 @@ impl TileSpec {
 
     /// The padded window in full-resolution pixels: `[2 x0, 2 (x0 + w))`.
     pub const fn full_res_window(&self) -> Rect {
+        // Saturating: the fields are public, so a hand-built spec may hold anything.
         Rect {
-            x0: 2 * self.window.x0,
-            y0: 2 * self.window.y0,
-            w: 2 * self.window.w,
-            h: 2 * self.window.h,
+            x0: self.window.x0.saturating_mul(2),
+            y0: self.window.y0.saturating_mul(2),
+            w: self.window.w.saturating_mul(2),
+            h: self.window.h.saturating_mul(2),
         }
     }
 
@@ -300,7 +301,7 @@ pub struct WindowBudget {
 /// # Errors
 /// `Tile(BehindSource)` if any vertex is not in front of the source camera (the footprint is
 /// then unbounded); `Tile(FootprintTooLarge)` if the clamped window exceeds `budget`;
-/// `Tile(ZeroSize)` for a zero source image.
+/// `Tile(ZeroSize)` for a zero source image or an empty (hand-built) tile window.
 pub fn source_window(
     tile: &TileSpec,
     reference: &Camera,
@@ -317,8 +318,15 @@ pub fn source_window(
         .into());
     }
     let win = tile.full_res_window();
-    let us = [win.x0 as f64, (win.x0 + win.w - 1) as f64];
-    let vs = [win.y0 as f64, (win.y0 + win.h - 1) as f64];
+    if win.w == 0 || win.h == 0 {
+        return Err(TileError::ZeroSize {
+            what: "tile window",
+        }
+        .into());
+    }
+    // w, h >= 1 here, so the last pixel is `x0 + w - 1` (saturating for hand-built specs).
+    let us = [win.x0 as f64, win.x0.saturating_add(win.w - 1) as f64];
+    let vs = [win.y0 as f64, win.y0.saturating_add(win.h - 1) as f64];
     let zs = [f64::from(depths.d_min()), f64::from(depths.d_max())];
     let mut lo = [f64::INFINITY; 2];
     let mut hi = [f64::NEG_INFINITY; 2];
