@@ -165,6 +165,39 @@ def default_pairs(views: list[int]) -> list[tuple[int, list[int]]]:
 # Dataset
 
 
+def _project_crop_centre(ref: Camera, src: Camera, origin, size, depth: float):
+    """Source pixel `(u, v)` of the reference crop's centre at `depth`, or None if behind."""
+    (y0, x0), (ch, cw) = origin, size
+    centre = np.array([x0 + 0.5 * cw - 0.5, y0 + 0.5 * ch - 0.5, 1.0])
+    p_ref = depth * (np.linalg.inv(ref.k) @ centre)
+    world = np.linalg.inv(ref.t_cw) @ np.append(p_ref, 1.0)
+    p_src = (src.t_cw @ world)[:3]
+    if p_src[2] <= 0:
+        return None
+    u, v = (src.k @ p_src)[:2] / p_src[2]
+    return float(u), float(v)
+
+
+def projects_inside(ref: Camera, src: Camera, origin, size, image, depth: float) -> bool:
+    """Whether the reference crop's centre at `depth` lands inside the source image."""
+    uv = _project_crop_centre(ref, src, origin, size, depth)
+    return uv is not None and 0 <= uv[0] < image[1] and 0 <= uv[1] < image[0]
+
+
+def source_crop_origin(ref: Camera, src: Camera, origin, size, image, depth: float):
+    """Top-left `(y, x)` (even, inside the image) of the `size` crop of a source view whose
+    centre is where the centre of the reference crop at `origin` projects at `depth` (metres,
+    camera z). Both cameras are uncropped."""
+    (y0, x0), (ch, cw), (h, w) = origin, size, image
+    uv = _project_crop_centre(ref, src, origin, size, depth)
+    if uv is None:
+        return (y0, x0)
+    u, v = uv
+    ox = int(np.clip(2 * round((u + 0.5 - 0.5 * cw) / 2), 0, w - cw))
+    oy = int(np.clip(2 * round((v + 0.5 - 0.5 * ch) / 2), 0, h - ch))
+    return (oy - oy % 2, ox - ox % 2)
+
+
 class WhuDataset(torch.utils.data.Dataset):
     """Samples of a WHU-layout root. `crop=(h, w)`: random (or, with `train=False`, centred)
     crops; `h`, `w` must be divisible by 16 for the network."""
@@ -229,24 +262,39 @@ class WhuDataset(torch.utils.data.Dataset):
         if self.crop:
             ch, cw = self.crop
             if self.train:
-                y0 = 2 * int(self.rng.integers(0, (h - ch) // 2 + 1))
-                x0 = 2 * int(self.rng.integers(0, (w - cw) // 2 + 1))
+                # A few draws, keeping the first crop every source sees (its centre projects
+                # inside every source image); crops no source sees teach the matcher nothing.
+                cam0 = recs[0]["cam"]
+                mid = 0.5 * (cam0.d_min + cam0.d_max)
+                for _ in range(8):
+                    y0 = 2 * int(self.rng.integers(0, (h - ch) // 2 + 1))
+                    x0 = 2 * int(self.rng.integers(0, (w - cw) // 2 + 1))
+                    if all(projects_inside(cam0, r["cam"], (y0, x0), (ch, cw), (h, w), mid)
+                           for r in recs[1:]):
+                        break
             else:
                 y0, x0 = 2 * ((h - ch) // 4), 2 * ((w - cw) // 4)
         else:
             ch, cw, y0, x0 = h, w, 0, 0
         sl = (slice(y0, y0 + ch), slice(x0, x0 + cw))
-        ks, ts = [], []
-        for r in recs:
+        ref, cam = recs[0], recs[0]["cam"]
+        # Each source is cut where the reference crop looks in it (its centre projected at the
+        # middle of the depth range), not at the reference's offset: the views are tens of
+        # metres apart, so the same offset would show another patch of ground.
+        mid = 0.5 * (cam.d_min + cam.d_max)
+        offsets = [(y0, x0)] + [source_crop_origin(cam, r["cam"], (y0, x0), (ch, cw), (h, w), mid)
+                                for r in recs[1:]]
+        ks, ts, crops = [], [], []
+        for r, (oy, ox) in zip(recs, offsets):
             k = r["cam"].k.copy()
-            k[0, 2] -= x0
-            k[1, 2] -= y0
+            k[0, 2] -= ox
+            k[1, 2] -= oy
             ks.append(k)
             ts.append(r["cam"].t_cw)
-        ref, cam = recs[0], recs[0]["cam"]
+            crops.append(r["image"][oy:oy + ch, ox:ox + cw])
         depth = ref["depth"][sl] if ref["depth"] is not None else np.zeros((ch, cw), np.float32)
         return {
-            "images": torch.from_numpy(np.stack([r["image"][sl] for r in recs])
+            "images": torch.from_numpy(np.stack(crops)
                                        .transpose(0, 3, 1, 2).copy()),
             "intrinsics": torch.from_numpy(np.stack(ks)).float(),
             "extrinsics": torch.from_numpy(np.stack(ts)),  # float64

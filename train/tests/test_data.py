@@ -5,6 +5,7 @@ import zlib
 
 import numpy as np
 
+from adrmvs import data
 from adrmvs.data import read_pfm, read_png, read_whu_camera
 
 
@@ -81,3 +82,29 @@ def test_whu_camera_conversion(tmp_path):
     assert (cam.t_cw @ np.array([10.0, 21, 0, 1]))[1] < 0
     assert cam.k[0, 0] == 5500 and cam.k[0, 2] == 383.5 and cam.k[1, 2] == 191.5
     assert (cam.d_min, cam.d_max, cam.interval) == (480, 580, 0.1)
+
+
+def _nadir_camera(x: float, altitude: float = 550.0) -> "data.Camera":
+    k = np.array([[800.0, 0, 383.5], [0, 800.0, 191.5], [0, 0, 1.0]])
+    t = np.eye(4)
+    t[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looks down, world z up
+    t[:3, 3] = -(t[:3, :3] @ np.array([x, 0.0, altitude]))
+    return data.Camera(k, t, altitude - 30.0, altitude + 30.0, 0.1)
+
+
+def test_source_crop_follows_the_reference_crop():
+    # Sources 60 m and 120 m along x: the ground under the reference crop's centre moves by
+    # 800 * 60 / 550 = 87.3 px per source in x, and not at all in y.
+    ref = _nadir_camera(0.0)
+    for i, dx in enumerate((60.0, 120.0), start=1):
+        src = _nadir_camera(dx)
+        y, x = data.source_crop_origin(ref, src, (64, 300), (128, 256), (384, 768), 550.0)
+        assert y == 64
+        assert abs(x - (300 - 800 * dx / 550.0)) <= 2.0, (i, x)
+        assert x % 2 == 0 and y % 2 == 0
+        assert data.projects_inside(ref, src, (64, 300), (128, 256), (384, 768), 550.0)
+    # a crop whose ground the source never sees is clamped to the image and reported outside
+    far = _nadir_camera(400.0)
+    y, x = data.source_crop_origin(ref, far, (64, 0), (128, 256), (384, 768), 550.0)
+    assert (y, x) == (64, 0)
+    assert not data.projects_inside(ref, far, (64, 0), (128, 256), (384, 768), 550.0)
