@@ -438,6 +438,17 @@ pub enum TileError {
         /// Largest height allowed.
         max_h: usize,
     },
+    /// A tile's reference window exceeds the window the arena was planned for.
+    WindowTooLarge {
+        /// Window width of the tile (full-resolution pixels).
+        need_w: usize,
+        /// Window height of the tile.
+        need_h: usize,
+        /// Planned width.
+        max_w: usize,
+        /// Planned height.
+        max_h: usize,
+    },
 }
 
 impl From<TileError> for Error {
@@ -481,6 +492,15 @@ impl fmt::Display for TileError {
             } => write!(
                 f,
                 "source window {need_w}x{need_h} exceeds the budget {max_w}x{max_h}; split the tile"
+            ),
+            TileError::WindowTooLarge {
+                need_w,
+                need_h,
+                max_w,
+                max_h,
+            } => write!(
+                f,
+                "tile window {need_w}x{need_h} exceeds the planned window {max_w}x{max_h}"
             ),
         }
     }

@@ -16,7 +16,7 @@ use adr_mvs_kernel::error::{CameraError, Error, ModelError, ShapeError, TensorPa
 use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, PairHomography, Vec3d};
 use adr_mvs_kernel::net::cost::Source;
 use adr_mvs_kernel::net::drp::RangeScale;
-use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs};
+use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage};
 use adr_mvs_kernel::net::fpn::{fpn_features, ImageStats};
 use adr_mvs_kernel::net::ndr::{ndr_plan, refine_depth};
 use adr_mvs_kernel::net::stages::{
@@ -362,6 +362,8 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
             .enumerate()
             .map(|(i, hom)| Source {
                 features: &feats[(i + 1) * fplane..(i + 2) * fplane],
+                height: h,
+                width: wd,
                 homography: hom,
             })
             .collect();
@@ -501,12 +503,22 @@ impl Job {
         }
     }
 
-    fn job(&self) -> ForwardJob<'_> {
+    fn view_images(&self) -> Vec<ViewImage<'_>> {
+        // `views` views of `3 hh ww` each; an edited job may leave the last one short.
+        let len = 3 * self.hh * self.ww;
+        (0..self.views)
+            .map(|v| ViewImage {
+                pixels: &self.images[(v * len).min(self.images.len())
+                    ..((v + 1) * len).min(self.images.len())],
+                height: self.hh,
+                width: self.ww,
+            })
+            .collect()
+    }
+
+    fn job<'a>(&'a self, images: &'a [ViewImage<'a>]) -> ForwardJob<'a> {
         ForwardJob {
-            images: &self.images,
-            views: self.views,
-            height: self.hh,
-            width: self.ww,
+            images,
             cameras: &self.cameras,
             range: self.range,
             interval: self.interval,
@@ -582,7 +594,7 @@ fn forward_matches_the_twin_end_to_end() {
         let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
         let mut arena = Arena::new(mem.bytes_mut());
         let mut outs = Outs::new(job.hh, job.ww);
-        forward(&w, &job.job(), &mut arena, &mut outs.view()).unwrap();
+        forward(&w, &job.job(&job.view_images()), &mut arena, &mut outs.view()).unwrap();
         assert_eq!(arena.high_water(), plan.bytes(), "forward_plan is exact");
         for k in 0..STAGES {
             let p = format!("stage{}", k + 1);
@@ -629,7 +641,7 @@ fn forward_err(edit: impl FnOnce(&mut Job), bytes: Option<usize>) -> Error {
     let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views).bytes();
     let mut mem = AlignedBuf::new(&vec![0u8; bytes.unwrap_or(plan.min(64 << 20))]);
     let mut arena = Arena::new(mem.bytes_mut());
-    let err = forward(&w, &job.job(), &mut arena, &mut outs.view()).unwrap_err();
+    let err = forward(&w, &job.job(&job.view_images()), &mut arena, &mut outs.view()).unwrap_err();
     assert_eq!(arena.high_water(), 0, "no work before the error");
     println!("{err}");
     err
@@ -673,7 +685,11 @@ fn forward_refuses_a_wrong_image_length() {
     assert!(
         matches!(
             err,
-            Error::Shape(ShapeError::LengthMismatch { what: "images", .. })
+            Error::Shape(ShapeError::LengthMismatch {
+                what: "image",
+                got: 3071,
+                expected: 3072
+            })
         ),
         "{err:?}"
     );
@@ -720,7 +736,7 @@ fn forward_refuses_a_wrong_output_length() {
     outs.range[1].pop();
     let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);
     let mut arena = Arena::new(mem.bytes_mut());
-    let err = forward(&w, &job.job(), &mut arena, &mut outs.view()).unwrap_err();
+    let err = forward(&w, &job.job(&job.view_images()), &mut arena, &mut outs.view()).unwrap_err();
     assert!(
         matches!(
             err,

@@ -397,6 +397,7 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
                 let src = &feats[(i + 1) * plane..(i + 2) * plane];
                 similarity(
                     &feats[..plane],
+                    dims,
                     src,
                     dims,
                     hom,
@@ -486,6 +487,8 @@ fn chained_stage_costs_match_the_twin() {
             .enumerate()
             .map(|(i, hom)| Source {
                 features: &feats[(i + 1) * fplane..(i + 2) * fplane],
+                height: h,
+                width: wd,
                 homography: hom,
             })
             .collect();

@@ -66,18 +66,20 @@ pub fn range_candidates(
 /// Warp + correlation of one source view: `similarity` `(depth, h, w)` gets, at each
 /// reference pixel and candidate, the channel mean of `reference * warped source`.
 ///
-/// `reference` and `source` are `(c, h, w)` feature maps of the same size, `hom` the pair's
-/// homography at this map's resolution, `candidates` `(depth, h, w)`. `scratch` holds `c`
-/// floats (one warped feature vector).
+/// `reference` is the `(c, h, w)` map of `dims`, `source` the `(c, hs, ws)` map of
+/// `source_dims` (same channels; a tile's source window may be larger than the reference
+/// window), `hom` the pair's homography between these two maps, `candidates`
+/// `(depth, h, w)`. `scratch` holds `c` floats (one warped feature vector).
 ///
 /// # Errors
 /// `ZeroDimension` / `Unsupported` for empty sizes or `depth < 2`; `LengthMismatch` for a
-/// wrong slice length.
+/// wrong slice length or differing channel counts.
 #[allow(clippy::too_many_arguments)]
 pub fn similarity(
     reference: &[f32],
-    source: &[f32],
     dims: MapDims,
+    source: &[f32],
+    source_dims: MapDims,
     hom: &PairHomography,
     candidates: &[f32],
     depth: usize,
@@ -89,7 +91,8 @@ pub fn similarity(
     let n = h * w;
     let vol = volume_len(depth, n)?;
     check_len("reference features", reference.len(), map_len)?;
-    check_len("source features", source.len(), map_len)?;
+    check_len("source channels", source_dims.channels, c)?;
+    check_len("source features", source.len(), source_dims.element_count()?)?;
     check_len("candidates", candidates.len(), vol)?;
     check_len("similarity", similarity.len(), vol)?;
     let have = scratch.len();
@@ -106,7 +109,7 @@ pub fn similarity(
                 let idx = l * n + j;
                 similarity[idx] = match hom.map_rotated(rotated, candidates[idx]) {
                     Some([u, v]) => {
-                        sample_bilinear(source, dims, u, v, warped)?;
+                        sample_bilinear(source, source_dims, u, v, warped)?;
                         let mut dot = 0.0f32;
                         for (ch, &wv) in warped.iter().enumerate() {
                             dot += reference[ch * n + j] * wv;
@@ -239,9 +242,13 @@ pub fn fuse_cost(
 /// One source view of a stage: its feature map and its homography to the reference.
 #[derive(Debug, Clone, Copy)]
 pub struct Source<'s> {
-    /// `(C, h, w)` features (same size as the reference's).
+    /// `(C, height, width)` features (the reference's `C`; any size).
     pub features: &'s [f32],
-    /// Reference -> source homography at this map's resolution.
+    /// Feature map height.
+    pub height: usize,
+    /// Feature map width.
+    pub width: usize,
+    /// Reference map -> this map homography.
     pub homography: &'s PairHomography,
 }
 
@@ -293,8 +300,9 @@ pub fn stage_cost(
     for (src, out) in sources.iter().zip(sims.chunks_exact_mut(vol)) {
         similarity(
             reference,
-            src.features,
             dims,
+            src.features,
+            MapDims::new(dims.channels, src.height, src.width),
             src.homography,
             candidates,
             depth,

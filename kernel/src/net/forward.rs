@@ -12,7 +12,7 @@ use super::stages::{
 use super::weights::{NetworkWeights, STAGES};
 use crate::arena::{Arena, ArenaPlan};
 use crate::blob::ModelConfig;
-use crate::error::{Result, ShapeError};
+use crate::error::{Error, Result, ShapeError};
 use crate::geometry::{Camera, DepthRange, PairHomography};
 use crate::ops::check_len;
 use crate::ops::sample::MapDims;
@@ -23,18 +23,27 @@ pub const MAX_VIEWS: usize = 8;
 /// halvings).
 pub const SIZE_DIVISOR: usize = 16;
 
-/// One inference job: a whole (small) image and its sources.
+/// One view's RGB image `(3, height, width)` in the loader's scale ([0, 1]).
+#[derive(Debug, Clone, Copy)]
+pub struct ViewImage<'a> {
+    /// The pixels, channel-major.
+    pub pixels: &'a [f32],
+    /// Height in pixels (a multiple of [`SIZE_DIVISOR`]).
+    pub height: usize,
+    /// Width in pixels (a multiple of [`SIZE_DIVISOR`]).
+    pub width: usize,
+}
+
+/// One inference job: a (small) reference image and its sources.
+///
+/// For a whole image every view has the same size. For a tile, the reference is the tile's
+/// window and each source the window of its image the tile's candidates can reach, which is
+/// usually larger; the cameras are cropped to match (see [`super::tiled`]).
 #[derive(Debug, Clone, Copy)]
 pub struct ForwardJob<'a> {
-    /// RGB images `(V, 3, H, W)`, the reference first, in the loader's scale ([0, 1]).
-    pub images: &'a [f32],
-    /// Number of views `V` (2..=[`MAX_VIEWS`]).
-    pub views: usize,
-    /// Image height `H` (a multiple of [`SIZE_DIVISOR`]).
-    pub height: usize,
-    /// Image width `W` (a multiple of [`SIZE_DIVISOR`]).
-    pub width: usize,
-    /// Full-resolution camera of every view.
+    /// Every view, the reference first (`V = images.len()`, 2..=[`MAX_VIEWS`]).
+    pub images: &'a [ViewImage<'a>],
+    /// Full-resolution camera of every view (of the pixels given, i.e. cropped for windows).
     pub cameras: &'a [Camera],
     /// The scene's depth bounds.
     pub range: DepthRange,
@@ -63,42 +72,115 @@ pub struct ForwardOutputs<'o> {
     pub range: [&'o mut [f32]; STAGES],
 }
 
-/// The exact arena bytes [`forward`] takes for `config`, `views` views of `height x width`:
-/// the features of every view, D_m, N_m at both resolutions and two stage confidences, then
-/// the deepest of the FPN, the stage loop and NDR.
+/// The exact arena bytes [`forward`] takes for `config`, `views` views, all of
+/// `height x width`: [`forward_plan_windows`] with sources the reference's size.
 pub const fn forward_plan(
     config: &ModelConfig,
     height: usize,
     width: usize,
     views: usize,
 ) -> ArenaPlan {
+    forward_plan_windows(config, height, width, views, height, width)
+}
+
+/// The exact arena bytes [`forward`] takes for `config`, a `height x width` reference and
+/// `views - 1` sources of at most `source_height x source_width` each: the features of every
+/// view, D_m, N_m at both resolutions and two stage confidences, then the deepest of the FPN
+/// (on the larger of the two sizes), the stage loop and NDR.
+pub const fn forward_plan_windows(
+    config: &ModelConfig,
+    height: usize,
+    width: usize,
+    views: usize,
+    source_height: usize,
+    source_width: usize,
+) -> ArenaPlan {
+    forward_plan_after(
+        ArenaPlan::new(),
+        config,
+        height,
+        width,
+        views,
+        (source_height, source_width),
+    )
+}
+
+/// `parent` followed by [`forward`]'s scratch (see [`forward_plan_windows`]).
+pub const fn forward_plan_after(
+    parent: ArenaPlan,
+    config: &ModelConfig,
+    height: usize,
+    width: usize,
+    views: usize,
+    (source_height, source_width): (usize, usize),
+) -> ArenaPlan {
     let full = height.saturating_mul(width);
     let (h, w) = (height / 2, width / 2);
     let n = h.saturating_mul(w);
-    let root = ArenaPlan::new();
-    let mut child = root
+    let source_n = (source_height / 2).saturating_mul(source_width / 2);
+    let fc = config.feature_channels;
+    let mut child = parent
         .child()
+        .with::<f32>(fc.saturating_mul(n))
         .with::<f32>(
             views
-                .saturating_mul(config.feature_channels)
-                .saturating_mul(n),
+                .saturating_sub(1)
+                .saturating_mul(fc)
+                .saturating_mul(source_n),
         )
         .with::<f32>(n)
         .with::<f32>(full.saturating_mul(3))
         .with::<f32>(n.saturating_mul(3))
         .with::<f32>(n)
         .with::<f32>(n);
-    child = fpn_plan(child, config.feature_channels / 2, height, width);
+    child = fpn_plan(
+        child,
+        config.feature_channels / 2,
+        max(height, source_height),
+        max(width, source_width),
+    );
     child = stages_plan(child, config, views.saturating_sub(1), h, w);
     child = ndr_plan(child, config.ndr_channels, height, width);
-    root.join(child)
+    parent.join(child)
+}
+
+const fn max(a: usize, b: usize) -> usize {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+/// Check a view's size: positive multiples of [`SIZE_DIVISOR`].
+fn check_view_size(image: &ViewImage<'_>) -> Result<()> {
+    if image.height == 0 || !image.height.is_multiple_of(SIZE_DIVISOR) {
+        return Err(ShapeError::Unsupported {
+            what: "image height not a multiple of 16",
+            got: image.height,
+        }
+        .into());
+    }
+    if image.width == 0 || !image.width.is_multiple_of(SIZE_DIVISOR) {
+        return Err(ShapeError::Unsupported {
+            what: "image width not a multiple of 16",
+            got: image.width,
+        }
+        .into());
+    }
+    let len = image
+        .height
+        .checked_mul(image.width)
+        .and_then(|p| p.checked_mul(3))
+        .ok_or(ShapeError::Overflow)?;
+    check_len("image", image.pixels.len(), len).map_err(Error::from)
 }
 
 /// Run the whole network on `job` into `out`, scratch from `arena` (exactly
-/// [`forward_plan`]).
+/// [`forward_plan_windows`] for the job's sizes; [`forward_plan`] when all views match).
 ///
 /// # Errors
-/// `Unsupported` for `V` outside `2..=MAX_VIEWS` or `H`, `W` not positive multiples of
+/// `Unsupported` for `V` outside `2..=MAX_VIEWS` or sizes that are not positive multiples of
 /// [`SIZE_DIVISOR`]; `LengthMismatch` for any input or output slice of the wrong length
 /// (images, cameras, stats, mono maps, outputs); `InvalidParameter` for a bad interval;
 /// `ArenaTooSmall` (before any work); camera errors from scaling the cameras or their
@@ -110,7 +192,7 @@ pub fn forward(
     out: &mut ForwardOutputs<'_>,
 ) -> Result<()> {
     let config = &weights.model.config;
-    let v = job.views;
+    let v = job.images.len();
     if !(2..=MAX_VIEWS).contains(&v) {
         return Err(ShapeError::Unsupported {
             what: "views (2..=8)",
@@ -118,29 +200,19 @@ pub fn forward(
         }
         .into());
     }
-    for (what, s) in [("image height", job.height), ("image width", job.width)] {
-        if s == 0 || !s.is_multiple_of(SIZE_DIVISOR) {
-            return Err(ShapeError::Unsupported {
-                what: if what == "image height" {
-                    "image height not a multiple of 16"
-                } else {
-                    "image width not a multiple of 16"
-                },
-                got: s,
-            }
-            .into());
+    let (mut max_sh, mut max_sw) = (0, 0);
+    for (i, image) in job.images.iter().enumerate() {
+        check_view_size(image)?;
+        if i > 0 {
+            max_sh = max(max_sh, image.height);
+            max_sw = max(max_sw, image.width);
         }
     }
-    let (hh, ww) = (job.height, job.width);
+    let (hh, ww) = (job.images[0].height, job.images[0].width);
     let full = hh.checked_mul(ww).ok_or(ShapeError::Overflow)?;
     let (h, w) = (hh / 2, ww / 2);
     let n = full / 4;
     let image_len = full.checked_mul(3).ok_or(ShapeError::Overflow)?;
-    check_len(
-        "images",
-        job.images.len(),
-        image_len.checked_mul(v).ok_or(ShapeError::Overflow)?,
-    )?;
     check_len("cameras", job.cameras.len(), v)?;
     check_len("image stats", job.stats.len(), v)?;
     check_len("mono depth", job.mono_depth.len(), full)?;
@@ -153,7 +225,7 @@ pub fn forward(
     }
     let (d_min, d_max) = (job.range.d_min(), job.range.d_max());
     let scale = RangeScale::new(d_min, d_max, job.interval)?;
-    arena.check(&forward_plan(config, hh, ww, v))?;
+    arena.check(&forward_plan_windows(config, hh, ww, v, max_sh, max_sw))?;
 
     // Half-resolution cameras and the reference -> source homographies.
     let (reference, sources_cams) = job
@@ -175,37 +247,70 @@ pub fn forward(
         .into());
     }
     let fplane = fc.checked_mul(n).ok_or(ShapeError::Overflow)?;
+    let mut source_lens = [0usize; MAX_VIEWS];
+    let mut source_total = 0usize;
+    for (slot, image) in source_lens.iter_mut().zip(&job.images[1..]) {
+        *slot = fc
+            .checked_mul(image.height / 2)
+            .and_then(|p| p.checked_mul(image.width / 2))
+            .ok_or(ShapeError::Overflow)?;
+        source_total = source_total
+            .checked_add(*slot)
+            .ok_or(ShapeError::Overflow)?;
+    }
     let mut s = arena.scope();
-    let feats = s.alloc::<f32>(fplane.checked_mul(v).ok_or(ShapeError::Overflow)?)?;
+    let ref_feats = s.alloc::<f32>(fplane)?;
+    let src_feats = s.alloc::<f32>(source_total)?;
     let d_m = s.alloc::<f32>(n)?;
     let n_full = s.alloc::<f32>(image_len)?;
     let n_half = s.alloc::<f32>(n.saturating_mul(3))?;
     let conf1 = s.alloc::<f32>(n)?;
     let conf2 = s.alloc::<f32>(n)?;
-    for ((img, stats), f) in job
-        .images
-        .chunks_exact(image_len)
-        .zip(job.stats)
-        .zip(feats.chunks_exact_mut(fplane))
-    {
-        fpn_features(&weights.model.fpn, img, (hh, ww), stats, &mut s, f)?;
+    let (ref_image, src_images) = (&job.images[0], &job.images[1..]);
+    fpn_features(
+        &weights.model.fpn,
+        ref_image.pixels,
+        (hh, ww),
+        &job.stats[0],
+        &mut s,
+        ref_feats,
+    )?;
+    let mut rest: &mut [f32] = src_feats;
+    for ((image, stats), &len) in src_images.iter().zip(&job.stats[1..]).zip(&source_lens) {
+        let (f, tail) = core::mem::take(&mut rest).split_at_mut(len);
+        rest = tail;
+        fpn_features(
+            &weights.model.fpn,
+            image.pixels,
+            (image.height, image.width),
+            stats,
+            &mut s,
+            f,
+        )?;
     }
     prior_depth(job.mono_depth, (hh, ww), &job.mono_range, d_min, d_max, d_m)?;
     prior_normals(job.mono_normal, (hh, ww), n_full, n_half)?;
 
-    let (ref_feats, src_feats) = feats.split_at(fplane);
     let placeholder = Source {
         features: &[],
+        height: 0,
+        width: 0,
         homography: &identity,
     };
     let mut sources = [placeholder; MAX_VIEWS];
-    for ((slot, hom), f) in sources
+    let mut rest: &[f32] = src_feats;
+    for (((slot, hom), image), &len) in sources
         .iter_mut()
         .zip(&homs)
-        .zip(src_feats.chunks_exact(fplane))
+        .zip(src_images)
+        .zip(&source_lens)
     {
+        let (f, tail) = rest.split_at(len);
+        rest = tail;
         *slot = Source {
             features: f,
+            height: image.height / 2,
+            width: image.width / 2,
             homography: hom,
         };
     }

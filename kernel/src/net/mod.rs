@@ -4,10 +4,10 @@
 //! half-resolution head ([`fpn`]), the per-stage depth range predictor ([`drp`]), the
 //! candidates, warp + correlation, view weights and fused cost ([`cost`]), the NCA U-Net
 //! ([`unet`]), the mono prior and the stage cascade ([`stages`]), the refinement ([`ndr`])
-//! the whole network on one small image ([`forward`]), and the tile geometry: a grid of
+//! the whole network on one small image ([`forward`]), the tile geometry: a grid of
 //! half-resolution cores with halos and, per source view, the window its candidates can
-//! project into ([`tile`]). Running `forward` per tile and stitching is the driver's job
-//! (host-sim), still to come.
+//! project into ([`tile`]), and one tile of a whole scene run in a fixed arena ([`tiled`]).
+//! Looping over the tiles and stitching the cores is the driver's job (host-sim `run`).
 //!
 //! Every function takes channel-first `(C, h, w)` slices with their size, an [`Arena`] for
 //! its scratch and a caller output slice; a tile is a smaller image with its K shifted.
@@ -21,6 +21,7 @@ pub mod fpn;
 pub mod ndr;
 pub mod stages;
 pub mod tile;
+pub mod tiled;
 pub mod unet;
 pub mod weights;
 

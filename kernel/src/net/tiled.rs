@@ -1,0 +1,554 @@
+//! The network over a whole image, one tile at a time, in one fixed arena (DESIGN.md sec. 4).
+//!
+//! The caller keeps the whole images (they may sit in flash or external RAM) as a [`Scene`].
+//! For one [`TileSpec`], [`run_tile`] copies the tile's reference window and, per source view,
+//! the window its candidates can reach ([`source_windows`]) into the arena, runs
+//! [`forward`](super::forward::forward) on those windows with the cameras cropped to match,
+//! and writes the tile's core into core-sized caller outputs. The arena depends only on the
+//! [`TileLimits`] ([`tile_plan`]), never on the image size, so one static buffer serves a
+//! 768x384 and a 3536x3888 image alike.
+//!
+//! Tiled output is not bit-identical to a whole-image run: the U-Net, the FPN and NDR see
+//! zero padding at the reference window's edge where the whole image has pixels (the halo
+//! keeps that away from the core), and candidates beyond the widened depth range
+//! ([`TileLimits::depth_margin`]) read zeros where the whole image might have data. How much
+//! this moves the depth is measured per tile configuration in docs/memory.md.
+
+use super::forward::{
+    forward, forward_plan_after, ForwardJob, ForwardOutputs, ViewImage, MAX_VIEWS,
+    SIZE_DIVISOR,
+};
+use super::fpn::ImageStats;
+use super::stages::MonoRange;
+use super::tile::{source_window, Rect, TileSpec, WindowBudget};
+use super::weights::{NetworkWeights, STAGES};
+use crate::arena::{Arena, ArenaPlan};
+use crate::blob::ModelConfig;
+use crate::error::{Error, Result, ShapeError, TileError};
+use crate::geometry::{Camera, DepthRange};
+use crate::ops::check_len;
+
+/// Full-resolution source pixels kept around a footprint so that the FPN features inside it
+/// equal the whole image's: the FPN's receptive field reaches 22 full-resolution pixels
+/// (3x3, 3x3, 5x5/2, 2 x 3x3 at 1/2, 5x5/2, 2 x 3x3 at 1/4, 3x3 at 1/2), rounded up.
+pub const FEATURE_MARGIN_PX: usize = 32;
+
+/// Source windows start and end on multiples of this (full-resolution pixels): the network's
+/// [`SIZE_DIVISOR`], which also keeps the FPN's stride-2 levels on the whole image's lattice.
+pub const SOURCE_ALIGN: usize = SIZE_DIVISOR;
+
+/// A whole multi-view image set, borrowed: what a tile is cut from.
+#[derive(Debug, Clone, Copy)]
+pub struct Scene<'a> {
+    /// RGB images `(V, 3, H, W)`, the reference first, in the loader's scale ([0, 1]).
+    pub images: &'a [f32],
+    /// Number of views `V` (2..=[`MAX_VIEWS`]).
+    pub views: usize,
+    /// Image height `H` (a multiple of [`SIZE_DIVISOR`]).
+    pub height: usize,
+    /// Image width `W` (a multiple of [`SIZE_DIVISOR`]).
+    pub width: usize,
+    /// Full-resolution camera of every view.
+    pub cameras: &'a [Camera],
+    /// The scene's depth bounds.
+    pub range: DepthRange,
+    /// Depth interval.
+    pub interval: f32,
+    /// Relative mono depth of the reference `(H, W)`.
+    pub mono_depth: &'a [f32],
+    /// Its per-image range and kind (of the whole image, so every tile scales alike).
+    pub mono_range: MonoRange,
+    /// Mono normals of the reference `(3, H, W)`.
+    pub mono_normal: &'a [f32],
+    /// Normalisation statistics of every whole image ([`ImageStats::of`]).
+    pub stats: &'a [ImageStats],
+}
+
+impl Scene<'_> {
+    /// Check views, sizes and every slice length.
+    ///
+    /// # Errors
+    /// `Shape(Unsupported)` for `V` outside `2..=MAX_VIEWS` or sizes that are not positive
+    /// multiples of [`SIZE_DIVISOR`]; `Shape(LengthMismatch)` for a slice of the wrong length.
+    pub fn validate(&self) -> Result<()> {
+        if !(2..=MAX_VIEWS).contains(&self.views) {
+            return Err(ShapeError::Unsupported {
+                what: "views (2..=8)",
+                got: self.views,
+            }
+            .into());
+        }
+        check_multiple("image height not a multiple of 16", self.height)?;
+        check_multiple("image width not a multiple of 16", self.width)?;
+        let full = self
+            .height
+            .checked_mul(self.width)
+            .ok_or(ShapeError::Overflow)?;
+        let image = full.checked_mul(3).ok_or(ShapeError::Overflow)?;
+        let all = image
+            .checked_mul(self.views)
+            .ok_or(ShapeError::Overflow)?;
+        check_len("scene images", self.images.len(), all)?;
+        check_len("scene cameras", self.cameras.len(), self.views)?;
+        check_len("scene image stats", self.stats.len(), self.views)?;
+        check_len("scene mono depth", self.mono_depth.len(), full)?;
+        check_len("scene mono normals", self.mono_normal.len(), image).map_err(Error::from)
+    }
+}
+
+fn check_multiple(what: &'static str, v: usize) -> Result<()> {
+    if v == 0 || !v.is_multiple_of(SIZE_DIVISOR) {
+        return Err(ShapeError::Unsupported { what, got: v }.into());
+    }
+    Ok(())
+}
+
+/// What an arena is planned for: the largest reference window and source window a tile may
+/// use, and how far past the scene's depth range candidates are followed into the sources.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct TileLimits {
+    /// Largest reference window width (full-resolution pixels, a multiple of 16).
+    pub window_w: usize,
+    /// Largest reference window height (full-resolution pixels, a multiple of 16).
+    pub window_h: usize,
+    /// Largest source window (full-resolution pixels, multiples of 16).
+    pub source: WindowBudget,
+    /// The footprint covers depths `[d_min - m s, d_max + m s]` with `s = d_max - d_min`
+    /// (the lower end kept at or above `d_min / 2`): the DRP's candidates are not clamped to
+    /// the range (A11), so they can reach past it.
+    pub depth_margin: f32,
+}
+
+impl TileLimits {
+    /// Limits for tiles of `core` half-resolution pixels square with `halo` on each side
+    /// (window `2 (core + 2 halo)` rounded up to 16) and sources `extra` full-resolution
+    /// pixels larger than the window on each axis (rounded up to 16).
+    pub const fn square(core: usize, halo: usize, extra: usize, depth_margin: f32) -> Self {
+        let window = round_up(
+            core.saturating_add(halo.saturating_mul(2))
+                .saturating_mul(2),
+            SIZE_DIVISOR,
+        );
+        let source = round_up(window.saturating_add(extra), SOURCE_ALIGN);
+        TileLimits {
+            window_w: window,
+            window_h: window,
+            source: WindowBudget {
+                max_w: source,
+                max_h: source,
+            },
+            depth_margin,
+        }
+    }
+
+    /// Check the limits themselves.
+    ///
+    /// # Errors
+    /// `Shape(Unsupported)` for sizes that are not positive multiples of 16;
+    /// `InvalidParameter` for a negative or non-finite depth margin.
+    pub fn validate(&self) -> Result<()> {
+        check_multiple("tile window width not a multiple of 16", self.window_w)?;
+        check_multiple("tile window height not a multiple of 16", self.window_h)?;
+        check_multiple("source window width not a multiple of 16", self.source.max_w)?;
+        check_multiple(
+            "source window height not a multiple of 16",
+            self.source.max_h,
+        )?;
+        if !(self.depth_margin.is_finite() && self.depth_margin >= 0.0) {
+            return Err(Error::InvalidParameter {
+                what: "tile depth margin (finite, >= 0)",
+            });
+        }
+        Ok(())
+    }
+}
+
+const fn round_up(v: usize, m: usize) -> usize {
+    match v.checked_add(m - 1) {
+        Some(s) => s / m * m,
+        None => usize::MAX / m * m,
+    }
+}
+
+/// The exact arena bytes [`run_tile`] takes for `config`, `views` views and tiles within
+/// `limits`: the copied windows (reference image, sources, mono depth and normals), the
+/// window's outputs, then [`forward`](super::forward::forward) on the largest windows.
+/// Independent of the image size.
+pub const fn tile_plan(config: &ModelConfig, limits: &TileLimits, views: usize) -> ArenaPlan {
+    window_plan(
+        config,
+        (limits.window_h, limits.window_w),
+        views,
+        (limits.source.max_h, limits.source.max_w),
+    )
+}
+
+/// [`tile_plan`] for one tile's actual window sizes.
+const fn window_plan(
+    config: &ModelConfig,
+    (wh, ww): (usize, usize),
+    views: usize,
+    (sh, sw): (usize, usize),
+) -> ArenaPlan {
+    let full = wh.saturating_mul(ww);
+    let n = (wh / 2).saturating_mul(ww / 2);
+    let source = sh.saturating_mul(sw).saturating_mul(3);
+    let root = ArenaPlan::new();
+    let child = root
+        .child()
+        .with::<f32>(full.saturating_mul(3))
+        .with::<f32>(views.saturating_sub(1).saturating_mul(source))
+        .with::<f32>(full)
+        .with::<f32>(full.saturating_mul(3))
+        .with::<f32>(full)
+        .with::<f32>(n)
+        .with::<f32>(n.saturating_mul(STAGES))
+        .with::<f32>(n.saturating_mul(STAGES));
+    root.join(forward_plan_after(child, config, wh, ww, views, (sh, sw)))
+}
+
+/// Where one tile reads: its reference window and each source's window (full-resolution
+/// pixels of the respective image).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct TileWindows {
+    /// The reference window ([`TileSpec::full_res_window`]).
+    pub reference: Rect,
+    /// Source `i` (view `i + 1`): the aligned window of its image, or `None` when the tile's
+    /// footprint misses that image (the source then contributes zeros, as it would for the
+    /// whole image).
+    pub sources: [Option<Rect>; MAX_VIEWS - 1],
+    /// Number of sources, `V - 1`.
+    pub count: usize,
+}
+
+impl TileWindows {
+    /// The largest source window height and width (0 if none).
+    pub fn largest_source(&self) -> (usize, usize) {
+        let mut hw = (0, 0);
+        for r in self.sources.iter().take(self.count).flatten() {
+            hw = (hw.0.max(r.h), hw.1.max(r.w));
+        }
+        hw
+    }
+}
+
+/// The window a source without any footprint gets: a small corner that no candidate reaches.
+const EMPTY_SOURCE: Rect = Rect {
+    x0: 0,
+    y0: 0,
+    w: SOURCE_ALIGN,
+    h: SOURCE_ALIGN,
+};
+
+/// Depths the source footprints cover: the scene's range widened by `margin` spans.
+fn footprint_depths(range: &DepthRange, margin: f32) -> Result<DepthRange> {
+    let (lo, hi) = (range.d_min(), range.d_max());
+    let span = hi - lo;
+    let wide_lo = (lo - margin * span).max(0.5 * lo);
+    DepthRange::new(wide_lo, hi + margin * span)
+}
+
+/// Grow `raw` by [`FEATURE_MARGIN_PX`] and snap it outwards to [`SOURCE_ALIGN`] within a
+/// `w x h` image (both multiples of the alignment).
+fn aligned_source_window(raw: &Rect, w: usize, h: usize) -> Rect {
+    let snap = |start: usize, len: usize, n: usize| {
+        let lo = start.saturating_sub(FEATURE_MARGIN_PX) / SOURCE_ALIGN * SOURCE_ALIGN;
+        let end = start
+            .saturating_add(len)
+            .saturating_add(FEATURE_MARGIN_PX)
+            .min(n);
+        let hi = round_up(end, SOURCE_ALIGN).min(n);
+        (lo, hi - lo)
+    };
+    let (x0, ww) = snap(raw.x0, raw.w, w);
+    let (y0, hh) = snap(raw.y0, raw.h, h);
+    Rect {
+        x0,
+        y0,
+        w: ww,
+        h: hh,
+    }
+}
+
+/// The windows `tile` reads in `scene` under `limits`, without running anything (a driver
+/// uses this to split tiles whose footprint is too large before it runs them).
+///
+/// # Errors
+/// The [`Scene::validate`] and [`TileLimits::validate`] errors; `Tile(CoreExceedsImage)` if
+/// the tile's window leaves the image's half-resolution grid; `Tile(WindowTooLarge)` if it
+/// exceeds the planned window; `Tile(BehindSource)`; `Tile(FootprintTooLarge)` if a source
+/// window (after the feature margin and alignment) exceeds `limits.source`; camera and range
+/// errors from widening the depth range.
+pub fn source_windows(
+    scene: &Scene<'_>,
+    tile: &TileSpec,
+    limits: &TileLimits,
+) -> Result<TileWindows> {
+    scene.validate()?;
+    limits.validate()?;
+    let (gw, gh) = (scene.width / 2, scene.height / 2);
+    let x1 = tile.window.x0.saturating_add(tile.window.w);
+    let y1 = tile.window.y0.saturating_add(tile.window.h);
+    if x1 > gw || y1 > gh || tile.window.w == 0 || tile.window.h == 0 {
+        return Err(TileError::CoreExceedsImage {
+            need_w: x1,
+            need_h: y1,
+            have_w: gw,
+            have_h: gh,
+        }
+        .into());
+    }
+    let reference = tile.full_res_window();
+    if reference.w > limits.window_w || reference.h > limits.window_h {
+        return Err(TileError::WindowTooLarge {
+            need_w: reference.w,
+            need_h: reference.h,
+            max_w: limits.window_w,
+            max_h: limits.window_h,
+        }
+        .into());
+    }
+    let depths = footprint_depths(&scene.range, limits.depth_margin)?;
+    let unlimited = WindowBudget {
+        max_w: usize::MAX,
+        max_h: usize::MAX,
+    };
+    let mut windows = TileWindows {
+        reference,
+        sources: [None; MAX_VIEWS - 1],
+        count: scene.views - 1,
+    };
+    let (ref_cam, src_cams) = scene
+        .cameras
+        .split_first()
+        .ok_or(ShapeError::ZeroDimension { what: "cameras" })?;
+    for (slot, cam) in windows.sources.iter_mut().zip(src_cams) {
+        let raw = source_window(
+            tile,
+            ref_cam,
+            cam,
+            scene.width,
+            scene.height,
+            depths,
+            unlimited,
+        )?;
+        *slot = match raw {
+            None => None,
+            Some(r) => {
+                let a = aligned_source_window(&r, scene.width, scene.height);
+                if a.w > limits.source.max_w || a.h > limits.source.max_h {
+                    return Err(TileError::FootprintTooLarge {
+                        need_w: a.w,
+                        need_h: a.h,
+                        max_w: limits.source.max_w,
+                        max_h: limits.source.max_h,
+                    }
+                    .into());
+                }
+                Some(a)
+            }
+        };
+    }
+    Ok(windows)
+}
+
+/// Where [`run_tile`] writes: the tile's core only.
+#[derive(Debug)]
+pub struct TileOutputs<'o> {
+    /// D_ref of the core, full resolution `(2 core.h, 2 core.w)`.
+    pub depth_ref: &'o mut [f32],
+    /// Stage-3 confidence of the core `(core.h, core.w)`.
+    pub confidence: &'o mut [f32],
+    /// D_pred of stage 1, 2, 3 on the core, each `(core.h, core.w)`.
+    pub depth: [&'o mut [f32]; STAGES],
+    /// R_k of stage 1, 2, 3 on the core, each `(core.h, core.w)`.
+    pub range: [&'o mut [f32]; STAGES],
+}
+
+/// Copy the `rect` window of every channel of a `(c, h, w)` image into `out`
+/// `(c, rect.h, rect.w)`. All bounds were checked by the caller; `get` keeps it panic-free.
+fn copy_window(
+    image: &[f32],
+    (c, w): (usize, usize),
+    h: usize,
+    rect: &Rect,
+    out: &mut [f32],
+) -> Result<()> {
+    let plane = h.saturating_mul(w);
+    let mut o = out.chunks_exact_mut(rect.w);
+    for ch in 0..c {
+        for y in rect.y0..rect.y0 + rect.h {
+            let start = ch * plane + y * w + rect.x0;
+            let row = image
+                .get(start..start + rect.w)
+                .ok_or(ShapeError::Overflow)?;
+            o.next().ok_or(ShapeError::Overflow)?.copy_from_slice(row);
+        }
+    }
+    Ok(())
+}
+
+/// Run one tile of `scene` into `out` with scratch from `arena` (at least [`tile_plan`] for
+/// `limits`; exactly what this tile's windows need is checked before any work).
+///
+/// Returns the windows it read.
+///
+/// # Errors
+/// The [`source_windows`] errors; `LengthMismatch` for outputs that are not the core's size;
+/// `ArenaTooSmall` before any work; the network's errors otherwise.
+pub fn run_tile(
+    weights: &NetworkWeights<'_>,
+    scene: &Scene<'_>,
+    tile: &TileSpec,
+    limits: &TileLimits,
+    arena: &mut Arena<'_>,
+    out: &mut TileOutputs<'_>,
+) -> Result<TileWindows> {
+    let windows = source_windows(scene, tile, limits)?;
+    let core_n = tile
+        .core
+        .w
+        .checked_mul(tile.core.h)
+        .ok_or(ShapeError::Overflow)?;
+    check_len(
+        "tile depth_ref",
+        out.depth_ref.len(),
+        core_n.checked_mul(4).ok_or(ShapeError::Overflow)?,
+    )?;
+    check_len("tile confidence", out.confidence.len(), core_n)?;
+    for k in 0..STAGES {
+        check_len("tile stage depth", out.depth[k].len(), core_n)?;
+        check_len("tile stage range", out.range[k].len(), core_n)?;
+    }
+    let count = windows.count;
+    let mut src_rects = [EMPTY_SOURCE; MAX_VIEWS - 1];
+    for (slot, r) in src_rects.iter_mut().zip(&windows.sources).take(count) {
+        *slot = r.unwrap_or(EMPTY_SOURCE);
+    }
+    let (mut sh, mut sw) = (0, 0);
+    for r in src_rects.iter().take(count) {
+        sh = sh.max(r.h);
+        sw = sw.max(r.w);
+    }
+    let win = windows.reference;
+    arena.check(&window_plan(
+        &weights.model.config,
+        (win.h, win.w),
+        scene.views,
+        (sh, sw),
+    ))?;
+
+    let (hh, ww) = (scene.height, scene.width);
+    let image_len = hh.saturating_mul(ww).saturating_mul(3);
+    let full = win.h.saturating_mul(win.w);
+    let n = full / 4;
+    let mut s = arena.scope();
+    let ref_img = s.alloc::<f32>(full.saturating_mul(3))?;
+    copy_window(scene.images, (3, ww), hh, &win, ref_img)?;
+    let mut src_lens = [0usize; MAX_VIEWS - 1];
+    let mut src_total = 0usize;
+    for (len, r) in src_lens.iter_mut().zip(&src_rects).take(count) {
+        *len = r.w.saturating_mul(r.h).saturating_mul(3);
+        src_total = src_total.saturating_add(*len);
+    }
+    let src_img = s.alloc::<f32>(src_total)?;
+    {
+        let mut rest: &mut [f32] = src_img;
+        for (i, (r, &len)) in src_rects.iter().zip(&src_lens).take(count).enumerate() {
+            let (dst, tail) = core::mem::take(&mut rest).split_at_mut(len);
+            rest = tail;
+            let view = scene
+                .images
+                .get((i + 1) * image_len..(i + 2) * image_len)
+                .ok_or(ShapeError::Overflow)?;
+            copy_window(view, (3, ww), hh, r, dst)?;
+        }
+    }
+    let mono = s.alloc::<f32>(full)?;
+    copy_window(scene.mono_depth, (1, ww), hh, &win, mono)?;
+    let normal = s.alloc::<f32>(full.saturating_mul(3))?;
+    copy_window(scene.mono_normal, (3, ww), hh, &win, normal)?;
+    let d_ref = s.alloc::<f32>(full)?;
+    let conf = s.alloc::<f32>(n)?;
+    let depth = s.alloc::<f32>(n.saturating_mul(STAGES))?;
+    let range = s.alloc::<f32>(n.saturating_mul(STAGES))?;
+
+    let mut cameras = [scene.cameras[0]; MAX_VIEWS];
+    cameras[0] = scene.cameras[0].cropped(win.x0 as f32, win.y0 as f32)?;
+    for ((slot, cam), r) in cameras[1..]
+        .iter_mut()
+        .zip(&scene.cameras[1..])
+        .zip(&src_rects)
+    {
+        *slot = cam.cropped(r.x0 as f32, r.y0 as f32)?;
+    }
+    let placeholder = ViewImage {
+        pixels: &[],
+        height: 0,
+        width: 0,
+    };
+    let mut images = [placeholder; MAX_VIEWS];
+    images[0] = ViewImage {
+        pixels: ref_img,
+        height: win.h,
+        width: win.w,
+    };
+    {
+        let mut rest: &[f32] = src_img;
+        for ((slot, r), &len) in images[1..].iter_mut().zip(&src_rects).zip(&src_lens).take(count)
+        {
+            let (px, tail) = rest.split_at(len);
+            rest = tail;
+            *slot = ViewImage {
+                pixels: px,
+                height: r.h,
+                width: r.w,
+            };
+        }
+    }
+    let job = ForwardJob {
+        images: &images[..scene.views],
+        cameras: &cameras[..scene.views],
+        range: scene.range,
+        interval: scene.interval,
+        mono_depth: mono,
+        mono_range: scene.mono_range,
+        mono_normal: normal,
+        stats: scene.stats,
+    };
+    {
+        let (d1, rest) = depth.split_at_mut(n);
+        let (d2, d3) = rest.split_at_mut(n);
+        let (r1, rest) = range.split_at_mut(n);
+        let (r2, r3) = rest.split_at_mut(n);
+        let mut fo = ForwardOutputs {
+            depth_ref: &mut *d_ref,
+            confidence: &mut *conf,
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+        };
+        forward(weights, &job, &mut s, &mut fo)?;
+    }
+
+    // The core's crop of the window's outputs.
+    let crop = tile.crop;
+    let full_crop = Rect {
+        x0: crop.x0 * 2,
+        y0: crop.y0 * 2,
+        w: crop.w * 2,
+        h: crop.h * 2,
+    };
+    copy_window(d_ref, (1, win.w), win.h, &full_crop, out.depth_ref)?;
+    let half = (win.w / 2, win.h / 2);
+    copy_window(conf, (1, half.0), half.1, &crop, out.confidence)?;
+    for k in 0..STAGES {
+        let (a, b) = (k * n, (k + 1) * n);
+        let d = depth.get(a..b).ok_or(ShapeError::Overflow)?;
+        copy_window(d, (1, half.0), half.1, &crop, out.depth[k])?;
+        let r = range.get(a..b).ok_or(ShapeError::Overflow)?;
+        copy_window(r, (1, half.0), half.1, &crop, out.range[k])?;
+    }
+    Ok(windows)
+}
