@@ -35,7 +35,13 @@ fn main() {
     println!("| config | core (half-res) | halo | window (full res) | source window | arena bytes | MiB |");
     println!("|---|---:|---:|---|---|---:|---:|");
     for (name, cfg) in configs {
-        for (core, halo, extra) in [(32, 16, 192), (48, 16, 192), (64, 16, 192), (64, 24, 192), (96, 16, 192)] {
+        for (core, halo, extra) in [
+            (32, 16, 192),
+            (48, 16, 192),
+            (64, 16, 192),
+            (64, 24, 192),
+            (96, 16, 192),
+        ] {
             let limits = TileLimits::square(core, halo, extra, 0.5);
             let bytes = tile_plan(&cfg, &limits, 3).bytes();
             println!(

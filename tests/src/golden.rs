@@ -4,7 +4,10 @@
 
 use crate::AlignedBuf;
 use adr_mvs_kernel::blob::ModelConfig;
-use adr_mvs_kernel::geometry::{Camera, Mat3, Mat3d, Vec3d};
+use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, Vec3d};
+use adr_mvs_kernel::net::forward::{ForwardJob, ForwardOutputs, ViewImage};
+use adr_mvs_kernel::net::fpn::ImageStats;
+use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::{write_blob, TensorSpec};
 use safetensors::{Dtype, SafeTensors};
@@ -161,5 +164,142 @@ pub fn d_cur_name(k: usize) -> String {
         "prior.depth".to_string()
     } else {
         format!("stage{}.depth", k - 1)
+    }
+}
+
+/// Owned inputs of one golden case for `forward`.
+pub struct Job {
+    /// RGB images `(V, 3, H, W)`.
+    pub images: Vec<f32>,
+    /// Number of views `V`.
+    pub views: usize,
+    /// Image height `H`.
+    pub hh: usize,
+    /// Image width `W`.
+    pub ww: usize,
+    /// Full-resolution cameras.
+    pub cameras: Vec<Camera>,
+    /// The depth range.
+    pub range: DepthRange,
+    /// The depth interval.
+    pub interval: f32,
+    /// Mono depth `(H, W)`.
+    pub mono: Vec<f32>,
+    /// Its range and kind.
+    pub mono_range: MonoRange,
+    /// Mono normals `(3, H, W)`.
+    pub normal: Vec<f32>,
+    /// Whole-image statistics per view.
+    pub stats: Vec<ImageStats>,
+}
+
+impl Job {
+    /// The inputs of a golden case.
+    pub fn from_golden(g: &GoldenFile) -> Self {
+        let (images, is) = g.f32("input.images");
+        let (views, hh, ww) = (is[0], is[2], is[3]);
+        let stats = images
+            .chunks_exact(3 * hh * ww)
+            .map(|img| ImageStats::of(img, hh, ww).unwrap())
+            .collect();
+        let k = g.v("input.intrinsics");
+        let t = g.f64("input.extrinsics");
+        let cameras = (0..views)
+            .map(|view| {
+                let k: Mat3 =
+                    std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
+                let t = &t[view * 16..view * 16 + 16];
+                let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
+                let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
+                Camera::from_matrices(&k, rot, trans).unwrap()
+            })
+            .collect();
+        let mr = g.v("input.mono_range");
+        Job {
+            images,
+            views,
+            hh,
+            ww,
+            cameras,
+            range: DepthRange::new(g.scalar("input.d_min"), g.scalar("input.d_max")).unwrap(),
+            interval: g.scalar("input.interval"),
+            mono: g.v("input.mono_depth"),
+            mono_range: MonoRange {
+                r_min: mr[0],
+                r_max: mr[1],
+                kind: MonoKind::Inverse,
+            },
+            normal: g.v("input.mono_normal"),
+            stats,
+        }
+    }
+
+    /// Every view as a [`ViewImage`].
+    pub fn view_images(&self) -> Vec<ViewImage<'_>> {
+        // `views` views of `3 hh ww` each; an edited job may leave the last one short.
+        let len = 3 * self.hh * self.ww;
+        (0..self.views)
+            .map(|v| ViewImage {
+                pixels: &self.images
+                    [(v * len).min(self.images.len())..((v + 1) * len).min(self.images.len())],
+                height: self.hh,
+                width: self.ww,
+            })
+            .collect()
+    }
+
+    /// The job over `images` (from [`Job::view_images`]).
+    pub fn job<'a>(&'a self, images: &'a [ViewImage<'a>]) -> ForwardJob<'a> {
+        ForwardJob {
+            images,
+            cameras: &self.cameras,
+            range: self.range,
+            interval: self.interval,
+            mono_depth: &self.mono,
+            mono_range: self.mono_range,
+            mono_normal: &self.normal,
+            stats: &self.stats,
+        }
+    }
+}
+
+/// Owned outputs of `forward`.
+pub struct Outs {
+    /// D_ref `(H, W)`.
+    pub d_ref: Vec<f32>,
+    /// Stage-3 confidence `(H/2, W/2)`.
+    pub conf: Vec<f32>,
+    /// Stage depths.
+    pub depth: Vec<Vec<f32>>,
+    /// Stage ranges.
+    pub range: Vec<Vec<f32>>,
+}
+
+impl Outs {
+    /// NaN-filled outputs for an `hh x ww` image.
+    pub fn new(hh: usize, ww: usize) -> Self {
+        let n = hh * ww / 4;
+        Outs {
+            d_ref: vec![f32::NAN; hh * ww],
+            conf: vec![f32::NAN; n],
+            depth: vec![vec![f32::NAN; n]; 3],
+            range: vec![vec![f32::NAN; n]; 3],
+        }
+    }
+
+    /// The outputs as [`ForwardOutputs`].
+    pub fn view(&mut self) -> ForwardOutputs<'_> {
+        let [d1, d2, d3] = &mut self.depth[..] else {
+            unreachable!()
+        };
+        let [r1, r2, r3] = &mut self.range[..] else {
+            unreachable!()
+        };
+        ForwardOutputs {
+            depth_ref: &mut self.d_ref,
+            confidence: &mut self.conf,
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+        }
     }
 }

@@ -13,10 +13,10 @@
 use adr_mvs_kernel::arena::{Arena, ArenaPlan};
 use adr_mvs_kernel::blob::{Blob, ModelConfig};
 use adr_mvs_kernel::error::{CameraError, Error, ModelError, ShapeError, TensorPart};
-use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, PairHomography, Vec3d};
+use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, PairHomography};
 use adr_mvs_kernel::net::cost::Source;
 use adr_mvs_kernel::net::drp::RangeScale;
-use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage};
+use adr_mvs_kernel::net::forward::{forward, forward_plan};
 use adr_mvs_kernel::net::fpn::{fpn_features, ImageStats};
 use adr_mvs_kernel::net::ndr::{ndr_plan, refine_depth};
 use adr_mvs_kernel::net::stages::{
@@ -28,7 +28,7 @@ use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_tests::golden::{errors, make_blob, weight_specs, GoldenFile, Spec};
+use adr_mvs_tests::golden::{errors, make_blob, weight_specs, GoldenFile, Job, Outs, Spec};
 use adr_mvs_tests::AlignedBuf;
 
 const CASES: [&str; 3] = ["whole", "corner", "far"];
@@ -448,123 +448,6 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
     assert!(report.failures.is_empty(), "{:#?}", report.failures);
 }
 
-/// Owned inputs of one golden case for `forward`.
-struct Job {
-    images: Vec<f32>,
-    views: usize,
-    hh: usize,
-    ww: usize,
-    cameras: Vec<Camera>,
-    range: DepthRange,
-    interval: f32,
-    mono: Vec<f32>,
-    mono_range: MonoRange,
-    normal: Vec<f32>,
-    stats: Vec<ImageStats>,
-}
-
-impl Job {
-    fn from_golden(g: &GoldenFile) -> Self {
-        let (images, is) = g.f32("input.images");
-        let (views, hh, ww) = (is[0], is[2], is[3]);
-        let stats = images
-            .chunks_exact(3 * hh * ww)
-            .map(|img| ImageStats::of(img, hh, ww).unwrap())
-            .collect();
-        let k = g.v("input.intrinsics");
-        let t = g.f64("input.extrinsics");
-        let cameras = (0..views)
-            .map(|view| {
-                let k: Mat3 =
-                    std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
-                let t = &t[view * 16..view * 16 + 16];
-                let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
-                let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
-                Camera::from_matrices(&k, rot, trans).unwrap()
-            })
-            .collect();
-        let mr = g.v("input.mono_range");
-        Job {
-            images,
-            views,
-            hh,
-            ww,
-            cameras,
-            range: DepthRange::new(g.scalar("input.d_min"), g.scalar("input.d_max")).unwrap(),
-            interval: g.scalar("input.interval"),
-            mono: g.v("input.mono_depth"),
-            mono_range: MonoRange {
-                r_min: mr[0],
-                r_max: mr[1],
-                kind: MonoKind::Inverse,
-            },
-            normal: g.v("input.mono_normal"),
-            stats,
-        }
-    }
-
-    fn view_images(&self) -> Vec<ViewImage<'_>> {
-        // `views` views of `3 hh ww` each; an edited job may leave the last one short.
-        let len = 3 * self.hh * self.ww;
-        (0..self.views)
-            .map(|v| ViewImage {
-                pixels: &self.images[(v * len).min(self.images.len())
-                    ..((v + 1) * len).min(self.images.len())],
-                height: self.hh,
-                width: self.ww,
-            })
-            .collect()
-    }
-
-    fn job<'a>(&'a self, images: &'a [ViewImage<'a>]) -> ForwardJob<'a> {
-        ForwardJob {
-            images,
-            cameras: &self.cameras,
-            range: self.range,
-            interval: self.interval,
-            mono_depth: &self.mono,
-            mono_range: self.mono_range,
-            mono_normal: &self.normal,
-            stats: &self.stats,
-        }
-    }
-}
-
-/// Owned outputs of `forward`.
-struct Outs {
-    d_ref: Vec<f32>,
-    conf: Vec<f32>,
-    depth: Vec<Vec<f32>>,
-    range: Vec<Vec<f32>>,
-}
-
-impl Outs {
-    fn new(hh: usize, ww: usize) -> Self {
-        let n = hh * ww / 4;
-        Outs {
-            d_ref: vec![f32::NAN; hh * ww],
-            conf: vec![f32::NAN; n],
-            depth: vec![vec![f32::NAN; n]; 3],
-            range: vec![vec![f32::NAN; n]; 3],
-        }
-    }
-
-    fn view(&mut self) -> ForwardOutputs<'_> {
-        let [d1, d2, d3] = &mut self.depth[..] else {
-            unreachable!()
-        };
-        let [r1, r2, r3] = &mut self.range[..] else {
-            unreachable!()
-        };
-        ForwardOutputs {
-            depth_ref: &mut self.d_ref,
-            confidence: &mut self.conf,
-            depth: [d1, d2, d3],
-            range: [r1, r2, r3],
-        }
-    }
-}
-
 fn paper_weights() -> AlignedBuf {
     make_blob(
         &ModelConfig::PAPER,
@@ -594,7 +477,13 @@ fn forward_matches_the_twin_end_to_end() {
         let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
         let mut arena = Arena::new(mem.bytes_mut());
         let mut outs = Outs::new(job.hh, job.ww);
-        forward(&w, &job.job(&job.view_images()), &mut arena, &mut outs.view()).unwrap();
+        forward(
+            &w,
+            &job.job(&job.view_images()),
+            &mut arena,
+            &mut outs.view(),
+        )
+        .unwrap();
         assert_eq!(arena.high_water(), plan.bytes(), "forward_plan is exact");
         for k in 0..STAGES {
             let p = format!("stage{}", k + 1);
@@ -641,7 +530,13 @@ fn forward_err(edit: impl FnOnce(&mut Job), bytes: Option<usize>) -> Error {
     let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views).bytes();
     let mut mem = AlignedBuf::new(&vec![0u8; bytes.unwrap_or(plan.min(64 << 20))]);
     let mut arena = Arena::new(mem.bytes_mut());
-    let err = forward(&w, &job.job(&job.view_images()), &mut arena, &mut outs.view()).unwrap_err();
+    let err = forward(
+        &w,
+        &job.job(&job.view_images()),
+        &mut arena,
+        &mut outs.view(),
+    )
+    .unwrap_err();
     assert_eq!(arena.high_water(), 0, "no work before the error");
     println!("{err}");
     err
@@ -736,7 +631,13 @@ fn forward_refuses_a_wrong_output_length() {
     outs.range[1].pop();
     let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);
     let mut arena = Arena::new(mem.bytes_mut());
-    let err = forward(&w, &job.job(&job.view_images()), &mut arena, &mut outs.view()).unwrap_err();
+    let err = forward(
+        &w,
+        &job.job(&job.view_images()),
+        &mut arena,
+        &mut outs.view(),
+    )
+    .unwrap_err();
     assert!(
         matches!(
             err,

@@ -92,7 +92,11 @@ pub fn similarity(
     let vol = volume_len(depth, n)?;
     check_len("reference features", reference.len(), map_len)?;
     check_len("source channels", source_dims.channels, c)?;
-    check_len("source features", source.len(), source_dims.element_count()?)?;
+    check_len(
+        "source features",
+        source.len(),
+        source_dims.element_count()?,
+    )?;
     check_len("candidates", candidates.len(), vol)?;
     check_len("similarity", similarity.len(), vol)?;
     let have = scratch.len();

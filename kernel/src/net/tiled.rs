@@ -15,8 +15,7 @@
 //! this moves the depth is measured per tile configuration in docs/memory.md.
 
 use super::forward::{
-    forward, forward_plan_after, ForwardJob, ForwardOutputs, ViewImage, MAX_VIEWS,
-    SIZE_DIVISOR,
+    forward, forward_plan_after, ForwardJob, ForwardOutputs, ViewImage, MAX_VIEWS, SIZE_DIVISOR,
 };
 use super::fpn::ImageStats;
 use super::stages::MonoRange;
@@ -85,9 +84,7 @@ impl Scene<'_> {
             .checked_mul(self.width)
             .ok_or(ShapeError::Overflow)?;
         let image = full.checked_mul(3).ok_or(ShapeError::Overflow)?;
-        let all = image
-            .checked_mul(self.views)
-            .ok_or(ShapeError::Overflow)?;
+        let all = image.checked_mul(self.views).ok_or(ShapeError::Overflow)?;
         check_len("scene images", self.images.len(), all)?;
         check_len("scene cameras", self.cameras.len(), self.views)?;
         check_len("scene image stats", self.stats.len(), self.views)?;
@@ -150,7 +147,10 @@ impl TileLimits {
     pub fn validate(&self) -> Result<()> {
         check_multiple("tile window width not a multiple of 16", self.window_w)?;
         check_multiple("tile window height not a multiple of 16", self.window_h)?;
-        check_multiple("source window width not a multiple of 16", self.source.max_w)?;
+        check_multiple(
+            "source window width not a multiple of 16",
+            self.source.max_w,
+        )?;
         check_multiple(
             "source window height not a multiple of 16",
             self.source.max_h,
@@ -497,7 +497,11 @@ pub fn run_tile(
     };
     {
         let mut rest: &[f32] = src_img;
-        for ((slot, r), &len) in images[1..].iter_mut().zip(&src_rects).zip(&src_lens).take(count)
+        for ((slot, r), &len) in images[1..]
+            .iter_mut()
+            .zip(&src_rects)
+            .zip(&src_lens)
+            .take(count)
         {
             let (px, tail) = rest.split_at(len);
             rest = tail;

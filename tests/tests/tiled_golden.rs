@@ -1,0 +1,265 @@
+//! `net::tiled` on the golden inputs (seeded `paper` weights): one tile over the whole image
+//! is the whole-image `forward`; a grid of tiles whose halo reaches the whole image stitches
+//! to the whole-image result core by core; an arena of exactly `tile_plan` bytes runs every
+//! tile; source windows are aligned, inside the image and contain the candidate footprint.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use adr_mvs_kernel::arena::Arena;
+use adr_mvs_kernel::blob::{Blob, ModelConfig};
+use adr_mvs_kernel::geometry::DepthRange;
+use adr_mvs_kernel::net::forward::{forward, forward_plan};
+use adr_mvs_kernel::net::tile::{source_window, Rect, TileGrid, TileSpec, WindowBudget};
+use adr_mvs_kernel::net::tiled::{
+    run_tile, source_windows, tile_plan, Scene, TileLimits, TileOutputs, FEATURE_MARGIN_PX,
+    SOURCE_ALIGN,
+};
+use adr_mvs_kernel::net::NetworkWeights;
+use adr_mvs_kernel::weights::DType;
+use adr_mvs_tests::golden::{make_blob, weight_specs, GoldenFile, Job, Outs};
+use adr_mvs_tests::AlignedBuf;
+
+const STEM: &str = "paper-seed0";
+
+fn paper_blob() -> AlignedBuf {
+    make_blob(
+        &ModelConfig::PAPER,
+        &weight_specs(&format!("{STEM}.safetensors")),
+        DType::F32,
+        DType::F32,
+    )
+}
+
+fn scene(job: &Job) -> Scene<'_> {
+    Scene {
+        images: &job.images,
+        views: job.views,
+        height: job.hh,
+        width: job.ww,
+        cameras: &job.cameras,
+        range: job.range,
+        interval: job.interval,
+        mono_depth: &job.mono,
+        mono_range: job.mono_range,
+        mono_normal: &job.normal,
+        stats: &job.stats,
+    }
+}
+
+/// Core-sized outputs of one tile.
+struct TileOut {
+    d_ref: Vec<f32>,
+    conf: Vec<f32>,
+    depth: Vec<Vec<f32>>,
+    range: Vec<Vec<f32>>,
+}
+
+impl TileOut {
+    fn new(core: &Rect) -> Self {
+        let n = core.w * core.h;
+        TileOut {
+            d_ref: vec![f32::NAN; 4 * n],
+            conf: vec![f32::NAN; n],
+            depth: vec![vec![f32::NAN; n]; 3],
+            range: vec![vec![f32::NAN; n]; 3],
+        }
+    }
+
+    fn view(&mut self) -> TileOutputs<'_> {
+        let [d1, d2, d3] = &mut self.depth[..] else {
+            unreachable!()
+        };
+        let [r1, r2, r3] = &mut self.range[..] else {
+            unreachable!()
+        };
+        TileOutputs {
+            depth_ref: &mut self.d_ref,
+            confidence: &mut self.conf,
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+        }
+    }
+}
+
+fn whole_forward(w: &NetworkWeights<'_>, job: &Job) -> Outs {
+    let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
+    let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let mut outs = Outs::new(job.hh, job.ww);
+    forward(
+        w,
+        &job.job(&job.view_images()),
+        &mut arena,
+        &mut outs.view(),
+    )
+    .unwrap();
+    outs
+}
+
+fn max_abs(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            assert!(x.is_finite() && y.is_finite(), "non-finite output");
+            (x - y).abs()
+        })
+        .fold(0.0, f32::max)
+}
+
+/// `src` `(h, w)` crop `rect` (half-res units times `scale`) into row-major `Vec`.
+fn crop(src: &[f32], w: usize, rect: &Rect, scale: usize) -> Vec<f32> {
+    let mut out = Vec::new();
+    for y in rect.y0 * scale..(rect.y0 + rect.h) * scale {
+        let row = y * w;
+        out.extend_from_slice(&src[row + rect.x0 * scale..row + (rect.x0 + rect.w) * scale]);
+    }
+    out
+}
+
+#[test]
+fn one_tile_over_the_whole_image_is_the_whole_forward() {
+    let buf = paper_blob();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    for case in ["whole", "corner", "far"] {
+        let g = GoldenFile::load(&format!("{STEM}-{case}.safetensors"));
+        let job = Job::from_golden(&g);
+        let whole = whole_forward(&w, &job);
+        let (gw, gh) = (job.ww / 2, job.hh / 2);
+        let core = Rect {
+            x0: 0,
+            y0: 0,
+            w: gw,
+            h: gh,
+        };
+        let tile = TileSpec::new(core, gw, gh, 0).unwrap();
+        let limits = TileLimits {
+            window_w: job.ww,
+            window_h: job.hh,
+            source: WindowBudget {
+                max_w: job.ww,
+                max_h: job.hh,
+            },
+            depth_margin: 0.5,
+        };
+        let plan = tile_plan(&w.model.config, &limits, job.views);
+        let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+        let mut arena = Arena::new(mem.bytes_mut());
+        let mut out = TileOut::new(&core);
+        let windows = run_tile(
+            &w,
+            &scene(&job),
+            &tile,
+            &limits,
+            &mut arena,
+            &mut out.view(),
+        )
+        .unwrap();
+        assert!(arena.high_water() <= plan.bytes());
+        let d = max_abs(&out.d_ref, &whole.d_ref);
+        println!("{case}: windows {windows:?}, D_ref max |tile - whole| = {d:e} m");
+        // The same windows and the same operations: equal up to rounding (it is 0 here).
+        assert!(d <= 1e-5, "{case}: D_ref differs by {d} m");
+        assert!(max_abs(&out.conf, &whole.conf) <= 1e-6);
+        for k in 0..3 {
+            assert!(max_abs(&out.depth[k], &whole.depth[k]) <= 1e-5);
+            assert!(max_abs(&out.range[k], &whole.range[k]) <= 1e-5);
+        }
+    }
+}
+
+#[test]
+fn tiles_whose_halo_covers_the_image_stitch_to_the_whole_result() {
+    let buf = paper_blob();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let g = GoldenFile::load(&format!("{STEM}-whole.safetensors"));
+    let job = Job::from_golden(&g);
+    let whole = whole_forward(&w, &job);
+    let (gw, gh) = (job.ww / 2, job.hh / 2);
+    // Cores of 5 x 3 half-res pixels (ragged at the edges); a halo of the whole grid makes
+    // every window the whole image, so each core must be the whole result's crop.
+    let grid = TileGrid::new(job.ww, job.hh, 5, 3, gw).unwrap();
+    let limits = TileLimits {
+        window_w: job.ww,
+        window_h: job.hh,
+        source: WindowBudget {
+            max_w: job.ww,
+            max_h: job.hh,
+        },
+        depth_margin: 0.5,
+    };
+    let plan = tile_plan(&w.model.config, &limits, job.views);
+    let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+    let mut covered = vec![0u32; gw * gh];
+    let sc = scene(&job);
+    for tile in grid.iter() {
+        let mut arena = Arena::new(mem.bytes_mut());
+        let mut out = TileOut::new(&tile.core);
+        run_tile(&w, &sc, &tile, &limits, &mut arena, &mut out.view()).unwrap();
+        let c = &tile.core;
+        for y in c.y0..c.y0 + c.h {
+            for x in c.x0..c.x0 + c.w {
+                covered[y * gw + x] += 1;
+            }
+        }
+        let d = max_abs(&out.d_ref, &crop(&whole.d_ref, job.ww, c, 2));
+        assert!(d <= 1e-5, "tile {c:?}: D_ref differs by {d} m");
+        assert!(max_abs(&out.conf, &crop(&whole.conf, gw, c, 1)) <= 1e-6);
+        for k in 0..3 {
+            assert!(max_abs(&out.depth[k], &crop(&whole.depth[k], gw, c, 1)) <= 1e-5);
+        }
+    }
+    assert!(covered.iter().all(|&n| n == 1), "every pixel in one core");
+    assert_eq!(grid.len(), 4 * 6);
+}
+
+#[test]
+fn source_windows_are_aligned_inside_and_contain_the_footprint() {
+    let g = GoldenFile::load(&format!("{STEM}-corner.safetensors"));
+    let job = Job::from_golden(&g);
+    let sc = scene(&job);
+    let limits = TileLimits::square(8, 0, 4096, 0.5);
+    let (lo, hi) = (job.range.d_min(), job.range.d_max());
+    let span = hi - lo;
+    let wide = DepthRange::new((lo - 0.5 * span).max(0.5 * lo), hi + 0.5 * span).unwrap();
+    let unlimited = WindowBudget {
+        max_w: usize::MAX,
+        max_h: usize::MAX,
+    };
+    let grid = TileGrid::new(job.ww, job.hh, 8, 8, 0).unwrap();
+    let mut some = 0;
+    for tile in grid.iter() {
+        let windows = source_windows(&sc, &tile, &limits).unwrap();
+        assert_eq!(windows.count, job.views - 1);
+        assert_eq!(windows.reference, tile.full_res_window());
+        for (i, win) in windows.sources.iter().take(windows.count).enumerate() {
+            let raw = source_window(
+                &tile,
+                &job.cameras[0],
+                &job.cameras[i + 1],
+                job.ww,
+                job.hh,
+                wide,
+                unlimited,
+            )
+            .unwrap();
+            let (Some(win), Some(raw)) = (win, raw) else {
+                assert!(win.is_none() && raw.is_none(), "footprint and window agree");
+                continue;
+            };
+            some += 1;
+            for v in [win.x0, win.y0, win.w, win.h] {
+                assert_eq!(v % SOURCE_ALIGN, 0, "{win:?} aligned");
+            }
+            assert!(win.x0 + win.w <= job.ww && win.y0 + win.h <= job.hh);
+            // The footprint plus the feature margin (clamped to the image) is inside.
+            let m = FEATURE_MARGIN_PX;
+            assert!(win.x0 <= raw.x0.saturating_sub(m));
+            assert!(win.y0 <= raw.y0.saturating_sub(m));
+            assert!(win.x0 + win.w >= (raw.x0 + raw.w + m).min(job.ww));
+            assert!(win.y0 + win.h >= (raw.y0 + raw.h + m).min(job.hh));
+        }
+    }
+    assert!(some > 0, "some tile sees some source");
+}
