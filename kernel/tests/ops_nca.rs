@@ -393,7 +393,12 @@ fn typed_errors() {
     let mut rng = Rng::new(0x4ca7);
     let c = Case::new(&mut rng, 2, 3, 4, 4, 6, 2, false, Aggregation::Nca, 1.0);
     let need = nca_scratch_len(&c.p).unwrap();
-    assert_eq!(need, 2 * 9 * 4 + 2 * 9 * 3);
+    // column 9 C D, weights per tap 3 x C_out x 9 C, one row 9 C x 3, samples C D, depth
+    // taps 4 D and one output row D.
+    assert_eq!(
+        need,
+        2 * 9 * 4 + 3 * (2 * 9 * 3) + 2 * 9 * 3 + 2 * 4 + 4 * 4 + 4
+    );
     let lv = c.level();
     let wts = c.weights(Dt::F32);
     let mut out = vec![0.0; c.p.output_len().unwrap()];

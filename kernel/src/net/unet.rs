@@ -15,7 +15,7 @@ use super::weights::{UnetLayerShape, UnetWeights, UNET_LAYERS, UNET_SHAPES};
 use crate::arena::{Arena, ArenaPlan};
 use crate::error::{Result, ShapeError};
 use crate::ops::check_len;
-use crate::ops::nca::{nca, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NEIGHBOURS};
+use crate::ops::nca::{nca, nca_scratch_elems, nca_scratch_len, Aggregation, NcaLevel, NcaParams};
 
 /// Levels of the pyramid (the input level and three below it).
 pub const UNET_LEVELS: usize = 4;
@@ -23,8 +23,6 @@ pub const UNET_LEVELS: usize = 4;
 pub const UNET_DIVISOR: usize = 1 << (UNET_LEVELS - 1);
 /// Input level of each layer, in [`UNET_SHAPES`] order.
 const LAYER_LEVEL: [usize; UNET_LAYERS] = [0, 0, 1, 1, 2, 2, 3, 3, 2, 1, 0];
-/// Depth taps of the NCA convolution (its scratch holds one channel's `9 C x 3` weights).
-const DEPTH_TAPS: usize = 3;
 
 /// The sizes of one U-Net run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -81,10 +79,22 @@ const fn volume(d: &UnetDims, l: usize) -> usize {
         .saturating_mul(level_pixels(d, l))
 }
 
-/// The NCA scratch of the widest layer (`8B` input channels).
+/// The largest NCA scratch over the layers ([`nca_scratch_elems`]).
 const fn scratch_len(d: &UnetDims) -> usize {
-    let gathered = (d.base << 3).saturating_mul(NEIGHBOURS);
-    gathered.saturating_mul(d.depth.saturating_add(DEPTH_TAPS))
+    let mut most = 0;
+    let mut i = 0;
+    while i < UNET_LAYERS {
+        let shape = &UNET_SHAPES[i];
+        let conv = shape
+            .out_channels(d.base)
+            .saturating_mul(if shape.up { 4 } else { 1 });
+        let need = nca_scratch_elems(shape.in_channels(d.base), conv, d.depth);
+        if need > most {
+            most = need;
+        }
+        i += 1;
+    }
+    most
 }
 
 /// One level's geometry in arena buffers.

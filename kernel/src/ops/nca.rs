@@ -208,12 +208,33 @@ pub struct NcaWeights<'a> {
 /// # Errors
 /// `Overflow` if the size does not fit `usize`.
 pub fn nca_scratch_len(params: &NcaParams) -> Result<usize> {
-    let column = checked_product(&[params.in_channels, NEIGHBOURS, params.depth])?;
-    let row = checked_product(&[params.in_channels, NEIGHBOURS, DEPTH_TAPS])?;
-    column
-        .checked_add(row)
-        .ok_or(Error::Shape(ShapeError::Overflow))
+    let conv_channels = params.conv_channels()?;
+    let need = nca_scratch_elems(params.in_channels, conv_channels, params.depth);
+    // The const formula saturates; a saturated value means the sizes overflow.
+    if need == usize::MAX {
+        return Err(Error::Shape(ShapeError::Overflow));
+    }
+    Ok(need)
 }
+
+/// [`nca_scratch_len`] as a saturating `const fn` of the layer's input channels, conv
+/// channels (`C_out`, or `4 C_out` for the up layers) and depth: the gathered column
+/// `9 C_in D`, the layer's weights re-laid out per depth tap `3 x conv x 9 C_in`, one
+/// weight row `9 C_in x 3` to dequantise through, one neighbour's samples `C_in x D`, its
+/// depth taps `4 D` and one output row `D`.
+pub const fn nca_scratch_elems(in_channels: usize, conv_channels: usize, depth: usize) -> usize {
+    let gathered = in_channels.saturating_mul(NEIGHBOURS);
+    let row = gathered.saturating_mul(DEPTH_TAPS);
+    gathered
+        .saturating_mul(depth)
+        .saturating_add(conv_channels.saturating_mul(row))
+        .saturating_add(row)
+        .saturating_add(in_channels.saturating_mul(depth))
+        .saturating_add(depth.saturating_mul(DEPTH_TAP_FIELDS + 1))
+}
+
+/// Floats per candidate in the depth-tap table: two `(index, weight)` pairs.
+const DEPTH_TAP_FIELDS: usize = 4;
 
 /// Per-neighbour sampling state of one output pixel.
 #[derive(Clone, Copy)]
@@ -517,7 +538,21 @@ pub fn nca(
         }));
     }
     let (column, rest) = scratch.split_at_mut(gathered * p.depth);
-    let wrow = &mut rest[..row_len];
+    let (taps, rest) = rest.split_at_mut(conv_channels * row_len);
+    let (wrow, rest) = rest.split_at_mut(row_len);
+    let (samples, rest) = rest.split_at_mut(p.in_channels * p.depth);
+    let (depth_taps, rest) = rest.split_at_mut(p.depth * DEPTH_TAP_FIELDS);
+    let acc_row = &mut rest[..p.depth];
+    // Weights once per call, re-laid out [t][oc][ic] (the blob holds [oc][ic][t]).
+    for oc in 0..conv_channels {
+        weights.conv.dequantize_into(oc * row_len, wrow)?;
+        for t in 0..DEPTH_TAPS {
+            let dst = &mut taps[(t * conv_channels + oc) * gathered..][..gathered];
+            for (ic, d) in dst.iter_mut().enumerate() {
+                *d = wrow[ic * DEPTH_TAPS + t];
+            }
+        }
+    }
 
     let (h, w, d) = (p.height, p.width, p.depth);
     let plane = h * w;
@@ -538,65 +573,97 @@ pub fn nca(
                 .get((p.stride * i) * w + p.stride * j)
                 .copied()
                 .unwrap_or(0.0);
-            // Gather: column[l * 9 C + c * 9 + k].
-            for l in 0..d {
-                let hyp = c_s + l as f32 * c_t;
-                let base = l * gathered;
-                for (k, nb) in nbs.iter().enumerate() {
+            // Gather, depth-contiguous: column[(c * 9 + k) * D + l]. Per neighbour the spatial
+            // taps are fixed: sample every (c, depth) plane there once, then interpolate along
+            // depth per candidate l.
+            for (k, nb) in nbs.iter().enumerate() {
+                for (cd, v) in samples.iter_mut().enumerate() {
+                    // cd < C_in D: the plane is inside the validated input.
+                    let sl = x.get(cd * plane..(cd + 1) * plane).unwrap_or(&[]);
+                    *v = sample(sl, &nb.taps);
+                }
+                for (l, dt) in depth_taps.chunks_exact_mut(DEPTH_TAP_FIELDS).enumerate() {
+                    let hyp = c_s + l as f32 * c_t;
                     let tau = if d == 1 {
                         0.0
                     } else {
                         (nb.rho * hyp - nb.start) / nb.step
                     };
-                    // Depth taps (index, weight) inside 0..D; none for non-finite or far tau.
-                    let mut dt = [(0usize, 0.0f32); 2];
+                    // Depth taps (index, weight) inside 0..D; weight 0 for non-finite or far tau.
+                    dt.copy_from_slice(&[0.0; DEPTH_TAP_FIELDS]);
                     if tau.is_finite() && tau > -1.0 && tau < d as f32 {
                         let t0 = libm::floorf(tau);
                         let ft = tau - t0;
                         if t0 >= 0.0 {
-                            dt[0] = (t0 as usize, 1.0 - ft);
+                            dt[0] = t0;
+                            dt[1] = 1.0 - ft;
                         }
                         if t0 + 1.0 < d as f32 {
-                            dt[1] = ((t0 + 1.0) as usize, ft);
+                            dt[2] = t0 + 1.0;
+                            dt[3] = ft;
                         }
                     }
-                    for c in 0..p.in_channels {
+                }
+                for c in 0..p.in_channels {
+                    let s_c = &samples[c * d..(c + 1) * d];
+                    let g = c * NEIGHBOURS + k;
+                    let col = &mut column[g * d..(g + 1) * d];
+                    for (o, dt) in col
+                        .iter_mut()
+                        .zip(depth_taps.chunks_exact(DEPTH_TAP_FIELDS))
+                    {
                         let mut acc = 0.0f32;
-                        for &(t, wt) in &dt {
-                            if wt == 0.0 {
-                                continue;
-                            }
-                            // t < D, c < C_in: the slice is inside the validated input.
-                            let off_cd = (c * d + t) * plane;
-                            let sl = x.get(off_cd..off_cd + plane).unwrap_or(&[]);
-                            acc += wt * sample(sl, &nb.taps);
+                        // The indices are integers in 0..D (set above) wherever the weight is
+                        // not 0; `get` keeps a bad one harmless.
+                        if dt[1] != 0.0 {
+                            acc += dt[1] * s_c.get(dt[0] as usize).copied().unwrap_or(0.0);
                         }
-                        column[base + c * NEIGHBOURS + k] = acc * nb.omega;
+                        if dt[3] != 0.0 {
+                            acc += dt[3] * s_c.get(dt[2] as usize).copied().unwrap_or(0.0);
+                        }
+                        *o = acc * nb.omega;
                     }
                 }
             }
-            // (3,1,1) conv over the column, one conv channel at a time.
+            // (3,1,1) conv over the column, one conv channel at a time, vectorised along the
+            // candidates: acc[l] += w[t][oc][g] * column[g][l + t - 1] (zero padded in depth),
+            // summed in (t, g) order.
             for oc in 0..conv_channels {
-                weights.conv.dequantize_into(oc * row_len, wrow)?;
                 let bias = weights.bias.and_then(|b| b.get(oc).copied()).unwrap_or(0.0);
                 let (o, y, xo) = if p.up {
                     (oc / 4, 2 * i + (oc % 4) / 2, 2 * j + oc % 2)
                 } else {
                     (oc, i, j)
                 };
-                for l in 0..d {
-                    let mut acc = bias;
-                    for t in 0..DEPTH_TAPS {
-                        // Input depth l + t - 1, zero padded.
-                        let Some(src) = (l + t).checked_sub(1).filter(|&s| s < d) else {
-                            continue;
-                        };
-                        let col = &column[src * gathered..(src + 1) * gathered];
-                        for (ic, &v) in col.iter().enumerate() {
-                            // Weight layout [oc][ic][t]: ic * 3 + t < row_len.
-                            acc += wrow[ic * DEPTH_TAPS + t] * v;
+                acc_row.fill(bias);
+                for t in 0..DEPTH_TAPS {
+                    let wt = &taps[(t * conv_channels + oc) * gathered..][..gathered];
+                    // Output l reads input l + t - 1: l in [1 - t, D + 1 - t) within 0..D.
+                    let (dst_lo, src_lo) = if t == 0 { (1, 0) } else { (0, t - 1) };
+                    let len = d.saturating_sub(dst_lo.max(src_lo));
+                    let dst = &mut acc_row[dst_lo..dst_lo + len];
+                    let rows = |g: usize| &column[g * d + src_lo..g * d + src_lo + len];
+                    // Four gathered channels per pass over the row (fewer loads and stores
+                    // of the accumulators); the chained adds keep the sequential order.
+                    let quads = wt.len() / 4;
+                    for q in 0..quads {
+                        let g = 4 * q;
+                        let (w0, w1, w2, w3) = (wt[g], wt[g + 1], wt[g + 2], wt[g + 3]);
+                        let (r0, r1, r2, r3) = (rows(g), rows(g + 1), rows(g + 2), rows(g + 3));
+                        for ((((a, &v0), &v1), &v2), &v3) in
+                            dst.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3)
+                        {
+                            *a = (((*a + w0 * v0) + w1 * v1) + w2 * v2) + w3 * v3;
                         }
                     }
+                    for (g, &w) in wt.iter().enumerate().skip(4 * quads) {
+                        for (a, &v) in dst.iter_mut().zip(rows(g)) {
+                            *a += w * v;
+                        }
+                    }
+                }
+                for (l, &a) in acc_row.iter().enumerate() {
+                    let mut acc = a;
                     if p.relu && acc < 0.0 {
                         acc = 0.0;
                     }
