@@ -272,17 +272,17 @@ fn taps_at(x: f32, y: f32, height: usize, width: usize) -> [(usize, f32); 4] {
     taps
 }
 
-/// Weighted sum of the taps in `plane` (taps index inside the plane by construction).
+/// Weighted sum of the taps in `plane` (taps index inside the plane by construction), in
+/// tap order.
+#[inline(always)]
 fn sample(plane: &[f32], taps: &[(usize, f32); 4]) -> f32 {
-    taps.iter()
-        .map(|&(i, w)| {
-            if w == 0.0 {
-                0.0
-            } else {
-                w * plane.get(i).copied().unwrap_or(0.0)
-            }
-        })
-        .sum()
+    let mut acc = 0.0f32;
+    for &(i, w) in taps {
+        if w != 0.0 {
+            acc += w * plane.get(i).copied().unwrap_or(0.0);
+        }
+    }
+    acc
 }
 
 /// `rho = num / den` with the twin's tiny-denominator and non-finite handling (A6).
@@ -556,6 +556,10 @@ pub fn nca(
 
     let (h, w, d) = (p.height, p.width, p.depth);
     let plane = h * w;
+    if plane == 0 {
+        // Plan::new refuses zero sizes already; `chunks_exact` below needs this.
+        return Err(Error::Shape(ShapeError::ZeroDimension { what: "nca plane" }));
+    }
     let (ho, wo) = p.gather_dims();
     let (_, _, oh, ow) = p.output_dims();
     let out_plane = oh * ow;
@@ -577,9 +581,8 @@ pub fn nca(
             // taps are fixed: sample every (c, depth) plane there once, then interpolate along
             // depth per candidate l.
             for (k, nb) in nbs.iter().enumerate() {
-                for (cd, v) in samples.iter_mut().enumerate() {
-                    // cd < C_in D: the plane is inside the validated input.
-                    let sl = x.get(cd * plane..(cd + 1) * plane).unwrap_or(&[]);
+                // x is exactly C_in D planes (validated), one sample per plane.
+                for (v, sl) in samples.iter_mut().zip(x.chunks_exact(plane)) {
                     *v = sample(sl, &nb.taps);
                 }
                 for (l, dt) in depth_taps.chunks_exact_mut(DEPTH_TAP_FIELDS).enumerate() {
