@@ -3,22 +3,14 @@
 //! tile configurations: the numbers behind the tiling budget in `docs/memory.md`.
 //! `cargo run --release -p adr-mvs-kernel --example arena_plan`
 
-use adr_mvs_kernel::blob::{Architecture, ModelConfig};
+use adr_mvs_kernel::blob::ModelConfig;
 use adr_mvs_kernel::net::forward::forward_plan;
 use adr_mvs_kernel::net::tiled::{tile_plan, TileLimits};
 
 const MIB: f64 = (1u64 << 20) as f64;
 
 fn main() {
-    let edge = ModelConfig {
-        architecture: Architecture::Edge,
-        feature_channels: 8,
-        drp_channels: 8,
-        unet_base_channels: 4,
-        candidates: [48, 32, 8],
-        ndr_channels: 4,
-    };
-    let configs = [("paper", ModelConfig::PAPER), ("edge", edge)];
+    let configs = [("paper", ModelConfig::PAPER), ("edge", ModelConfig::EDGE)];
     println!("Whole image, one forward pass:\n");
     println!("| config | image (W x H) | views | arena bytes | MiB |");
     println!("|---|---|---|---:|---:|");

@@ -298,6 +298,17 @@ impl ModelConfig {
         ndr_channels: 8,
     };
 
+    /// The edge configuration (train/adrmvs/config.py `EDGE`): half the paper's widths, the
+    /// same candidate budgets.
+    pub const EDGE: ModelConfig = ModelConfig {
+        architecture: Architecture::Edge,
+        feature_channels: 8,
+        drp_channels: 8,
+        unet_base_channels: 4,
+        candidates: [48, 32, 8],
+        ndr_channels: 4,
+    };
+
     /// Check every field's range.
     ///
     /// # Errors
