@@ -86,6 +86,12 @@ impl GoldenFile {
             .collect()
     }
 
+    /// Half-resolution `(h, w)` from the features `(V, F, h, w)`.
+    pub fn half_dims(&self) -> (usize, usize) {
+        let (_, s) = self.f32("features");
+        (s[2], s[3])
+    }
+
     /// View `view`'s camera at half resolution (K scaled corner-aligned by 0.5, as the twin).
     pub fn half_camera(&self, view: usize) -> Camera {
         let k = self.v("input.intrinsics");
@@ -302,4 +308,69 @@ impl Outs {
             range: [r1, r2, r3],
         }
     }
+}
+
+/// Collects every comparison's figures (printed as they come, see `--nocapture`) and fails
+/// naming the first tensor over its tolerance: the first layer that diverges.
+#[derive(Default)]
+pub struct Report {
+    first_failure: Option<String>,
+    failures: usize,
+}
+
+impl Report {
+    /// Check `got` against `want` within relative L2 `rel_tol`.
+    pub fn check(&mut self, what: impl std::fmt::Display, got: &[f32], want: &[f32], rel_tol: f64) {
+        self.check_abs(what, got, want, rel_tol, f64::INFINITY);
+    }
+
+    /// Check within relative L2 `rel_tol` and max abs error `abs_tol` (either may be infinite).
+    pub fn check_abs(
+        &mut self,
+        what: impl std::fmt::Display,
+        got: &[f32],
+        want: &[f32],
+        rel_tol: f64,
+        abs_tol: f64,
+    ) {
+        let (rel, abs) = errors(got, want);
+        let ok = rel <= rel_tol && abs <= abs_tol;
+        let line = format!(
+            "{} {what}: rel. L2 {rel:.3e} (tol {rel_tol:.0e}), max abs {abs:.3e} (tol {abs_tol:.0e})",
+            if ok { "ok  " } else { "FAIL" }
+        );
+        println!("{line}");
+        if !ok {
+            self.failures += 1;
+            if self.first_failure.is_none() {
+                self.first_failure = Some(line);
+            }
+        }
+    }
+
+    /// Panic naming the first diverging tensor (and how many failed) if any check failed.
+    pub fn finish(self) {
+        if let Some(f) = self.first_failure {
+            panic!("{} checks failed; first diverging: {f}", self.failures);
+        }
+    }
+}
+
+/// The stems of every golden set in `tests/golden` (`<stem>-whole.safetensors` present),
+/// `first` first, so a trained model's set is checked as soon as `make_goldens` wrote it.
+pub fn golden_stems(first: &str) -> Vec<String> {
+    let mut stems: Vec<String> = std::fs::read_dir(golden_dir())
+        .expect("tests/golden exists")
+        .filter_map(|e| {
+            let name = e.ok()?.file_name().into_string().ok()?;
+            name.strip_suffix("-whole.safetensors").map(str::to_string)
+        })
+        .collect();
+    stems.sort_by_key(|s| (s != first, s.clone()));
+    assert_eq!(
+        stems.first().map(String::as_str),
+        Some(first),
+        "the golden set {first} is missing"
+    );
+    stems
 }

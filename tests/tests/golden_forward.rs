@@ -28,7 +28,7 @@ use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_tests::golden::{errors, make_blob, weight_specs, GoldenFile, Job, Outs, Spec};
+use adr_mvs_tests::golden::{errors, make_blob, weight_specs, GoldenFile, Job, Outs, Report, Spec};
 use adr_mvs_tests::AlignedBuf;
 
 const CASES: [&str; 3] = ["whole", "corner", "far"];
@@ -249,34 +249,6 @@ fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
 }
 
 /// Agreement of one tensor, printed and collected.
-#[derive(Default)]
-struct Report {
-    failures: Vec<String>,
-}
-
-impl Report {
-    fn check(&mut self, what: &str, got: &[f32], want: &[f32], max_abs: Option<f64>) {
-        self.check_rel(what, got, want, REL_L2, max_abs);
-    }
-
-    fn check_rel(
-        &mut self,
-        what: &str,
-        got: &[f32],
-        want: &[f32],
-        rel_l2: f64,
-        max_abs: Option<f64>,
-    ) {
-        let (rel, abs) = errors(got, want);
-        println!("{what:<32} rel.L2 {rel:.3e} max|e| {abs:.3e}");
-        let abs_ok = max_abs.is_none_or(|m| abs <= m);
-        if rel.is_nan() || rel > rel_l2 || !abs_ok {
-            self.failures
-                .push(format!("{what}: rel. L2 {rel:e}, max abs {abs:e}"));
-        }
-    }
-}
-
 /// Chained max-probability confidence: the one tensor above 1e-4 (corner stage 3: 1.13e-4,
 /// max abs 9.4e-5, from the 0.3 mm stage-2 depth drift moving stage 3's narrow candidate
 /// window; with the twin's own cost the corner stage-3 logits agree to 8e-6).
@@ -325,11 +297,12 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
             &mut d_m,
         )
         .unwrap();
-        report.check(
-            &format!("{case} prior.depth"),
+        report.check_abs(
+            format!("{case} prior.depth"),
             &d_m,
             &g.v("prior.depth"),
-            Some(DEPTH_ABS),
+            REL_L2,
+            DEPTH_ABS,
         );
         let mut n_full = vec![0.0f32; 3 * hh * ww];
         let mut n_half = vec![0.0f32; 3 * n];
@@ -341,16 +314,16 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
         )
         .unwrap();
         report.check(
-            &format!("{case} prior.normal_full"),
+            format!("{case} prior.normal_full"),
             &n_full,
             &g.v("prior.normal_full"),
-            None,
+            REL_L2,
         );
         report.check(
-            &format!("{case} prior.normal"),
+            format!("{case} prior.normal"),
             &n_half,
             &g.v("prior.normal"),
-            None,
+            REL_L2,
         );
 
         let reference = g.half_camera(0);
@@ -396,23 +369,23 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
         for k in 0..STAGES {
             let p = format!("stage{}", k + 1);
             report.check(
-                &format!("{case} {p}.range"),
+                format!("{case} {p}.range"),
                 out.range[k],
                 &g.v(&format!("{p}.range")),
-                None,
+                REL_L2,
             );
-            report.check(
-                &format!("{case} {p}.depth"),
+            report.check_abs(
+                format!("{case} {p}.depth"),
                 out.depth[k],
                 &g.v(&format!("{p}.depth")),
-                Some(DEPTH_ABS),
+                REL_L2,
+                DEPTH_ABS,
             );
-            report.check_rel(
-                &format!("{case} {p}.confidence"),
+            report.check(
+                format!("{case} {p}.confidence"),
                 out.confidence[k],
                 &g.v(&format!("{p}.confidence")),
                 CHAINED_CONFIDENCE_REL_L2,
-                None,
             );
         }
         // NDR on our own stage-3 depth and on the twin's (isolated).
@@ -437,15 +410,16 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
             )
             .unwrap();
             assert_eq!(arena.high_water(), plan.bytes(), "ndr_plan is exact");
-            report.check(
-                &format!("{case} depth_ref ({what})"),
+            report.check_abs(
+                format!("{case} depth_ref ({what})"),
                 &d_ref,
                 &want,
-                Some(DEPTH_ABS),
+                REL_L2,
+                DEPTH_ABS,
             );
         }
     }
-    assert!(report.failures.is_empty(), "{:#?}", report.failures);
+    report.finish();
 }
 
 fn paper_weights() -> AlignedBuf {
@@ -488,33 +462,34 @@ fn forward_matches_the_twin_end_to_end() {
         for k in 0..STAGES {
             let p = format!("stage{}", k + 1);
             report.check(
-                &format!("{case} fwd {p}.range"),
+                format!("{case} fwd {p}.range"),
                 &outs.range[k],
                 &g.v(&format!("{p}.range")),
-                None,
+                REL_L2,
             );
-            report.check(
-                &format!("{case} fwd {p}.depth"),
+            report.check_abs(
+                format!("{case} fwd {p}.depth"),
                 &outs.depth[k],
                 &g.v(&format!("{p}.depth")),
-                Some(DEPTH_ABS),
+                REL_L2,
+                DEPTH_ABS,
             );
         }
-        report.check_rel(
-            &format!("{case} fwd stage3.confidence"),
+        report.check(
+            format!("{case} fwd stage3.confidence"),
             &outs.conf,
             &g.v("stage3.confidence"),
             CHAINED_CONFIDENCE_REL_L2,
-            None,
         );
-        report.check(
-            &format!("{case} fwd depth_ref"),
+        report.check_abs(
+            format!("{case} fwd depth_ref"),
             &outs.d_ref,
             &g.v("depth_ref"),
-            Some(DEPTH_ABS),
+            REL_L2,
+            DEPTH_ABS,
         );
     }
-    assert!(report.failures.is_empty(), "{:#?}", report.failures);
+    report.finish();
 }
 
 /// `forward` on the whole case with `edit` applied to the job, and an arena of `bytes`

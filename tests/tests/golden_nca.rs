@@ -10,69 +10,16 @@
 //! diverging layer.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::PathBuf;
-
 use adr_mvs_kernel::ops::nca::{
     nca, nca_geometry, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
 };
 use adr_mvs_kernel::weights::Weights;
-use safetensors::{Dtype, SafeTensors};
+use adr_mvs_tests::golden::{errors, GoldenFile};
 
 const SEEDED_PREFIX: &str = "paper-seed0";
 const STAGES: usize = 3;
 const LAYER_REL_L2: f64 = 1e-4;
 const GEOMETRY_REL_L2: f64 = 1e-4;
-
-fn golden_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
-}
-
-/// One safetensors file, in memory.
-struct File {
-    name: String,
-    bytes: Vec<u8>,
-}
-
-impl File {
-    fn load(name: &str) -> Self {
-        let path = golden_dir().join(name);
-        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        File {
-            name: name.to_string(),
-            bytes,
-        }
-    }
-
-    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
-        let st = SafeTensors::deserialize(&self.bytes).expect("golden file parses");
-        let t = st
-            .tensor(name)
-            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.name));
-        assert_eq!(t.dtype(), Dtype::F32, "{}: {name} dtype", self.name);
-        let v = t
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        (v, t.shape().to_vec())
-    }
-}
-
-/// Relative L2 and max abs error of `got` against `want`.
-fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
-    assert_eq!(got.len(), want.len());
-    let (mut num, mut den, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
-    for (&g, &w) in got.iter().zip(want) {
-        if !(g.is_finite() && w.is_finite()) {
-            return (f64::INFINITY, f64::INFINITY);
-        }
-        let e = f64::from(g) - f64::from(w);
-        num += e * e;
-        den += f64::from(w) * f64::from(w);
-        max_abs = max_abs.max(e.abs());
-    }
-    ((num / den.max(1e-300)).sqrt(), max_abs)
-}
 
 /// Even-pixel subsample `(C, h, w) -> (C, h/2, w/2)` (the twin's `subsample2`).
 fn subsample2(x: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
@@ -145,7 +92,7 @@ const LAYERS: [(&str, usize, usize, bool, &str, &str); 11] = [
 ];
 
 /// Stage `stage`'s four U-Net levels as the twin builds them, the depth `D` and the cost.
-fn stage_levels(golden: &File, stage: usize) -> (Vec<Level>, usize, Vec<f32>) {
+fn stage_levels(golden: &GoldenFile, stage: usize) -> (Vec<Level>, usize, Vec<f32>) {
     let p = format!("stage{stage}");
     let (feats, fs) = golden.f32("features");
     let (fc, h, w) = (fs[1], fs[2], fs[3]);
@@ -187,8 +134,8 @@ fn stage_levels(golden: &File, stage: usize) -> (Vec<Level>, usize, Vec<f32>) {
 
 #[test]
 fn nca_layers_match_the_twin() {
-    let golden = File::load(&format!("{SEEDED_PREFIX}-whole.safetensors"));
-    let weights = File::load(&format!("{SEEDED_PREFIX}.safetensors"));
+    let golden = GoldenFile::load(&format!("{SEEDED_PREFIX}-whole.safetensors"));
+    let weights = GoldenFile::load(&format!("{SEEDED_PREFIX}.safetensors"));
     let fc = golden.f32("features").1[1];
     let mut failures = Vec::new();
     for stage in 1..=STAGES {
@@ -286,9 +233,9 @@ fn nca_layers_match_the_twin() {
 /// even where they leave out the layer outputs), computed from the level geometry alone.
 #[test]
 fn nca_geometry_matches_the_twin_in_every_case() {
-    let weights = File::load(&format!("{SEEDED_PREFIX}.safetensors"));
+    let weights = GoldenFile::load(&format!("{SEEDED_PREFIX}.safetensors"));
     for case in ["whole", "corner", "far"] {
-        let golden = File::load(&format!("{SEEDED_PREFIX}-{case}.safetensors"));
+        let golden = GoldenFile::load(&format!("{SEEDED_PREFIX}-{case}.safetensors"));
         let fc = golden.f32("features").1[1];
         let mut worst = (0.0f64, 0.0f64);
         for stage in 1..=STAGES {

@@ -29,7 +29,7 @@ use adr_mvs_kernel::net::fpn::{feature_len, fpn_features, fpn_plan, ImageStats};
 use adr_mvs_kernel::net::ModelWeights;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_tests::golden::{d_cur_name, errors, make_blob, weight_specs, GoldenFile};
+use adr_mvs_tests::golden::{d_cur_name, make_blob, weight_specs, GoldenFile, Report};
 use adr_mvs_tests::AlignedBuf;
 
 const CASES: [&str; 3] = ["whole", "corner", "far"];
@@ -49,33 +49,6 @@ fn edge_config() -> ModelConfig {
         unet_base_channels: 4,
         candidates: [48, 32, 8],
         ndr_channels: 4,
-    }
-}
-
-/// Collects every check's figures; fails naming the first tensor over its tolerance.
-#[derive(Default)]
-struct Report {
-    first_failure: Option<String>,
-}
-
-impl Report {
-    fn check(&mut self, what: String, got: &[f32], want: &[f32], rel_tol: f64) {
-        let (rel, abs) = errors(got, want);
-        let ok = rel <= rel_tol;
-        let line = format!(
-            "{} {what}: rel. L2 {rel:.3e} (tol {rel_tol:.0e}), max abs {abs:.3e}",
-            if ok { "ok  " } else { "FAIL" }
-        );
-        println!("{line}");
-        if !ok && self.first_failure.is_none() {
-            self.first_failure = Some(line);
-        }
-    }
-
-    fn finish(self) {
-        if let Some(f) = self.first_failure {
-            panic!("first diverging tensor: {f}");
-        }
     }
 }
 

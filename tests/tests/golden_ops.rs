@@ -14,16 +14,12 @@
 //! the first diverging tensor.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::PathBuf;
-
-use adr_mvs_kernel::geometry::{
-    depth_to_normal, Camera, Intrinsics, Mat3, Mat3d, NormalOrientation, PairHomography, Vec3d,
-};
+use adr_mvs_kernel::geometry::{depth_to_normal, Intrinsics, NormalOrientation, PairHomography};
 use adr_mvs_kernel::ops::sample::{sample_bilinear, MapDims};
 use adr_mvs_kernel::ops::softmax::{
     confidence, depth_regression, softmax_depth, softmax_regression, Confidence, Hypotheses,
 };
-use safetensors::{Dtype, SafeTensors};
+use adr_mvs_tests::golden::{d_cur_name, golden_stems, GoldenFile, Report};
 
 /// The golden cases of every weights file (manifest.json).
 const CASES: [&str; 3] = ["whole", "corner", "far"];
@@ -40,129 +36,16 @@ const HOMOGRAPHY_REL_L2: f64 = 1e-6;
 /// The same f32 formula on both sides; only a different operation order could round apart.
 const CANDIDATE_REL_L2: f64 = 1e-6;
 
-fn golden_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
-}
-
-/// Every golden file: `<stem>-<case>.safetensors` for each weights stem that has a `whole`
-/// case in `tests/golden` (the seeded set first), so a trained model's set is checked as
-/// soon as `make_goldens` has written it.
-fn all_goldens() -> Vec<Golden> {
-    let mut stems: Vec<String> = std::fs::read_dir(golden_dir())
-        .expect("tests/golden exists")
-        .filter_map(|e| {
-            let name = e.ok()?.file_name().into_string().ok()?;
-            name.strip_suffix("-whole.safetensors").map(str::to_string)
-        })
-        .collect();
-    stems.sort_by_key(|s| (s != SEEDED_PREFIX, s.clone()));
-    assert_eq!(
-        stems.first().map(String::as_str),
-        Some(SEEDED_PREFIX),
-        "the seeded golden set is missing"
-    );
-    stems
+/// Every golden file: each case of every golden set, the seeded set first.
+fn all_goldens() -> Vec<GoldenFile> {
+    golden_stems(SEEDED_PREFIX)
         .iter()
-        .flat_map(|stem| CASES.iter().map(move |case| Golden::load(stem, case)))
+        .flat_map(|stem| {
+            CASES
+                .iter()
+                .map(move |case| GoldenFile::load(&format!("{stem}-{case}.safetensors")))
+        })
         .collect()
-}
-
-/// One golden file, read into memory.
-struct Golden {
-    /// `<stem> <case>`, for messages.
-    case: String,
-    bytes: Vec<u8>,
-}
-
-impl Golden {
-    fn load(stem: &str, case: &str) -> Self {
-        let path = golden_dir().join(format!("{stem}-{case}.safetensors"));
-        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        Golden {
-            case: format!("{stem} {case}"),
-            bytes,
-        }
-    }
-
-    fn tensors(&self) -> SafeTensors<'_> {
-        SafeTensors::deserialize(&self.bytes).expect("golden file parses")
-    }
-
-    /// An f32 tensor's values and shape.
-    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
-        let st = self.tensors();
-        let t = st
-            .tensor(name)
-            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.case));
-        assert_eq!(t.dtype(), Dtype::F32, "{}: {name} dtype", self.case);
-        let v = t
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        (v, t.shape().to_vec())
-    }
-
-    /// An f64 tensor's values and shape.
-    fn f64(&self, name: &str) -> (Vec<f64>, Vec<usize>) {
-        let st = self.tensors();
-        let t = st
-            .tensor(name)
-            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.case));
-        assert_eq!(t.dtype(), Dtype::F64, "{}: {name} dtype", self.case);
-        let v = t
-            .data()
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
-            .collect();
-        (v, t.shape().to_vec())
-    }
-
-    /// Half-resolution `(h, w)` from the features `(V, F, h, w)`.
-    fn half_dims(&self) -> (usize, usize) {
-        let (_, s) = self.f32("features");
-        (s[2], s[3])
-    }
-
-    /// The view's camera at half resolution (K scaled by 0.5, corner-aligned, as the twin's
-    /// `scale_intrinsics`).
-    fn half_camera(&self, view: usize) -> Camera {
-        let (k, _) = self.f32("input.intrinsics");
-        let (t, _) = self.f64("input.extrinsics");
-        let k: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| k[view * 9 + r * 3 + c]));
-        let t = &t[view * 16..view * 16 + 16];
-        let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
-        let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
-        Camera::from_matrices(&k, rot, trans)
-            .and_then(|c| c.scaled(0.5))
-            .expect("golden camera is valid")
-    }
-}
-
-/// The golden name of stage `k`'s D_cur: the scaled mono prior at stage 1, then the previous
-/// stage's D_pred.
-fn d_cur_name(k: usize) -> String {
-    if k == 1 {
-        "prior.depth".to_string()
-    } else {
-        format!("stage{}.depth", k - 1)
-    }
-}
-
-/// Relative L2 error and max abs error of `got` against `want`.
-fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
-    assert_eq!(got.len(), want.len());
-    let (mut num, mut den, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
-    for (&g, &w) in got.iter().zip(want) {
-        let e = f64::from(g) - f64::from(w);
-        num += e * e;
-        den += f64::from(w) * f64::from(w);
-        max_abs = max_abs.max(e.abs());
-        if !(g.is_finite() && w.is_finite()) {
-            return (f64::INFINITY, f64::INFINITY);
-        }
-    }
-    ((num / den.max(1e-300)).sqrt(), max_abs)
 }
 
 /// Largest angle in degrees between corresponding normals of two `(3, N)` maps (pixels where
@@ -187,40 +70,11 @@ fn max_angle_deg(got: &[f32], want: &[f32], n: usize) -> f64 {
     worst
 }
 
-/// Collects every check's figures; fails naming the first tensor over its tolerance.
-#[derive(Default)]
-struct Report {
-    first_failure: Option<String>,
-}
-
-impl Report {
-    /// `rel_tol` bounds the relative L2 error, `abs_tol` the max abs error (either may be
-    /// infinite).
-    fn check(&mut self, what: String, got: &[f32], want: &[f32], rel_tol: f64, abs_tol: f64) {
-        let (rel, abs) = errors(got, want);
-        let ok = rel <= rel_tol && abs <= abs_tol;
-        let line = format!(
-            "{} {what}: rel. L2 {rel:.3e} (tol {rel_tol:.0e}), max abs {abs:.3e} (tol {abs_tol:.0e})",
-            if ok { "ok  " } else { "FAIL" }
-        );
-        println!("{line}");
-        if !ok && self.first_failure.is_none() {
-            self.first_failure = Some(line);
-        }
-    }
-
-    fn finish(self) {
-        if let Some(f) = self.first_failure {
-            panic!("first diverging item: {f}");
-        }
-    }
-}
-
 #[test]
 fn softmax_and_regression_match_the_twin() {
     let mut report = Report::default();
     for g in all_goldens() {
-        let case = g.case.as_str();
+        let case = g.name();
         let (h, w) = g.half_dims();
         let n = h * w;
         for k in 1..=STAGES {
@@ -235,7 +89,7 @@ fn softmax_and_regression_match_the_twin() {
 
             let mut prob = vec![0.0; d * n];
             softmax_depth(&logits, d, n, &mut prob).unwrap();
-            report.check(
+            report.check_abs(
                 format!("{case} stage{k}.prob"),
                 &prob,
                 &want_prob,
@@ -246,7 +100,7 @@ fn softmax_and_regression_match_the_twin() {
             // The twin's own probabilities through the kernel's regression: isolates it.
             let mut depth = vec![0.0; n];
             depth_regression(&want_prob, d, n, Hypotheses::PerPixel(&cand), &mut depth).unwrap();
-            report.check(
+            report.check_abs(
                 format!("{case} stage{k}.depth (regression of twin prob)"),
                 &depth,
                 &want_depth,
@@ -263,7 +117,7 @@ fn softmax_and_regression_match_the_twin() {
             let uniform: Vec<f32> = (0..d * n)
                 .map(|i| start[i % n] + (i / n) as f32 * step[i % n])
                 .collect();
-            report.check(
+            report.check_abs(
                 format!(
                     "{case} stage{k}.candidates (from {} and R_k)",
                     d_cur_name(k)
@@ -287,14 +141,14 @@ fn softmax_and_regression_match_the_twin() {
                 Some((Confidence::MaxProb, &mut conf)),
             )
             .unwrap();
-            report.check(
+            report.check_abs(
                 format!("{case} stage{k}.depth (fused softmax_regression, uniform)"),
                 &fused,
                 &want_depth,
                 f64::INFINITY,
                 DEPTH_MAX_ABS_M,
             );
-            report.check(
+            report.check_abs(
                 format!("{case} stage{k}.confidence (fused)"),
                 &conf,
                 &want_conf,
@@ -303,7 +157,7 @@ fn softmax_and_regression_match_the_twin() {
             );
             let mut conf2 = vec![0.0; n];
             confidence(&prob, d, n, Confidence::MaxProb, &mut conf2).unwrap();
-            report.check(
+            report.check_abs(
                 format!("{case} stage{k}.confidence"),
                 &conf2,
                 &want_conf,
@@ -319,7 +173,7 @@ fn softmax_and_regression_match_the_twin() {
 fn depth_to_normal_matches_the_twin() {
     let mut report = Report::default();
     for g in all_goldens() {
-        let case = g.case.as_str();
+        let case = g.name();
         let (h, w) = g.half_dims();
         let k_half: Intrinsics = *g.half_camera(0).intrinsics();
         for k in 1..=STAGES {
@@ -342,7 +196,7 @@ fn depth_to_normal_matches_the_twin() {
                 "     {case} stage{k}.normal_d: max angle {:.4} deg",
                 max_angle_deg(&got, &want, h * w)
             );
-            report.check(
+            report.check_abs(
                 format!("{case} stage{k}.normal_d (from {cur})"),
                 &got,
                 &want,
@@ -358,7 +212,7 @@ fn depth_to_normal_matches_the_twin() {
 fn warp_and_correlation_match_the_twin() {
     let mut report = Report::default();
     for g in all_goldens() {
-        let case = g.case.as_str();
+        let case = g.name();
         let (h, w) = g.half_dims();
         let n = h * w;
         let (feats, fs) = g.f32("features");
@@ -372,14 +226,14 @@ fn warp_and_correlation_match_the_twin() {
             .collect();
         let rot: Vec<f32> = homs.iter().flat_map(|p| p.rot().concat()).collect();
         let trans: Vec<f32> = homs.iter().flat_map(|p| p.trans().to_vec()).collect();
-        report.check(
+        report.check_abs(
             format!("{case} homography.rot"),
             &rot,
             &want_rot,
             HOMOGRAPHY_REL_L2,
             f64::INFINITY,
         );
-        report.check(
+        report.check_abs(
             format!("{case} homography.trans"),
             &trans,
             &want_trans,
@@ -416,7 +270,7 @@ fn warp_and_correlation_match_the_twin() {
                     }
                 }
             }
-            report.check(
+            report.check_abs(
                 format!("{case} stage{k}.similarity"),
                 &got,
                 &want,
