@@ -44,6 +44,21 @@ pub enum SimError {
     Usage(String),
     /// The kernel rejected an input.
     Kernel(adr_mvs_kernel::Error),
+    /// A weight blob file does not parse or does not bind to the network.
+    Weights {
+        /// The blob file (`<embedded>` for the built-in model).
+        path: PathBuf,
+        /// The kernel's blob or model error (boxed: keeps `SimError` small).
+        source: Box<adr_mvs_kernel::Error>,
+    },
+    /// A tile's source footprint still exceeds the budget at the smallest core the driver
+    /// splits to.
+    TileTooSmall {
+        /// The core that failed, half-resolution `(x0, y0, w, h)`.
+        core: (usize, usize, usize, usize),
+        /// The kernel's footprint error (boxed: keeps `SimError` small).
+        source: Box<adr_mvs_kernel::Error>,
+    },
 }
 
 impl SimError {
@@ -95,6 +110,15 @@ impl fmt::Display for SimError {
             }
             SimError::Usage(msg) => write!(f, "usage: {msg}"),
             SimError::Kernel(e) => write!(f, "kernel: {e}"),
+            SimError::Weights { path, source } => {
+                write!(f, "{}: not a usable weight blob: {source}", path.display())
+            }
+            SimError::TileTooSmall { core, source } => write!(
+                f,
+                "tile core {}x{} at ({}, {}) cannot be split further: {source} \
+                 (raise --source-extra)",
+                core.2, core.3, core.0, core.1
+            ),
         }
     }
 }
@@ -104,6 +128,9 @@ impl std::error::Error for SimError {
         match self {
             SimError::Io { source, .. } => Some(source),
             SimError::Kernel(e) => Some(e),
+            SimError::Weights { source, .. } | SimError::TileTooSmall { source, .. } => {
+                Some(source.as_ref())
+            }
             _ => None,
         }
     }

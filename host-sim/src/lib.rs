@@ -12,5 +12,6 @@ pub mod pfm;
 pub mod pictures;
 pub mod pointcloud;
 pub mod synth;
+pub mod tiling;
 
 pub use error::{Result, SimError};

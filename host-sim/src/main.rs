@@ -22,6 +22,12 @@ enum Command {
     Eval(cli::eval::EvalArgs),
     /// Run a baseline (scaled mono prior or plane sweep) over a dataset.
     Baseline(cli::baseline::BaselineArgs),
+    /// Run the network (a weight blob) over a dataset, tile by tile in a fixed arena.
+    Run(cli::run::RunArgs),
+    /// Synthesise a small scene and run the built-in model on it (no downloads).
+    Demo(cli::demo::DemoArgs),
+    /// Print a tile's arena plan region by region.
+    Plan(cli::plan::PlanArgs),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +43,9 @@ fn main() -> ExitCode {
         Command::Synth(a) => cli::synth::run(a),
         Command::Eval(a) => cli::eval::run(a),
         Command::Baseline(a) => cli::baseline::run(a),
+        Command::Run(a) => cli::run::run(a),
+        Command::Demo(a) => cli::demo::run(a),
+        Command::Plan(a) => cli::plan::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

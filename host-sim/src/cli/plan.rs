@@ -1,0 +1,234 @@
+//! `adr-mvs plan`: one tile's arena plan, region by region, for a model configuration and a
+//! tile geometry. The rows follow the kernel's allocation order (`net::tiled::run_tile`, then
+//! `net::forward::forward`); the total is checked against `tile_plan(..).bytes()`.
+
+use crate::cli::run::TileArgs;
+use crate::error::{Result, SimError};
+use crate::tiling::ModelBlob;
+use adr_mvs_kernel::arena::ArenaPlan;
+use adr_mvs_kernel::blob::{Architecture, ModelConfig};
+use adr_mvs_kernel::net::fpn::fpn_plan;
+use adr_mvs_kernel::net::ndr::ndr_plan;
+use adr_mvs_kernel::net::stages::stages_plan;
+use adr_mvs_kernel::net::tiled::{tile_plan, TileLimits};
+use adr_mvs_kernel::net::weights::STAGES;
+use std::fmt::Write;
+use std::path::PathBuf;
+
+/// The edge configuration the committed model uses (`kernel/examples/arena_plan.rs`).
+pub const EDGE: ModelConfig = ModelConfig {
+    architecture: Architecture::Edge,
+    feature_channels: 8,
+    drp_channels: 8,
+    unet_base_channels: 4,
+    candidates: [48, 32, 8],
+    ndr_channels: 4,
+};
+
+/// A named configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ConfigName {
+    /// The narrow edge configuration (8 feature channels, U-Net base 4).
+    Edge,
+    /// The paper's configuration (16 feature channels, U-Net base 8).
+    Paper,
+}
+
+/// Arguments of `adr-mvs plan`.
+#[derive(Debug, clap::Args)]
+pub struct PlanArgs {
+    /// Model configuration (default: edge, the built-in model's).
+    #[arg(long, value_enum, conflicts_with = "weights")]
+    pub config: Option<ConfigName>,
+    /// Take the configuration from this weight blob instead.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Tile geometry.
+    #[command(flatten)]
+    pub tiles: TileArgs,
+    /// Views per sample (reference included).
+    #[arg(long, default_value_t = 3)]
+    pub views: usize,
+}
+
+/// One row of the plan: a region and its bytes (a buffer, or a phase's peak above the
+/// buffers before it).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PlanRow {
+    /// What the region holds.
+    pub region: String,
+    /// Its bytes (alignment padding included).
+    pub bytes: usize,
+    /// Whether it is a transient phase's peak (scratch freed afterwards).
+    pub peak: bool,
+}
+
+/// The plan of one tile for `config`, `views` views and `limits`, region by region, and its
+/// total peak bytes.
+pub fn plan_rows(config: &ModelConfig, limits: &TileLimits, views: usize) -> (Vec<PlanRow>, usize) {
+    let (wh, ww) = (limits.window_h, limits.window_w);
+    let (sh, sw) = (limits.source.max_h, limits.source.max_w);
+    let full = wh * ww;
+    let n = (wh / 2) * (ww / 2);
+    let sources = views.saturating_sub(1);
+    let source_n = (sh / 2) * (sw / 2);
+    let fc = config.feature_channels;
+    let mut rows = Vec::new();
+    let mut plan = ArenaPlan::new();
+    let mut add = |plan: ArenaPlan, region: String, count: usize| {
+        let next = plan.with::<f32>(count);
+        rows.push(PlanRow {
+            region,
+            bytes: next.end() - plan.end(),
+            peak: false,
+        });
+        next
+    };
+    plan = add(
+        plan,
+        format!("reference window image (3 x {wh} x {ww})"),
+        3 * full,
+    );
+    plan = add(
+        plan,
+        format!("source windows ({sources} x 3 x {sh} x {sw})"),
+        sources * 3 * sh * sw,
+    );
+    plan = add(plan, format!("mono depth window ({wh} x {ww})"), full);
+    plan = add(
+        plan,
+        format!("mono normal window (3 x {wh} x {ww})"),
+        3 * full,
+    );
+    plan = add(plan, format!("window D_ref ({wh} x {ww})"), full);
+    plan = add(plan, "window confidence (half res)".into(), n);
+    plan = add(
+        plan,
+        format!("window stage depths ({STAGES} x half res)"),
+        STAGES * n,
+    );
+    plan = add(
+        plan,
+        format!("window stage ranges ({STAGES} x half res)"),
+        STAGES * n,
+    );
+    plan = add(
+        plan,
+        format!("reference features ({fc} x half res)"),
+        fc * n,
+    );
+    plan = add(
+        plan,
+        format!(
+            "source features ({sources} x {fc} x {} x {})",
+            sh / 2,
+            sw / 2
+        ),
+        sources * fc * source_n,
+    );
+    plan = add(plan, "prior depth D_m (half res)".into(), n);
+    plan = add(plan, "prior normals N_m (full res)".into(), 3 * full);
+    plan = add(plan, "prior normals N_m (half res)".into(), 3 * n);
+    plan = add(plan, "stage confidence A".into(), n);
+    plan = add(plan, "stage confidence B".into(), n);
+    let base = plan.end();
+    let phases = [
+        (
+            format!("FPN scratch peak ({} x {})", wh.max(sh), ww.max(sw)),
+            fpn_plan(plan, fc / 2, wh.max(sh), ww.max(sw)).bytes(),
+        ),
+        (
+            "stages scratch peak (DRP, cost volume, U-Net)".to_string(),
+            stages_plan(plan, config, sources, wh / 2, ww / 2).bytes(),
+        ),
+        (
+            "NDR scratch peak".to_string(),
+            ndr_plan(plan, config.ndr_channels, wh, ww).bytes(),
+        ),
+    ];
+    let mut total = base;
+    for (region, peak) in phases {
+        total = total.max(peak);
+        rows.push(PlanRow {
+            region,
+            bytes: peak.saturating_sub(base),
+            peak: true,
+        });
+    }
+    (rows, total)
+}
+
+/// Run `adr-mvs plan`.
+pub fn run(args: &PlanArgs) -> Result<()> {
+    let (name, config) = match (&args.weights, args.config) {
+        (Some(path), _) => (path.display().to_string(), ModelBlob::read(path)?.config()?),
+        (None, Some(ConfigName::Paper)) => ("paper".to_string(), ModelConfig::PAPER),
+        (None, _) => ("edge".to_string(), EDGE),
+    };
+    if !(2..=8).contains(&args.views) {
+        return Err(SimError::Usage(format!(
+            "--views must be 2..=8, got {}",
+            args.views
+        )));
+    }
+    let limits = args.tiles.config().limits();
+    limits.validate()?;
+    print!("{}", plan_table(&name, &config, &limits, args.views)?);
+    Ok(())
+}
+
+/// The table `adr-mvs plan` prints.
+///
+/// # Errors
+/// `Format` if the region sum disagrees with the kernel's `tile_plan` (the breakdown is out
+/// of date with the kernel).
+pub fn plan_table(
+    name: &str,
+    config: &ModelConfig,
+    limits: &TileLimits,
+    views: usize,
+) -> Result<String> {
+    let (rows, total) = plan_rows(config, limits, views);
+    let kernel = tile_plan(config, limits, views).bytes();
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "tile arena plan: config {name}, {views} views, window {}x{} px, sources up to {}x{} px, \
+         depth margin {}",
+        limits.window_w,
+        limits.window_h,
+        limits.source.max_w,
+        limits.source.max_h,
+        limits.depth_margin
+    );
+    let labels: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            if r.peak {
+                format!("{} (transient)", r.region)
+            } else {
+                r.region.clone()
+            }
+        })
+        .collect();
+    let width = labels.iter().map(String::len).max().unwrap_or(6).max(12);
+    let _ = writeln!(s, "{:<width$}  {:>12}  {:>8}", "region", "bytes", "MiB");
+    let mib = |b: usize| b as f64 / f64::from(1u32 << 20);
+    for (label, r) in labels.iter().zip(&rows) {
+        let _ = writeln!(s, "{label:<width$}  {:>12}  {:>8.2}", r.bytes, mib(r.bytes));
+    }
+    let _ = writeln!(
+        s,
+        "{:<width$}  {total:>12}  {:>8.2}",
+        "total (peak)",
+        mib(total)
+    );
+    if total != kernel {
+        return Err(SimError::format(
+            "<plan>",
+            format!("region breakdown gives {total} bytes but tile_plan says {kernel}"),
+        ));
+    }
+    let _ = writeln!(s, "(equals tile_plan: {kernel} bytes)");
+    Ok(s)
+}

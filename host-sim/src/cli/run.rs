@@ -1,0 +1,393 @@
+//! `adr-mvs run`: the kernel's network over every reference view of a WHU-layout dataset,
+//! tile by tile in one fixed arena per worker ([`crate::tiling`]).
+//!
+//! Outputs under `--out` (per reference view, the layout `adr-mvs baseline` writes):
+//! - `Depths/<set>/<view>/<name>.pfm`: D_ref in metres, full resolution (what `eval --pred`
+//!   reads);
+//! - `Depths16/<set>/<view>/<name>.png`: the same as a 16-bit PNG of metres x 64 (the WHU GT
+//!   encoding), 0 where invalid or beyond 1023.98 m;
+//! - `Confidence/<set>/<view>/<name>.pfm`: stage-3 confidence, half resolution;
+//! - `Pictures/<set>/<view>/<name>_depth.png`, `_error.png` (where GT exists),
+//!   `_confidence.png`, `_range.png` (stage-3 R_k over `[0, max]`);
+//! - with `--ply`: `Points/<set>/<view>/<name>.ply`.
+//!
+//! Then the eval table when the dataset has GT, the arena bytes per worker and the wall time.
+
+use crate::cli::baseline::ERROR_PICTURE_SCALE_M;
+use crate::cli::eval::{evaluate, prediction_path, report_json, report_table, EvalReport};
+use crate::dataset::{write_depth_png, write_image_png, Dataset, DepthMap, Sample, ViewRecord};
+use crate::error::{Result, SimError};
+use crate::metrics::{in_mask, ScoreRange};
+use crate::pfm;
+use crate::pictures::{confidence_picture, depth_picture, error_picture};
+use crate::pointcloud::{back_project, write_ply, PlyFormat};
+use crate::tiling::{
+    default_threads, run_scene, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
+};
+use adr_mvs_kernel::net::NetworkWeights;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// Largest depth the 16-bit PNG holds (65535 / 64 m).
+const DEPTH16_MAX_M: f32 = 65535.0 / 64.0;
+
+/// Arguments of `adr-mvs run`.
+#[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Writes <out>/Depths/<set>/<view>/<name>.pfm (metres, full resolution; the \
+    layout `adr-mvs eval --pred` reads), <out>/Depths16 (16-bit PNG, metres x 64), \
+    <out>/Confidence (half resolution), pictures under <out>/Pictures and with --ply point \
+    clouds under <out>/Points. Prints the eval table when the dataset has GT depth."
+)]
+pub struct RunArgs {
+    /// WHU-layout dataset root (Images/, Cams/, MonoDepths/, MonoNormals/; Depths/ optional).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Weight blob (default: the model built into the binary, models/edge.f32.blob).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Views per sample (reference included).
+    #[arg(long, default_value_t = 3)]
+    pub views: usize,
+    /// Tile geometry.
+    #[command(flatten)]
+    pub tiles: TileArgs,
+    /// Run one forward pass on the whole image instead of tiles (arena grows with the image).
+    #[arg(long)]
+    pub whole_image: bool,
+    /// Worker threads, one arena each (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Skip the PNG pictures.
+    #[arg(long)]
+    pub no_pictures: bool,
+    /// Also write PLY point clouds.
+    #[arg(long)]
+    pub ply: bool,
+    /// Also write eval's JSON report plus arena_bytes, tiles, tiles_split, wall_s, threads.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// The tile geometry options shared by `run` and `plan`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TileArgs {
+    /// Tile core side, half-resolution pixels.
+    #[arg(long, default_value_t = TileConfig::default().core)]
+    pub tile_core: usize,
+    /// Halo around the core, half-resolution pixels.
+    #[arg(long, default_value_t = TileConfig::default().halo)]
+    pub halo: usize,
+    /// Source windows may exceed the reference window by this many full-res pixels per axis.
+    #[arg(long, default_value_t = TileConfig::default().source_extra)]
+    pub source_extra: usize,
+    /// Footprints follow candidates this many range spans past the depth range.
+    #[arg(long, default_value_t = TileConfig::default().depth_margin)]
+    pub depth_margin: f32,
+}
+
+impl TileArgs {
+    /// The tile configuration (tiled mode).
+    pub fn config(&self) -> TileConfig {
+        TileConfig {
+            core: self.tile_core,
+            halo: self.halo,
+            source_extra: self.source_extra,
+            depth_margin: self.depth_margin,
+            whole_image: false,
+        }
+    }
+}
+
+/// Which outputs to write besides the depth maps.
+#[derive(Debug, Clone, Copy)]
+pub struct OutputOptions {
+    /// Write the PNG pictures.
+    pub pictures: bool,
+    /// Write a PLY point cloud.
+    pub ply: bool,
+}
+
+/// Totals over a whole run.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunTotals {
+    /// Views run.
+    pub views: usize,
+    /// Tiles run.
+    pub tiles: usize,
+    /// Tiles split.
+    pub tiles_split: usize,
+    /// Arena bytes per worker (largest over the views).
+    pub arena_bytes: usize,
+    /// Worker threads.
+    pub threads: usize,
+    /// Wall time of the network runs, seconds.
+    pub wall_s: f64,
+}
+
+impl RunTotals {
+    /// Adds one view's report.
+    pub fn add(&mut self, r: &RunReport) {
+        self.views += 1;
+        self.tiles += r.tiles;
+        self.tiles_split += r.tiles_split;
+        self.arena_bytes = self.arena_bytes.max(r.arena_bytes);
+        self.threads = self.threads.max(r.threads);
+        self.wall_s += r.wall_s;
+    }
+}
+
+/// Run `adr-mvs run`.
+pub fn run(args: &RunArgs) -> Result<()> {
+    let model = ModelBlob::load(args.weights.as_deref())?;
+    let weights = model.weights()?;
+    let dataset = Dataset::open(&args.data, args.views)?;
+    let config = if args.whole_image {
+        TileConfig::whole()
+    } else {
+        args.tiles.config()
+    };
+    let threads = args.threads.unwrap_or_else(default_threads).max(1);
+    let options = OutputOptions {
+        pictures: !args.no_pictures,
+        ply: args.ply,
+    };
+    let started = Instant::now();
+    let mut totals = RunTotals::default();
+    let mut has_gt = true;
+    let mut done = std::collections::HashSet::new();
+    for sample in &dataset.samples {
+        let r = &sample.reference;
+        if !done.insert((r.set.clone(), r.view, r.name.clone())) {
+            continue; // the same reference in two pair entries
+        }
+        let out = run_view(&weights, sample, &config, threads)?;
+        write_outputs(&args.out, r, &out, options)?;
+        has_gt &= r.depth.is_some();
+        totals.add(&out.report);
+        println!("{}", view_line(r, &out.report));
+    }
+    println!(
+        "{} views in {:.1} s -> {}",
+        totals.views,
+        started.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    let report = if has_gt {
+        let report = evaluate(&args.out, &args.data, true)?;
+        print!("{}", report_table(&report));
+        Some(report)
+    } else {
+        None
+    };
+    println!("{}", totals_line(&totals));
+    if let Some(path) = &args.json {
+        write_json(path, report.as_ref(), &totals)?;
+    }
+    Ok(())
+}
+
+/// One line per view: its name, tiles and time.
+pub fn view_line(r: &ViewRecord, rep: &RunReport) -> String {
+    format!(
+        "{}/{}/{}: {} tiles ({} split), {:.2} s",
+        r.set, r.view, r.name, rep.tiles, rep.tiles_split, rep.wall_s
+    )
+}
+
+/// The closing line: arena per worker, threads, network wall time.
+pub fn totals_line(t: &RunTotals) -> String {
+    format!(
+        "arena {} bytes ({:.1} MiB) per worker, {} threads, {} tiles ({} split), network {:.2} s",
+        t.arena_bytes,
+        t.arena_bytes as f64 / f64::from(1u32 << 20),
+        t.threads,
+        t.tiles,
+        t.tiles_split,
+        t.wall_s
+    )
+}
+
+/// Loads `sample` and runs the network over it with a progress bar on stderr.
+pub fn run_view(
+    weights: &NetworkWeights<'_>,
+    sample: &Sample,
+    config: &TileConfig,
+    threads: usize,
+) -> Result<Stitched> {
+    let r = &sample.reference;
+    let data = SceneData::from_sample(sample)?;
+    let label = format!("{}/{}/{}", r.set, r.view, r.name);
+    let bar = ProgressBar::new(label);
+    let out = run_scene(weights, &data.scene(), config, threads, &|d, t| {
+        bar.update(d, t)
+    });
+    bar.finish();
+    out
+}
+
+/// A one-line progress bar on stderr: `label [#####.....] done/total tiles`.
+pub struct ProgressBar {
+    label: String,
+    last: Mutex<usize>,
+}
+
+impl ProgressBar {
+    /// A bar for `label`.
+    pub fn new(label: String) -> Self {
+        ProgressBar {
+            label,
+            last: Mutex::new(usize::MAX),
+        }
+    }
+
+    /// Redraws the bar (only when the fill changes, so stderr stays quiet).
+    pub fn update(&self, done: usize, total: usize) {
+        const WIDTH: usize = 30;
+        let fill = (done * WIDTH)
+            .checked_div(total)
+            .unwrap_or(WIDTH)
+            .min(WIDTH);
+        let mut last = self
+            .last
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let key = fill * 1_000_003 + done;
+        if *last == key {
+            return;
+        }
+        *last = key;
+        let mut err = std::io::stderr().lock();
+        let _ = write!(
+            err,
+            "\r{} [{}{}] {done}/{total} tiles",
+            self.label,
+            "#".repeat(fill),
+            ".".repeat(WIDTH - fill)
+        );
+        let _ = err.flush();
+    }
+
+    /// Ends the bar's line.
+    pub fn finish(&self) {
+        let _ = writeln!(std::io::stderr());
+    }
+}
+
+fn output_path(out: &Path, dir: &str, view: &ViewRecord, suffix: &str) -> PathBuf {
+    out.join(dir)
+        .join(&view.set)
+        .join(view.view.to_string())
+        .join(format!("{}{suffix}", view.name))
+}
+
+fn write_pfm(path: &Path, map: &DepthMap) -> Result<()> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| SimError::io(parent, e))?;
+    }
+    pfm::write(path, map)
+}
+
+/// Writes one view's outputs under `out` (see the module docs for the layout).
+pub fn write_outputs(
+    out: &Path,
+    view: &ViewRecord,
+    result: &Stitched,
+    options: OutputOptions,
+) -> Result<()> {
+    let (w, h) = (result.width, result.height);
+    let (hw, hh) = (w / 2, h / 2);
+    let depth = DepthMap {
+        width: w,
+        height: h,
+        data: result.depth_ref.clone(),
+    };
+    write_pfm(
+        &prediction_path(out, &view.set, view.view, &view.name, "pfm"),
+        &depth,
+    )?;
+    let depth16 = DepthMap {
+        width: w,
+        height: h,
+        data: depth
+            .data
+            .iter()
+            .map(|&d| {
+                if d > 0.0 && d <= DEPTH16_MAX_M {
+                    d
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
+    };
+    write_depth_png(&output_path(out, "Depths16", view, ".png"), &depth16)?;
+    let confidence = DepthMap {
+        width: hw,
+        height: hh,
+        data: result.confidence.clone(),
+    };
+    write_pfm(&output_path(out, "Confidence", view, ".pfm"), &confidence)?;
+    if options.pictures {
+        let pic = depth_picture(&depth.data, w, h, view.d_min, view.d_max)?;
+        write_image_png(&output_path(out, "Pictures", view, "_depth.png"), &pic)?;
+        if view.depth.is_some() {
+            let gt = view.load_depth()?;
+            let range = ScoreRange {
+                d_min: view.d_min,
+                d_max: view.d_max,
+                interval: view.interval,
+            };
+            let pic = error_picture(&depth.data, &gt.data, w, h, ERROR_PICTURE_SCALE_M, |g| {
+                in_mask(g, &range)
+            })?;
+            write_image_png(&output_path(out, "Pictures", view, "_error.png"), &pic)?;
+        }
+        let pic = confidence_picture(&confidence.data, hw, hh)?;
+        write_image_png(&output_path(out, "Pictures", view, "_confidence.png"), &pic)?;
+        let r3 = &result.range[2];
+        let max_r = r3
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .fold(0.0f32, f32::max);
+        let pic = depth_picture(r3, hw, hh, 0.0, f64::from(max_r))?;
+        write_image_png(&output_path(out, "Pictures", view, "_range.png"), &pic)?;
+    }
+    if options.ply {
+        let image = view.load_image()?;
+        let points = back_project(&depth, &view.camera, Some(&image), |d| d > 0.0)?;
+        let path = output_path(out, "Points", view, ".ply");
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| SimError::io(parent, e))?;
+        }
+        write_ply(&path, &points, PlyFormat::BinaryLittleEndian)?;
+    }
+    Ok(())
+}
+
+/// `report`'s JSON ([`report_json`]; an empty object without GT) with the run's keys added.
+pub fn json_with_totals(report: Option<&EvalReport>, t: &RunTotals) -> String {
+    let extra = format!(
+        "  \"arena_bytes\": {},\n  \"tiles\": {},\n  \"tiles_split\": {},\n  \"wall_s\": {:.6},\n  \
+         \"threads\": {}\n}}\n",
+        t.arena_bytes, t.tiles, t.tiles_split, t.wall_s, t.threads
+    );
+    match report {
+        Some(r) => {
+            let base = report_json(r);
+            let body = base.trim_end().trim_end_matches('}').trim_end();
+            format!("{body},\n{extra}")
+        }
+        None => format!("{{\n{extra}"),
+    }
+}
+
+fn write_json(path: &Path, report: Option<&EvalReport>, t: &RunTotals) -> Result<()> {
+    crate::dataset::write_bytes(path, json_with_totals(report, t).as_bytes())
+}

@@ -1,0 +1,778 @@
+//! The host-side tile driver (DESIGN.md sec. 4): a dataset sample becomes a kernel
+//! [`Scene`], the scene is cut into a [`TileGrid`], and `threads` workers run the tiles with
+//! [`run_tile`], each in ONE arena allocated once at [`tile_plan`]'s exact size. A tile whose
+//! source footprint exceeds the planned source window is split into smaller cores and requeued.
+//! The cores are stitched into whole-image outputs; every half-resolution pixel is written by
+//! exactly one tile (checked with a coverage count), so the result does not depend on the
+//! number of threads or the order tiles finish in.
+//!
+//! Also here: loading a weight blob (from a file or the model embedded in the binary) into a
+//! 16-aligned buffer, and a whole-image mode that runs [`forward`] once on the whole image
+//! (the reference the tiled output is compared against).
+
+use crate::dataset::{Sample, ViewRecord};
+use crate::error::{Result, SimError};
+use adr_mvs_kernel::arena::{Arena, ARENA_ALIGN};
+use adr_mvs_kernel::blob::{Blob, ModelConfig};
+use adr_mvs_kernel::error::{Error as KernelError, TileError};
+use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3};
+use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage};
+use adr_mvs_kernel::net::fpn::ImageStats;
+use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
+use adr_mvs_kernel::net::tile::{Rect, TileGrid, TileSpec};
+use adr_mvs_kernel::net::tiled::{run_tile, tile_plan, Scene, TileLimits, TileOutputs};
+use adr_mvs_kernel::net::weights::STAGES;
+use adr_mvs_kernel::net::NetworkWeights;
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Condvar, Mutex, MutexGuard, PoisonError};
+use std::time::Instant;
+
+/// The committed model (`models/edge.f32.blob`), built into the binary so `adr-mvs run` and
+/// `adr-mvs demo` work from any directory.
+pub const EMBEDDED_MODEL: &[u8] = include_bytes!(concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../models/edge.f32.blob"
+));
+
+/// How the embedded model is named in messages.
+pub const EMBEDDED_MODEL_NAME: &str = "<embedded models/edge.f32.blob>";
+
+/// Cores are not split below this many half-resolution pixels on a side.
+pub const MIN_CORE: usize = 8;
+
+// ---------------------------------------------------------------------------------------------
+// Aligned buffers and weight blobs
+
+/// A zero-initialised byte buffer whose first byte is [`ARENA_ALIGN`]-aligned (blobs and
+/// arenas need an aligned base; a `Vec<u8>` guarantees only 1). No `unsafe`: the `Vec` is
+/// over-allocated and the slice starts at the first aligned byte.
+#[derive(Debug, Clone)]
+pub struct AlignedBytes {
+    storage: Vec<u8>,
+    start: usize,
+    len: usize,
+}
+
+impl AlignedBytes {
+    /// `len` zero bytes.
+    pub fn zeroed(len: usize) -> Self {
+        let storage = vec![0u8; len + ARENA_ALIGN];
+        let addr = storage.as_ptr() as usize;
+        let start = (ARENA_ALIGN - addr % ARENA_ALIGN) % ARENA_ALIGN;
+        AlignedBytes {
+            storage,
+            start,
+            len,
+        }
+    }
+
+    /// An aligned copy of `bytes`.
+    pub fn copy_of(bytes: &[u8]) -> Self {
+        let mut b = Self::zeroed(bytes.len());
+        b.bytes_mut().copy_from_slice(bytes);
+        b
+    }
+
+    /// The bytes.
+    pub fn bytes(&self) -> &[u8] {
+        &self.storage[self.start..self.start + self.len]
+    }
+
+    /// The bytes, mutable.
+    pub fn bytes_mut(&mut self) -> &mut [u8] {
+        &mut self.storage[self.start..self.start + self.len]
+    }
+}
+
+/// A weight blob in an aligned buffer, checked to parse and bind, with where it came from.
+#[derive(Debug, Clone)]
+pub struct ModelBlob {
+    bytes: AlignedBytes,
+    /// The file it was read from ([`EMBEDDED_MODEL_NAME`] for the built-in model).
+    pub source: PathBuf,
+}
+
+impl ModelBlob {
+    /// Reads and checks the blob file `path`.
+    ///
+    /// # Errors
+    /// `Missing` if the file does not exist, `Io` if it cannot be read, `Weights` (naming the
+    /// file) if it does not parse or bind to the network.
+    pub fn read(path: &Path) -> Result<Self> {
+        if !path.is_file() {
+            return Err(SimError::missing(path, "the weight blob file"));
+        }
+        let bytes = std::fs::read(path).map_err(|e| SimError::io(path, e))?;
+        Self::from_bytes(&bytes, path)
+    }
+
+    /// The model built into the binary ([`EMBEDDED_MODEL`]).
+    ///
+    /// # Errors
+    /// `Weights` if the embedded blob does not bind (a build with a broken model file).
+    pub fn embedded() -> Result<Self> {
+        Self::from_bytes(EMBEDDED_MODEL, Path::new(EMBEDDED_MODEL_NAME))
+    }
+
+    /// [`read`](Self::read) for `Some(path)`, else [`embedded`](Self::embedded).
+    ///
+    /// # Errors
+    /// As those.
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        match path {
+            Some(p) => Self::read(p),
+            None => Self::embedded(),
+        }
+    }
+
+    /// An aligned copy of `bytes`, checked; `source` names it in errors.
+    ///
+    /// # Errors
+    /// `Weights` if the bytes do not parse or bind.
+    pub fn from_bytes(bytes: &[u8], source: &Path) -> Result<Self> {
+        let blob = ModelBlob {
+            bytes: AlignedBytes::copy_of(bytes),
+            source: source.to_path_buf(),
+        };
+        blob.weights()?;
+        Ok(blob)
+    }
+
+    /// The network's weights, borrowed from the blob.
+    ///
+    /// # Errors
+    /// `Weights` naming [`source`](Self::source) if the blob does not parse or bind.
+    pub fn weights(&self) -> Result<NetworkWeights<'_>> {
+        let wrap = |e: KernelError| SimError::Weights {
+            path: self.source.clone(),
+            source: Box::new(e),
+        };
+        let blob = Blob::parse(self.bytes.bytes()).map_err(|e| wrap(e.into()))?;
+        NetworkWeights::bind(&blob).map_err(wrap)
+    }
+
+    /// The configuration the blob was trained for.
+    ///
+    /// # Errors
+    /// As [`weights`](Self::weights).
+    pub fn config(&self) -> Result<ModelConfig> {
+        Ok(self.weights()?.model.config)
+    }
+
+    /// Size of the blob in bytes.
+    pub fn len(&self) -> usize {
+        self.bytes.bytes().len()
+    }
+
+    /// Whether the blob is empty (never, for a checked blob).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Scenes
+
+/// The owned buffers a kernel [`Scene`] borrows: every view of one sample, as the twin's
+/// loader prepares them (images in `[0, 1]`, the mono range of the whole mono map).
+#[derive(Debug, Clone)]
+pub struct SceneData {
+    /// RGB images `(V, 3, H, W)`, the reference first.
+    pub images: Vec<f32>,
+    /// Number of views.
+    pub views: usize,
+    /// Image height.
+    pub height: usize,
+    /// Image width.
+    pub width: usize,
+    /// Every view's camera, in the kernel's convention.
+    pub cameras: Vec<Camera>,
+    /// The reference camera file's depth range.
+    pub range: DepthRange,
+    /// The reference camera file's depth interval.
+    pub interval: f32,
+    /// The reference's mono depth `(H, W)`.
+    pub mono_depth: Vec<f32>,
+    /// Min and max of the whole mono map (inverse-depth-like).
+    pub mono_range: MonoRange,
+    /// The reference's mono normals `(3, H, W)`.
+    pub mono_normal: Vec<f32>,
+    /// Normalisation statistics of every whole image.
+    pub stats: Vec<ImageStats>,
+}
+
+impl SceneData {
+    /// Loads the reference and its sources of `sample`.
+    ///
+    /// # Errors
+    /// The dataset loaders' errors (missing priors included); `Format` naming the file for a
+    /// source whose size differs from the reference, a camera or range the kernel rejects, or
+    /// a mono map with no finite value.
+    pub fn from_sample(sample: &Sample) -> Result<Self> {
+        let r = &sample.reference;
+        let (w, h) = (r.width, r.height);
+        let plane = w * h;
+        let views: Vec<&ViewRecord> = std::iter::once(r).chain(&sample.sources).collect();
+        let mut images = Vec::with_capacity(views.len() * 3 * plane);
+        let mut cameras = Vec::with_capacity(views.len());
+        let mut stats = Vec::with_capacity(views.len());
+        for v in &views {
+            if (v.width, v.height) != (w, h) {
+                return Err(SimError::format(
+                    &v.image,
+                    format!(
+                        "source size {}x{} differs from the reference {w}x{h} ({})",
+                        v.width,
+                        v.height,
+                        r.image.display()
+                    ),
+                ));
+            }
+            let img = v.load_image()?;
+            let start = images.len();
+            for c in 0..3 {
+                images.extend(
+                    img.data
+                        .iter()
+                        .skip(c)
+                        .step_by(3)
+                        .map(|&p| f32::from(p) / 255.0),
+                );
+            }
+            let planar = &images[start..];
+            stats.push(
+                ImageStats::of(planar, h, w)
+                    .map_err(|e| SimError::format(&v.image, e.to_string()))?,
+            );
+            cameras.push(kernel_camera(v)?);
+        }
+        let range = DepthRange::new(r.d_min as f32, r.d_max as f32)
+            .map_err(|e| SimError::format(&r.cam, e.to_string()))?;
+        let mono = r.load_mono_depth()?;
+        let (lo, hi) = mono
+            .data
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        if !(lo.is_finite() && hi.is_finite()) {
+            let path = r.mono_depth.clone().unwrap_or_default();
+            return Err(SimError::format(path, "mono depth has no finite value"));
+        }
+        let normals = r.load_mono_normal()?;
+        let mut mono_normal = Vec::with_capacity(3 * plane);
+        for c in 0..3 {
+            mono_normal.extend(normals.data.iter().map(|n| n[c]));
+        }
+        Ok(SceneData {
+            images,
+            views: views.len(),
+            height: h,
+            width: w,
+            cameras,
+            range,
+            interval: r.interval as f32,
+            mono_depth: mono.data,
+            mono_range: MonoRange {
+                r_min: lo,
+                r_max: hi,
+                kind: MonoKind::Inverse,
+            },
+            mono_normal,
+            stats,
+        })
+    }
+
+    /// The kernel's view of these buffers.
+    pub fn scene(&self) -> Scene<'_> {
+        Scene {
+            images: &self.images,
+            views: self.views,
+            height: self.height,
+            width: self.width,
+            cameras: &self.cameras,
+            range: self.range,
+            interval: self.interval,
+            mono_depth: &self.mono_depth,
+            mono_range: self.mono_range,
+            mono_normal: &self.mono_normal,
+            stats: &self.stats,
+        }
+    }
+}
+
+/// A view's camera in the kernel's form (the host camera is already OpenCV world->camera).
+fn kernel_camera(v: &ViewRecord) -> Result<Camera> {
+    let c = &v.camera;
+    let k: Mat3 = [
+        [c.f as f32, 0.0, c.cx as f32],
+        [0.0, c.f as f32, c.cy as f32],
+        [0.0, 0.0, 1.0],
+    ];
+    Camera::from_matrices(&k, c.r, c.t).map_err(|e| SimError::format(&v.cam, e.to_string()))
+}
+
+// ---------------------------------------------------------------------------------------------
+// The driver
+
+/// How a scene is cut into tiles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TileConfig {
+    /// Core side, half-resolution pixels.
+    pub core: usize,
+    /// Halo on each side of the core, half-resolution pixels.
+    pub halo: usize,
+    /// Source windows may be this many full-resolution pixels larger than the reference
+    /// window on each axis.
+    pub source_extra: usize,
+    /// Footprints follow candidates this many depth-range spans past the range.
+    pub depth_margin: f32,
+    /// Run [`forward`] once on the whole image instead (the other fields are ignored).
+    pub whole_image: bool,
+}
+
+impl Default for TileConfig {
+    /// Core 48, halo 16, sources 192 px larger, depth margin 0.5: 26.5 MiB for the edge
+    /// configuration with 3 views (`cargo run --release -p adr-mvs-kernel --example arena_plan`).
+    fn default() -> Self {
+        TileConfig {
+            core: 48,
+            halo: 16,
+            source_extra: 192,
+            depth_margin: 0.5,
+            whole_image: false,
+        }
+    }
+}
+
+impl TileConfig {
+    /// The whole-image mode: one [`forward`] over the whole image.
+    pub fn whole() -> Self {
+        TileConfig {
+            whole_image: true,
+            ..TileConfig::default()
+        }
+    }
+
+    /// The tile limits this configuration plans for (any image size).
+    pub fn limits(&self) -> TileLimits {
+        TileLimits::square(self.core, self.halo, self.source_extra, self.depth_margin)
+    }
+
+    /// [`limits`](Self::limits) clamped to a `width x height` image: no window can exceed the
+    /// image, so a small image needs no larger arena than itself.
+    pub fn limits_for(&self, width: usize, height: usize) -> TileLimits {
+        let mut l = self.limits();
+        l.window_w = l.window_w.min(width);
+        l.window_h = l.window_h.min(height);
+        l.source.max_w = l.source.max_w.min(width);
+        l.source.max_h = l.source.max_h.min(height);
+        l
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunReport {
+    /// Tiles run to completion (1 in whole-image mode).
+    pub tiles: usize,
+    /// Tiles split because their source footprint was too large.
+    pub tiles_split: usize,
+    /// Arena bytes per worker (the plan's exact size).
+    pub arena_bytes: usize,
+    /// Worker threads used.
+    pub threads: usize,
+    /// Wall time of the run, seconds.
+    pub wall_s: f64,
+}
+
+/// Whole-image outputs stitched from the tiles' cores.
+#[derive(Debug, Clone)]
+pub struct Stitched {
+    /// Image width (full resolution).
+    pub width: usize,
+    /// Image height (full resolution).
+    pub height: usize,
+    /// D_ref `(H, W)`, metres.
+    pub depth_ref: Vec<f32>,
+    /// Stage-3 confidence `(H/2, W/2)`.
+    pub confidence: Vec<f32>,
+    /// D_pred of stage 1, 2, 3, each `(H/2, W/2)`.
+    pub depth: [Vec<f32>; STAGES],
+    /// R_k of stage 1, 2, 3, each `(H/2, W/2)`.
+    pub range: [Vec<f32>; STAGES],
+    /// How many tiles wrote each half-resolution pixel (all 1 after a successful run).
+    pub coverage: Vec<u8>,
+    /// What the run did.
+    pub report: RunReport,
+}
+
+impl Stitched {
+    fn empty(width: usize, height: usize) -> Self {
+        let n = (width / 2) * (height / 2);
+        Stitched {
+            width,
+            height,
+            depth_ref: vec![f32::NAN; width * height],
+            confidence: vec![f32::NAN; n],
+            depth: std::array::from_fn(|_| vec![f32::NAN; n]),
+            range: std::array::from_fn(|_| vec![f32::NAN; n]),
+            coverage: vec![0; n],
+            report: RunReport {
+                tiles: 0,
+                tiles_split: 0,
+                arena_bytes: 0,
+                threads: 1,
+                wall_s: 0.0,
+            },
+        }
+    }
+
+    /// Writes one tile's core outputs into place and counts its coverage.
+    fn place(&mut self, core: &Rect, out: &CoreBuffers) {
+        let gw = self.width / 2;
+        for y in 0..core.h {
+            let dst = (core.y0 + y) * gw + core.x0;
+            let src = y * core.w;
+            self.confidence[dst..dst + core.w].copy_from_slice(&out.confidence[src..src + core.w]);
+            for k in 0..STAGES {
+                self.depth[k][dst..dst + core.w].copy_from_slice(&out.depth[k][src..src + core.w]);
+                self.range[k][dst..dst + core.w].copy_from_slice(&out.range[k][src..src + core.w]);
+            }
+            for c in &mut self.coverage[dst..dst + core.w] {
+                *c = c.saturating_add(1);
+            }
+        }
+        let (fw, cw) = (self.width, 2 * core.w);
+        for y in 0..2 * core.h {
+            let dst = (2 * core.y0 + y) * fw + 2 * core.x0;
+            let src = y * cw;
+            self.depth_ref[dst..dst + cw].copy_from_slice(&out.depth_ref[src..src + cw]);
+        }
+    }
+}
+
+/// One worker's core-sized output buffers, reused from tile to tile.
+#[derive(Debug, Default)]
+struct CoreBuffers {
+    depth_ref: Vec<f32>,
+    confidence: Vec<f32>,
+    depth: [Vec<f32>; STAGES],
+    range: [Vec<f32>; STAGES],
+}
+
+impl CoreBuffers {
+    fn outputs(&mut self, core: &Rect) -> TileOutputs<'_> {
+        let n = core.w * core.h;
+        self.depth_ref.resize(4 * n, 0.0);
+        self.confidence.resize(n, 0.0);
+        for v in self.depth.iter_mut().chain(self.range.iter_mut()) {
+            v.resize(n, 0.0);
+        }
+        let [d1, d2, d3] = &mut self.depth;
+        let [r1, r2, r3] = &mut self.range;
+        TileOutputs {
+            depth_ref: &mut self.depth_ref[..4 * n],
+            confidence: &mut self.confidence[..n],
+            depth: [&mut d1[..n], &mut d2[..n], &mut d3[..n]],
+            range: [&mut r1[..n], &mut r2[..n], &mut r3[..n]],
+        }
+    }
+}
+
+/// The shared work queue: pending tiles, tiles in flight, and whether a worker failed.
+struct Queue {
+    pending: VecDeque<TileSpec>,
+    in_flight: usize,
+    failed: bool,
+}
+
+struct WorkQueue {
+    state: Mutex<Queue>,
+    wake: Condvar,
+}
+
+impl WorkQueue {
+    fn lock(&self) -> MutexGuard<'_, Queue> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// The next tile, waiting while others are in flight (they may requeue splits); `None`
+    /// when all work is done or a worker failed.
+    fn next(&self) -> Option<TileSpec> {
+        let mut q = self.lock();
+        loop {
+            if q.failed {
+                return None;
+            }
+            if let Some(t) = q.pending.pop_front() {
+                q.in_flight += 1;
+                return Some(t);
+            }
+            if q.in_flight == 0 {
+                return None;
+            }
+            q = self.wake.wait(q).unwrap_or_else(PoisonError::into_inner);
+        }
+    }
+
+    fn finish(&self, requeue: Vec<TileSpec>) {
+        let mut q = self.lock();
+        q.pending.extend(requeue);
+        q.in_flight = q.in_flight.saturating_sub(1);
+        self.wake.notify_all();
+    }
+
+    fn fail(&self) {
+        self.lock().failed = true;
+        self.wake.notify_all();
+    }
+}
+
+/// The halves of `core` along whichever axes are at least `2 MIN_CORE` long (4 parts when
+/// both are, 2 along the long axis when one is), or `None` when neither is.
+pub fn split_core(core: &Rect) -> Option<Vec<Rect>> {
+    let split = |start: usize, len: usize| -> Vec<(usize, usize)> {
+        if len >= 2 * MIN_CORE {
+            let a = len / 2;
+            vec![(start, a), (start + a, len - a)]
+        } else {
+            vec![(start, len)]
+        }
+    };
+    let (xs, ys) = (split(core.x0, core.w), split(core.y0, core.h));
+    let (xs, ys) = if xs.len() == 2 && ys.len() == 2 {
+        (xs, ys)
+    } else if xs.len() == 2 && core.w >= core.h {
+        (xs, vec![(core.y0, core.h)])
+    } else if ys.len() == 2 {
+        (vec![(core.x0, core.w)], ys)
+    } else if xs.len() == 2 {
+        (xs, vec![(core.y0, core.h)])
+    } else {
+        return None;
+    };
+    Some(
+        ys.iter()
+            .flat_map(|&(y0, h)| xs.iter().map(move |&(x0, w)| Rect { x0, y0, w, h }))
+            .collect(),
+    )
+}
+
+/// Runs the network over `scene` as `config` says, with `threads` workers (at least 1),
+/// calling `progress(done, total)` after each tile (`total` grows when tiles split).
+///
+/// # Errors
+/// `Kernel` for a scene, tile configuration or network error; `TileTooSmall` when a core of
+/// [`MIN_CORE`] pixels still exceeds the source budget; `Format` if the coverage check fails
+/// (a driver bug).
+pub fn run_scene(
+    weights: &NetworkWeights<'_>,
+    scene: &Scene<'_>,
+    config: &TileConfig,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Stitched> {
+    let started = Instant::now();
+    scene.validate()?;
+    let mut out = if config.whole_image {
+        run_whole(weights, scene, progress)?
+    } else {
+        run_tiled(weights, scene, config, threads.max(1), progress)?
+    };
+    if let Some(bad) = out.coverage.iter().position(|&c| c != 1) {
+        let gw = scene.width / 2;
+        return Err(SimError::format(
+            "<tile driver>",
+            format!(
+                "half-res pixel ({}, {}) written {} times, not once",
+                bad % gw,
+                bad / gw,
+                out.coverage[bad]
+            ),
+        ));
+    }
+    out.report.wall_s = started.elapsed().as_secs_f64();
+    Ok(out)
+}
+
+/// One [`forward`] on the whole image, in an arena of exactly [`forward_plan`]'s size.
+fn run_whole(
+    weights: &NetworkWeights<'_>,
+    scene: &Scene<'_>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Stitched> {
+    let (h, w, v) = (scene.height, scene.width, scene.views);
+    let plan = forward_plan(&weights.model.config, h, w, v);
+    let mut mem = AlignedBytes::zeroed(plan.bytes());
+    let mut arena = Arena::new(mem.bytes_mut());
+    let len = 3 * h * w;
+    let images: Vec<ViewImage<'_>> = scene
+        .images
+        .chunks_exact(len)
+        .map(|pixels| ViewImage {
+            pixels,
+            height: h,
+            width: w,
+        })
+        .collect();
+    let job = ForwardJob {
+        images: &images,
+        cameras: scene.cameras,
+        range: scene.range,
+        interval: scene.interval,
+        mono_depth: scene.mono_depth,
+        mono_range: scene.mono_range,
+        mono_normal: scene.mono_normal,
+        stats: scene.stats,
+    };
+    let mut out = Stitched::empty(w, h);
+    {
+        let [d1, d2, d3] = &mut out.depth;
+        let [r1, r2, r3] = &mut out.range;
+        let mut fo = ForwardOutputs {
+            depth_ref: &mut out.depth_ref,
+            confidence: &mut out.confidence,
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+        };
+        forward(weights, &job, &mut arena, &mut fo)?;
+    }
+    out.coverage.fill(1);
+    out.report = RunReport {
+        tiles: 1,
+        tiles_split: 0,
+        arena_bytes: plan.bytes(),
+        threads: 1,
+        wall_s: 0.0,
+    };
+    progress(1, 1);
+    Ok(out)
+}
+
+fn run_tiled(
+    weights: &NetworkWeights<'_>,
+    scene: &Scene<'_>,
+    config: &TileConfig,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Stitched> {
+    let (w, h) = (scene.width, scene.height);
+    let (gw, gh) = (w / 2, h / 2);
+    let limits = config.limits_for(w, h);
+    limits.validate()?;
+    let arena_bytes = tile_plan(&weights.model.config, &limits, scene.views).bytes();
+    let core = config.core.max(1);
+    let grid = TileGrid::new(w, h, core.min(gw), core.min(gh), config.halo)?;
+    let tiles: VecDeque<TileSpec> = grid.iter().collect();
+    let queue = WorkQueue {
+        state: Mutex::new(Queue {
+            pending: tiles,
+            in_flight: 0,
+            failed: false,
+        }),
+        wake: Condvar::new(),
+    };
+    let total = AtomicUsize::new(grid.len());
+    let done = AtomicUsize::new(0);
+    let splits = AtomicUsize::new(0);
+    let stitched = Mutex::new(Stitched::empty(w, h));
+    let first_error: Mutex<Option<SimError>> = Mutex::new(None);
+    let fail = |e: SimError| {
+        let mut slot = first_error.lock().unwrap_or_else(PoisonError::into_inner);
+        slot.get_or_insert(e);
+        queue.fail();
+    };
+
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                // The worker's one arena, at the plan's exact size, reused for every tile.
+                let mut mem = AlignedBytes::zeroed(arena_bytes);
+                let mut buffers = CoreBuffers::default();
+                while let Some(tile) = queue.next() {
+                    let mut arena = Arena::new(mem.bytes_mut());
+                    let mut outputs = buffers.outputs(&tile.core);
+                    match run_tile(weights, scene, &tile, &limits, &mut arena, &mut outputs) {
+                        Ok(_) => {
+                            stitched
+                                .lock()
+                                .unwrap_or_else(PoisonError::into_inner)
+                                .place(&tile.core, &buffers);
+                            queue.finish(Vec::new());
+                            let d = done.fetch_add(1, Ordering::SeqCst) + 1;
+                            progress(d, total.load(Ordering::SeqCst));
+                        }
+                        Err(e @ KernelError::Tile(TileError::FootprintTooLarge { .. })) => {
+                            match split_tile(&tile, gw, gh, config.halo) {
+                                Some(Ok(parts)) => {
+                                    splits.fetch_add(1, Ordering::SeqCst);
+                                    total.fetch_add(parts.len() - 1, Ordering::SeqCst);
+                                    queue.finish(parts);
+                                }
+                                Some(Err(e)) => {
+                                    fail(e.into());
+                                    queue.finish(Vec::new());
+                                }
+                                None => {
+                                    let c = tile.core;
+                                    fail(SimError::TileTooSmall {
+                                        core: (c.x0, c.y0, c.w, c.h),
+                                        source: Box::new(e),
+                                    });
+                                    queue.finish(Vec::new());
+                                }
+                            }
+                        }
+                        Err(e) => {
+                            fail(e.into());
+                            queue.finish(Vec::new());
+                        }
+                    }
+                }
+            });
+        }
+    });
+
+    if let Some(e) = first_error
+        .into_inner()
+        .unwrap_or_else(PoisonError::into_inner)
+    {
+        return Err(e);
+    }
+    let mut out = stitched
+        .into_inner()
+        .unwrap_or_else(PoisonError::into_inner);
+    out.report = RunReport {
+        tiles: done.load(Ordering::SeqCst),
+        tiles_split: splits.load(Ordering::SeqCst),
+        arena_bytes,
+        threads,
+        wall_s: 0.0,
+    };
+    Ok(out)
+}
+
+/// The tiles of `tile`'s core split ([`split_core`]), or `None` when it cannot be split.
+fn split_tile(
+    tile: &TileSpec,
+    gw: usize,
+    gh: usize,
+    halo: usize,
+) -> Option<std::result::Result<Vec<TileSpec>, KernelError>> {
+    let parts = split_core(&tile.core)?;
+    Some(
+        parts
+            .into_iter()
+            .map(|core| TileSpec::new(core, gw, gh, halo))
+            .collect(),
+    )
+}
+
+/// The default worker count: every available core.
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+}
