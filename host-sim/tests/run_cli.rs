@@ -1,0 +1,195 @@
+//! `adr-mvs run` end to end on a tiny synthetic dataset with the built-in model (the files it
+//! writes, the JSON's keys, the 16-bit PNG against the PFM, eval of the written depths), its
+//! typed errors for a missing dataset and a missing or corrupt weight blob, and the binary's
+//! `plan` and error exit.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use adr_mvs_host_sim::cli::eval::{evaluate, prediction_path};
+use adr_mvs_host_sim::cli::plan::{plan_rows, EDGE};
+use adr_mvs_host_sim::cli::run::{run, RunArgs, TileArgs};
+use adr_mvs_host_sim::dataset::{load_depth_png, load_image};
+use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
+use adr_mvs_host_sim::tiling::TileConfig;
+use adr_mvs_host_sim::{pfm, SimError};
+use adr_mvs_kernel::blob::ModelConfig;
+use adr_mvs_kernel::net::tiled::tile_plan;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("adr-run-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        TempDir(p)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+const W: usize = 96;
+const H: usize = 64;
+
+fn tiny_dataset(dir: &Path) {
+    let cfg = SynthConfig {
+        scenes: 1,
+        width: W,
+        height: H,
+        ..SynthConfig::test_preset()
+    };
+    write_dataset(&cfg, dir, |_| {}).unwrap();
+}
+
+fn args(data: &Path, out: &Path) -> RunArgs {
+    RunArgs {
+        data: data.to_path_buf(),
+        out: out.to_path_buf(),
+        weights: None,
+        views: 3,
+        tiles: TileArgs {
+            tile_core: 24,
+            halo: 8,
+            source_extra: 64,
+            depth_margin: 0.5,
+        },
+        whole_image: false,
+        threads: Some(2),
+        no_pictures: false,
+        ply: true,
+        json: Some(out.join("run.json")),
+    }
+}
+
+/// The number after `"key": ` in a flat JSON text.
+fn json_number(text: &str, key: &str) -> f64 {
+    let pat = format!("\"{key}\": ");
+    let start = text
+        .find(&pat)
+        .unwrap_or_else(|| panic!("no {key} in {text}"))
+        + pat.len();
+    let end = text[start..].find([',', '\n', '}']).unwrap() + start;
+    text[start..end].trim().parse().unwrap()
+}
+
+#[test]
+fn run_writes_depths_pictures_points_and_a_json_with_the_arena() {
+    let dir = TempDir::new("e2e");
+    let (data, out) = (dir.0.join("data"), dir.0.join("out"));
+    tiny_dataset(&data);
+    let a = args(&data, &out);
+    run(&a).unwrap();
+
+    let set = "scene000";
+    for view in 0..3 {
+        let pfm_path = prediction_path(&out, set, view, "000000", "pfm");
+        let depth = pfm::read(&pfm_path).unwrap();
+        assert_eq!((depth.width, depth.height), (W, H));
+        assert!(depth.data.iter().all(|d| d.is_finite() && *d > 0.0));
+        let png = load_depth_png(&out.join(format!("Depths16/{set}/{view}/000000.png"))).unwrap();
+        assert_eq!((png.width, png.height), (W, H));
+        for (p, d) in png.data.iter().zip(&depth.data) {
+            // metres x 64, rounded: within half a code.
+            assert!((p - d).abs() <= 0.5 / 64.0 + 1e-4, "png {p} vs pfm {d}");
+        }
+        let conf = pfm::read(out.join(format!("Confidence/{set}/{view}/000000.pfm"))).unwrap();
+        assert_eq!((conf.width, conf.height), (W / 2, H / 2));
+        assert!(conf.data.iter().all(|c| (0.0..=1.0 + 1e-6).contains(c)));
+        for pic in ["depth", "error", "confidence", "range"] {
+            let p = out.join(format!("Pictures/{set}/{view}/000000_{pic}.png"));
+            let img = load_image(&p).unwrap();
+            assert!(img.width == W || img.width == W / 2, "{}", p.display());
+        }
+        let ply = std::fs::read(out.join(format!("Points/{set}/{view}/000000.ply"))).unwrap();
+        assert!(ply.starts_with(b"ply\n"));
+    }
+
+    let json = std::fs::read_to_string(out.join("run.json")).unwrap();
+    println!("{json}");
+    let limits = TileConfig {
+        core: 24,
+        halo: 8,
+        source_extra: 64,
+        depth_margin: 0.5,
+        whole_image: false,
+    }
+    .limits_for(W, H);
+    let planned = tile_plan(&EDGE, &limits, 3).bytes();
+    assert_eq!(json_number(&json, "arena_bytes") as usize, planned);
+    assert_eq!(json_number(&json, "threads"), 2.0);
+    // 48 x 32 half-res grid, cores of 24: 2 x 2 tiles per view (plus 3 per split).
+    let (tiles, split) = (
+        json_number(&json, "tiles"),
+        json_number(&json, "tiles_split"),
+    );
+    assert_eq!(tiles, 12.0 + 3.0 * split);
+    assert!(json_number(&json, "wall_s") > 0.0);
+    let report = evaluate(&out, &data, false).unwrap();
+    assert_eq!(report.rows.len(), 3);
+    let mae = json_number(&json, "mae_m");
+    assert!((mae - report.mean.mae_m).abs() <= 1e-9 * mae.abs().max(1.0));
+}
+
+#[test]
+fn run_names_a_missing_dataset_and_a_missing_or_corrupt_weight_file() {
+    let dir = TempDir::new("errors");
+    let out = dir.0.join("out");
+    let nowhere = dir.0.join("no-such-dataset");
+    let err = run(&args(&nowhere, &out)).unwrap_err();
+    println!("{err}");
+    assert!(err.to_string().contains("no-such-dataset"), "{err}");
+
+    let data = dir.0.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    let mut a = args(&data, &out);
+    a.weights = Some(dir.0.join("missing.blob"));
+    let err = run(&a).unwrap_err();
+    assert!(matches!(err, SimError::Missing { .. }), "{err:?}");
+    assert!(err.to_string().contains("missing.blob"), "{err}");
+
+    let bad = dir.0.join("corrupt.blob");
+    let mut bytes = adr_mvs_host_sim::tiling::EMBEDDED_MODEL.to_vec();
+    bytes[200] ^= 0xFF; // inside the tensor table: the CRC no longer matches
+    std::fs::write(&bad, bytes).unwrap();
+    a.weights = Some(bad);
+    let err = run(&a).unwrap_err();
+    println!("{err}");
+    assert!(matches!(err, SimError::Weights { .. }), "{err:?}");
+    assert!(err.to_string().contains("corrupt.blob"), "{err}");
+}
+
+#[test]
+fn the_binary_prints_the_plan_and_fails_cleanly_on_bad_input() {
+    let exe = env!("CARGO_BIN_EXE_adr-mvs");
+    let out = Command::new(exe).args(["plan"]).output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    print!("{text}");
+    let limits = TileConfig::default().limits();
+    let want = tile_plan(&EDGE, &limits, 3).bytes();
+    assert!(
+        text.contains(&format!("equals tile_plan: {want} bytes")),
+        "{text}"
+    );
+    let (rows, total) = plan_rows(&ModelConfig::PAPER, &limits, 3);
+    assert_eq!(total, tile_plan(&ModelConfig::PAPER, &limits, 3).bytes());
+    assert!(rows.iter().all(|r| r.bytes > 0));
+
+    let dir = TempDir::new("bin");
+    let missing = dir.0.join("absent");
+    let out = Command::new(exe)
+        .args(["run", "--data"])
+        .arg(&missing)
+        .arg("--out")
+        .arg(dir.0.join("o"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("absent") && !err.contains("panicked"), "{err}");
+}
