@@ -566,7 +566,8 @@ pub fn split_core(core: &Rect) -> Option<Vec<Rect>> {
 /// calling `progress(done, total)` after each tile (`total` grows when tiles split).
 ///
 /// # Errors
-/// `Kernel` for a scene, tile configuration or network error; `TileTooSmall` when a core of
+/// `Usage` for a core below [`MIN_CORE`]; `Kernel` for a scene, tile configuration or network
+/// error; `TileTooSmall` when a core of
 /// [`MIN_CORE`] pixels still exceeds the source budget; `Format` if the coverage check fails
 /// (a driver bug).
 pub fn run_scene(
@@ -660,12 +661,18 @@ fn run_tiled(
     threads: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Stitched> {
+    if config.core < MIN_CORE {
+        return Err(SimError::Usage(format!(
+            "tile core {} is below the minimum {MIN_CORE} half-res pixels",
+            config.core
+        )));
+    }
     let (w, h) = (scene.width, scene.height);
     let (gw, gh) = (w / 2, h / 2);
     let limits = config.limits_for(w, h);
     limits.validate()?;
     let arena_bytes = tile_plan(&weights.model.config, &limits, scene.views).bytes();
-    let core = config.core.max(1);
+    let core = config.core;
     let grid = TileGrid::new(w, h, core.min(gw), core.min(gh), config.halo)?;
     let tiles: VecDeque<TileSpec> = grid.iter().collect();
     let queue = WorkQueue {
