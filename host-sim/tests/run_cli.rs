@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use adr_mvs_host_sim::cli::eval::{evaluate, prediction_path};
-use adr_mvs_host_sim::cli::plan::{plan_rows, EDGE};
+use adr_mvs_host_sim::cli::plan::plan_rows;
 use adr_mvs_host_sim::cli::run::{run, RunArgs, TileArgs};
 use adr_mvs_host_sim::dataset::{load_depth_png, load_image};
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
@@ -119,7 +119,7 @@ fn run_writes_depths_pictures_points_and_a_json_with_the_arena() {
         whole_image: false,
     }
     .limits_for(W, H);
-    let planned = tile_plan(&EDGE, &limits, 3).bytes();
+    let planned = tile_plan(&ModelConfig::EDGE, &limits, 3).bytes();
     assert_eq!(json_number(&json, "arena_bytes") as usize, planned);
     assert_eq!(json_number(&json, "threads"), 2.0);
     // 48 x 32 half-res grid, cores of 24: 2 x 2 tiles per view (plus 3 per split).
@@ -171,7 +171,7 @@ fn the_binary_prints_the_plan_and_fails_cleanly_on_bad_input() {
     let text = String::from_utf8(out.stdout).unwrap();
     print!("{text}");
     let limits = TileConfig::default().limits();
-    let want = tile_plan(&EDGE, &limits, 3).bytes();
+    let want = tile_plan(&ModelConfig::EDGE, &limits, 3).bytes();
     assert!(
         text.contains(&format!("equals tile_plan: {want} bytes")),
         "{text}"

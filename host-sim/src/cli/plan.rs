@@ -6,7 +6,7 @@ use crate::cli::run::TileArgs;
 use crate::error::{Result, SimError};
 use crate::tiling::ModelBlob;
 use adr_mvs_kernel::arena::ArenaPlan;
-use adr_mvs_kernel::blob::{Architecture, ModelConfig};
+use adr_mvs_kernel::blob::ModelConfig;
 use adr_mvs_kernel::net::fpn::fpn_plan;
 use adr_mvs_kernel::net::ndr::ndr_plan;
 use adr_mvs_kernel::net::stages::stages_plan;
@@ -14,16 +14,6 @@ use adr_mvs_kernel::net::tiled::{tile_plan, TileLimits};
 use adr_mvs_kernel::net::weights::STAGES;
 use std::fmt::Write;
 use std::path::PathBuf;
-
-/// The edge configuration the committed model uses (`kernel/examples/arena_plan.rs`).
-pub const EDGE: ModelConfig = ModelConfig {
-    architecture: Architecture::Edge,
-    feature_channels: 8,
-    drp_channels: 8,
-    unet_base_channels: 4,
-    candidates: [48, 32, 8],
-    ndr_channels: 4,
-};
 
 /// A named configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -163,7 +153,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     let (name, config) = match (&args.weights, args.config) {
         (Some(path), _) => (path.display().to_string(), ModelBlob::read(path)?.config()?),
         (None, Some(ConfigName::Paper)) => ("paper".to_string(), ModelConfig::PAPER),
-        (None, _) => ("edge".to_string(), EDGE),
+        (None, _) => ("edge".to_string(), ModelConfig::EDGE),
     };
     if !(2..=8).contains(&args.views) {
         return Err(SimError::Usage(format!(
