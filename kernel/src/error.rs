@@ -438,6 +438,9 @@ pub enum TileError {
         /// Largest height allowed.
         max_h: usize,
     },
+    /// A tile spec whose crop is not the core's size, leaves the window, or does not sit
+    /// where the core is (or whose window is not a multiple of the alignment).
+    InconsistentSpec,
     /// A tile's reference window exceeds the window the arena was planned for.
     WindowTooLarge {
         /// Window width of the tile (full-resolution pixels).
@@ -492,6 +495,10 @@ impl fmt::Display for TileError {
             } => write!(
                 f,
                 "source window {need_w}x{need_h} exceeds the budget {max_w}x{max_h}; split the tile"
+            ),
+            TileError::InconsistentSpec => write!(
+                f,
+                "tile spec is inconsistent: its crop must be the core's size, inside the window, at the core"
             ),
             TileError::WindowTooLarge {
                 need_w,

@@ -48,9 +48,11 @@ impl RangeScale {
         if !(d_min.is_finite() && d_max.is_finite() && d_min < d_max) {
             return Err(Error::DepthRange { d_min, d_max });
         }
-        if !(interval.is_finite() && interval >= 0.0) {
+        // The DRP's range floor is 1e-3 intervals: a zero interval would let R reach 0 and
+        // collapse every candidate onto D_cur.
+        if !(interval.is_finite() && interval > 0.0) {
             return Err(Error::InvalidParameter {
-                what: "depth interval (finite, >= 0)",
+                what: "depth interval (finite, > 0)",
             });
         }
         Ok(RangeScale {

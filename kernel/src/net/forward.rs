@@ -182,7 +182,8 @@ fn check_view_size(image: &ViewImage<'_>) -> Result<()> {
 /// # Errors
 /// `Unsupported` for `V` outside `2..=MAX_VIEWS` or sizes that are not positive multiples of
 /// [`SIZE_DIVISOR`]; `LengthMismatch` for any input or output slice of the wrong length
-/// (images, cameras, stats, mono maps, outputs); `InvalidParameter` for a bad interval;
+/// (images, cameras, stats, mono maps, outputs); `InvalidParameter` for a bad interval,
+/// mono range or image statistics;
 /// `ArenaTooSmall` (before any work); camera errors from scaling the cameras or their
 /// homographies; the layers' errors otherwise.
 pub fn forward(
@@ -225,6 +226,10 @@ pub fn forward(
     }
     let (d_min, d_max) = (job.range.d_min(), job.range.d_max());
     let scale = RangeScale::new(d_min, d_max, job.interval)?;
+    job.mono_range.validate()?;
+    for stats in job.stats {
+        stats.validate()?;
+    }
     arena.check(&forward_plan_windows(config, hh, ww, v, max_sh, max_sw))?;
 
     // Half-resolution cameras and the reference -> source homographies.

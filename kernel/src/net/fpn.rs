@@ -31,6 +31,21 @@ pub struct ImageStats {
 }
 
 impl ImageStats {
+    /// Check the statistics: finite means, finite and non-negative standard deviations.
+    ///
+    /// # Errors
+    /// `InvalidParameter` otherwise.
+    pub fn validate(&self) -> Result<()> {
+        let ok = self.mean.iter().all(|m| m.is_finite())
+            && self.std.iter().all(|s| s.is_finite() && *s >= 0.0);
+        if !ok {
+            return Err(crate::error::Error::InvalidParameter {
+                what: "image stats (finite mean, finite std >= 0)",
+            });
+        }
+        Ok(())
+    }
+
     /// Statistics of a `(3, height, width)` image (accumulated in f64).
     ///
     /// # Errors

@@ -42,13 +42,29 @@ pub struct MonoRange {
     pub kind: MonoKind,
 }
 
+impl MonoRange {
+    /// Check the range: both ends finite and `r_min <= r_max` (a mono map's min and max).
+    ///
+    /// # Errors
+    /// `InvalidParameter` otherwise.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.r_min.is_finite() && self.r_max.is_finite() && self.r_min <= self.r_max) {
+            return Err(crate::error::Error::InvalidParameter {
+                what: "mono range (finite, r_min <= r_max)",
+            });
+        }
+        Ok(())
+    }
+}
+
 /// D_m (A5) at half resolution: the mono map `mono` `(H, W)` scaled to `[d_min, d_max]`,
 /// `d_min + (d_max - d_min) frac` with `frac = (r_max - r) / span` (inverse) or
 /// `(r - r_min) / span`, `span = max(r_max - r_min, 1e-12)`, then every even pixel kept
 /// (`out` `(H / 2, W / 2)`, H and W even).
 ///
 /// # Errors
-/// `Unsupported` for odd H or W; `LengthMismatch` for a wrong slice length.
+/// `Unsupported` for odd H or W; `LengthMismatch` for a wrong slice length;
+/// `InvalidParameter` for a bad `range` ([`MonoRange::validate`]).
 pub fn prior_depth(
     mono: &[f32],
     (height, width): (usize, usize),
@@ -58,6 +74,7 @@ pub fn prior_depth(
     out: &mut [f32],
 ) -> Result<()> {
     check_even(height, width)?;
+    range.validate()?;
     let n = height.checked_mul(width).ok_or(ShapeError::Overflow)?;
     check_len("mono depth", mono.len(), n)?;
     check_len("prior depth", out.len(), n / 4)?;

@@ -14,6 +14,7 @@
 //! ([`TileLimits::depth_margin`]) read zeros where the whole image might have data. How much
 //! this moves the depth is measured per tile configuration in docs/memory.md.
 
+use super::drp::RangeScale;
 use super::forward::{
     forward, forward_plan_after, ForwardJob, ForwardOutputs, ViewImage, MAX_VIEWS, SIZE_DIVISOR,
 };
@@ -68,7 +69,8 @@ impl Scene<'_> {
     ///
     /// # Errors
     /// `Shape(Unsupported)` for `V` outside `2..=MAX_VIEWS` or sizes that are not positive
-    /// multiples of [`SIZE_DIVISOR`]; `Shape(LengthMismatch)` for a slice of the wrong length.
+    /// multiples of [`SIZE_DIVISOR`]; `Shape(LengthMismatch)` for a slice of the wrong length;
+    /// `InvalidParameter` for a bad interval, mono range or image statistics.
     pub fn validate(&self) -> Result<()> {
         if !(2..=MAX_VIEWS).contains(&self.views) {
             return Err(ShapeError::Unsupported {
@@ -89,6 +91,11 @@ impl Scene<'_> {
         check_len("scene cameras", self.cameras.len(), self.views)?;
         check_len("scene image stats", self.stats.len(), self.views)?;
         check_len("scene mono depth", self.mono_depth.len(), full)?;
+        RangeScale::new(self.range.d_min(), self.range.d_max(), self.interval)?;
+        self.mono_range.validate()?;
+        for stats in self.stats {
+            stats.validate()?;
+        }
         check_len("scene mono normals", self.mono_normal.len(), image).map_err(Error::from)
     }
 }
@@ -272,11 +279,30 @@ fn aligned_source_window(raw: &Rect, w: usize, h: usize) -> Rect {
     }
 }
 
+/// A [`TileSpec`]'s fields are public, so one built by hand may disagree with itself: the
+/// crop must be the core's size, lie inside the window and sit where the core is.
+fn check_spec(tile: &TileSpec) -> Result<()> {
+    let (c, w, k) = (&tile.core, &tile.window, &tile.crop);
+    let consistent = k.w == c.w
+        && k.h == c.h
+        && k.x0.checked_add(k.w).is_some_and(|e| e <= w.w)
+        && k.y0.checked_add(k.h).is_some_and(|e| e <= w.h)
+        && w.x0.checked_add(k.x0) == Some(c.x0)
+        && w.y0.checked_add(k.y0) == Some(c.y0)
+        && w.w.is_multiple_of(super::tile::WINDOW_ALIGN)
+        && w.h.is_multiple_of(super::tile::WINDOW_ALIGN);
+    if !consistent {
+        return Err(TileError::InconsistentSpec.into());
+    }
+    Ok(())
+}
+
 /// The windows `tile` reads in `scene` under `limits`, without running anything (a driver
 /// uses this to split tiles whose footprint is too large before it runs them).
 ///
 /// # Errors
-/// The [`Scene::validate`] and [`TileLimits::validate`] errors; `Tile(CoreExceedsImage)` if
+/// The [`Scene::validate`] and [`TileLimits::validate`] errors; `Tile(InconsistentSpec)` for
+/// a hand-built spec whose crop disagrees with its core and window; `Tile(CoreExceedsImage)` if
 /// the tile's window leaves the image's half-resolution grid; `Tile(WindowTooLarge)` if it
 /// exceeds the planned window; `Tile(BehindSource)`; `Tile(FootprintTooLarge)` if a source
 /// window (after the feature margin and alignment) exceeds `limits.source`; camera and range
@@ -288,6 +314,7 @@ pub fn source_windows(
 ) -> Result<TileWindows> {
     scene.validate()?;
     limits.validate()?;
+    check_spec(tile)?;
     let (gw, gh) = (scene.width / 2, scene.height / 2);
     let x1 = tile.window.x0.saturating_add(tile.window.w);
     let y1 = tile.window.y0.saturating_add(tile.window.h);

@@ -558,7 +558,9 @@ pub fn nca(
     let plane = h * w;
     if plane == 0 {
         // Plan::new refuses zero sizes already; `chunks_exact` below needs this.
-        return Err(Error::Shape(ShapeError::ZeroDimension { what: "nca plane" }));
+        return Err(Error::Shape(ShapeError::ZeroDimension {
+            what: "nca plane",
+        }));
     }
     let (ho, wo) = p.gather_dims();
     let (_, _, oh, ow) = p.output_dims();

@@ -1,0 +1,119 @@
+#!/usr/bin/env python3
+"""Tiled against whole-image runs of the same model on the same data: the figures of
+docs/memory.md "Tiling".
+
+    scripts/tiling-study.py --data DIR --out DIR [--weights FILE] [--threads 2]
+        [--config CORE:HALO:EXTRA ...]
+
+Runs `adr-mvs run --whole-image` once, then `adr-mvs run` per tile configuration (core and
+halo in half-resolution pixels, extra source pixels at full resolution), and prints one
+markdown table: arena bytes per worker, tiles, splits, wall time and its ratio to the
+whole-image run at the same thread count, reference-window pixels computed per image pixel
+(the stage work overhead), MAE of each run, the MAE difference to the whole-image run and the
+mean / max absolute depth difference over all pixels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def read_pfm(path: str) -> np.ndarray:
+    with open(path, "rb") as f:
+        assert f.readline().strip() == b"Pf", path
+        w, h = (int(v) for v in f.readline().split())
+        scale = float(f.readline())
+        data = np.frombuffer(f.read(w * h * 4), dtype="<f4" if scale < 0 else ">f4")
+    return np.flipud(data.reshape(h, w))
+
+
+def depth_maps(root: str) -> dict[str, np.ndarray]:
+    out = {}
+    base = os.path.join(root, "Depths")
+    for dirpath, _, files in os.walk(base):
+        for f in files:
+            if f.endswith(".pfm"):
+                p = os.path.join(dirpath, f)
+                out[os.path.relpath(p, base)] = read_pfm(p)
+    return out
+
+
+def run(cli: str, args: list[str]) -> dict:
+    cmd = [cli, "run", *args]
+    print("+", " ".join(cmd), file=sys.stderr, flush=True)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    with open(args[args.index("--json") + 1]) as f:
+        return json.load(f)
+
+
+def window_overhead(width: int, height: int, core: int, halo: int) -> float:
+    """Reference-window pixels run per image pixel: sum over tiles of the padded window
+    (core + halo each side, clamped, rounded up to 8 at half resolution) over the image."""
+    gw, gh = width // 2, height // 2
+
+    def spans(n: int):
+        total = 0
+        for x0 in range(0, n, core):
+            x1 = min(x0 + core, n)
+            lo, hi = max(0, x0 - halo), min(n, x1 + halo)
+            w = -(-(hi - lo) // 8) * 8
+            total += min(w, n)
+        return total
+
+    return spans(gw) * spans(gh) / (gw * gh)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--weights")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="worker threads of every run (1: the timings compare like for like)")
+    ap.add_argument("--cli", default=os.path.join(ROOT, "target", "release", "adr-mvs"))
+    ap.add_argument("--config", nargs="+", default=["32:16:192", "48:16:192", "48:8:192",
+                                                     "64:24:192"])
+    ap.add_argument("--size", default="768x384", help="image WxH (for the window overhead)")
+    a = ap.parse_args()
+    common = ["--data", a.data, "--threads", str(a.threads), "--no-pictures"]
+    if a.weights:
+        common += ["--weights", a.weights]
+    width, height = (int(v) for v in a.size.split("x"))
+    whole_dir = os.path.join(a.out, "whole")
+    whole = run(a.cli, common + ["--out", whole_dir, "--whole-image",
+                                 "--json", os.path.join(a.out, "whole.json")])
+    ref = depth_maps(whole_dir)
+    rows = [("whole image", whole, None, 1.0, 0.0, 0.0)]
+    for c in a.config:
+        core, halo, extra = (int(v) for v in c.split(":"))
+        d = os.path.join(a.out, f"tile-{core}-{halo}-{extra}")
+        rep = run(a.cli, common + ["--out", d, "--tile-core", str(core), "--halo", str(halo),
+                                   "--source-extra", str(extra),
+                                   "--json", os.path.join(a.out, f"tile-{core}-{halo}.json")])
+        got = depth_maps(d)
+        diffs = [np.abs(got[k].astype(np.float64) - ref[k]) for k in ref]
+        mean = float(np.mean([x.mean() for x in diffs]))
+        mx = float(max(x.max() for x in diffs))
+        rows.append((f"core {core}, halo {halo}, sources +{extra}", rep, (core, halo),
+                     window_overhead(width, height, core, halo), mean, mx))
+    print(f"\n{len(ref)} images, {a.threads} threads\n")
+    print("| run | arena bytes | MiB | tiles | splits | wall s | x whole | window px / px "
+          "| MAE (m) | MAE - whole (cm) | mean abs diff (cm) | max abs diff (m) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for name, rep, _, over, mean, mx in rows:
+        print(f"| {name} | {rep['arena_bytes']} | {rep['arena_bytes'] / 2**20:.1f} "
+              f"| {rep['tiles']} | {rep['tiles_split']} | {rep['wall_s']:.1f} "
+              f"| {rep['wall_s'] / whole['wall_s']:.2f} | {over:.2f} | {rep['mae_m']:.4f} "
+              f"| {100 * (rep['mae_m'] - whole['mae_m']):+.3f} | {100 * mean:.3f} | {mx:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
