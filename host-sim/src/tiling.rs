@@ -335,13 +335,16 @@ pub struct TileConfig {
 }
 
 impl Default for TileConfig {
-    /// Core 48, halo 16, sources 192 px larger, depth margin 0.5: 26.5 MiB for the edge
-    /// configuration with 3 views (`cargo run --release -p adr-mvs-kernel --example arena_plan`).
+    /// Core 40, halo 16, sources 384 px larger, depth margin 0.5: 30.0 MiB for the edge
+    /// configuration with 3 views (`adr-mvs plan`). The source allowance covers the
+    /// parallax of the test preset with room to spare and that of the large 3536x3888
+    /// synthetic scene (a 74 m baseline: about 270 px over the widened range); the driver
+    /// splits any tile that still does not fit.
     fn default() -> Self {
         TileConfig {
-            core: 48,
+            core: 40,
             halo: 16,
-            source_extra: 192,
+            source_extra: 384,
             depth_margin: 0.5,
             whole_image: false,
         }
