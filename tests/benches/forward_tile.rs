@@ -1,0 +1,384 @@
+//! Speed of the whole network on one tile, both configurations, seeded weights.
+//!
+//! - `forward/<config>/128x128x3`: [`forward`] on a 128x128 full-resolution reference and two
+//!   sources of the same size (a tile run as a small image), in an arena of exactly
+//!   [`forward_plan`] bytes.
+//! - `run_tile/<config>/core48`: [`run_tile`] on one interior tile of a synthetic 256x256,
+//!   3-view scene under the default limits `TileLimits::square(48, 16, 192, 0.5)` (160x160
+//!   reference window), in an arena of exactly [`tile_plan`] bytes.
+//!
+//! Weights are the twin's seeded initialisations exported with BatchNorm folded
+//! (`tests/golden/paper-seed0.safetensors`, `models/edge.safetensors`), turned into f32 blobs.
+//! Inputs are `train/adrmvs/synthetic.py`'s `plane_sample` rebuilt here: nadir cameras over a
+//! tilted plane, seeded random pixels. The kernel is single-threaded.
+//!
+//! `cargo bench -p adr-mvs-tests --bench forward_tile`
+//!
+//! Comparison mode (for `scripts/bench-vs-twin.sh`): with `FORWARD_TILE_BLOB` (an f32 blob)
+//! and `FORWARD_TILE_INPUTS` (a safetensors file with `train/adrmvs/golden.py`'s `input.*`
+//! tensors) set, it runs `forward` on those inputs `FORWARD_TILE_REPEAT` times (default 3)
+//! after one warm-up, writes D_ref as raw little-endian f32 to `FORWARD_TILE_DEPTH_OUT` (if
+//! set) and prints one JSON line with the seconds per tile.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use adr_mvs_kernel::arena::Arena;
+use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
+use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, Vec3d};
+use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage};
+use adr_mvs_kernel::net::fpn::ImageStats;
+use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
+use adr_mvs_kernel::net::tile::{Rect, TileSpec};
+use adr_mvs_kernel::net::tiled::{run_tile, tile_plan, Scene, TileLimits, TileOutputs};
+use adr_mvs_kernel::net::NetworkWeights;
+use adr_mvs_kernel::weights::DType;
+use adr_mvs_tests::golden::{make_blob, weight_specs, GoldenFile};
+use adr_mvs_tests::{AlignedBuf, Rng};
+use criterion::{criterion_group, Criterion};
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The `edge` configuration (kernel/examples/arena_plan.rs, train/adrmvs/config.py).
+const EDGE: ModelConfig = ModelConfig {
+    architecture: Architecture::Edge,
+    feature_channels: 8,
+    drp_channels: 8,
+    unet_base_channels: 4,
+    candidates: [48, 32, 8],
+    ndr_channels: 4,
+};
+
+/// (name, config, weights file) of both configurations.
+fn configs() -> [(&'static str, ModelConfig, PathBuf); 2] {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    [
+        (
+            "paper",
+            ModelConfig::PAPER,
+            root.join("golden/paper-seed0.safetensors"),
+        ),
+        ("edge", EDGE, root.join("../models/edge.safetensors")),
+    ]
+}
+
+/// An f32 blob of the export at `path` (absolute, so `weight_specs` ignores its folder).
+fn blob_of(config: &ModelConfig, path: &Path) -> AlignedBuf {
+    let specs = weight_specs(path.to_str().unwrap());
+    make_blob(config, &specs, DType::F32, DType::F32)
+}
+
+/// Every input of a job, owned.
+struct Inputs {
+    images: Vec<f32>,
+    views: usize,
+    height: usize,
+    width: usize,
+    cameras: Vec<Camera>,
+    range: DepthRange,
+    interval: f32,
+    mono: Vec<f32>,
+    mono_range: MonoRange,
+    normal: Vec<f32>,
+    stats: Vec<ImageStats>,
+}
+
+/// `K`, `R`, `t` to a camera (the golden files' layouts: row-major 3x3, 4x4 world->camera).
+fn camera(k: &[f32], ext: &[f64]) -> Camera {
+    let k: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| k[r * 3 + c]));
+    let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| ext[r * 4 + c]));
+    let trans: Vec3d = std::array::from_fn(|r| ext[r * 4 + 3]);
+    Camera::from_matrices(&k, rot, trans).unwrap()
+}
+
+fn stats_of(images: &[f32], height: usize, width: usize) -> Vec<ImageStats> {
+    images
+        .chunks_exact(3 * height * width)
+        .map(|img| ImageStats::of(img, height, width).unwrap())
+        .collect()
+}
+
+impl Inputs {
+    /// `plane_sample(1, views, height, width, seed)` of train/adrmvs/synthetic.py (same
+    /// geometry; the pixels come from this crate's generator, not torch's).
+    fn plane(views: usize, height: usize, width: usize, seed: u64) -> Self {
+        let altitude = 550.0f32;
+        let f = width as f32 * 1.5;
+        let (cx, cy) = ((width as f32 - 1.0) / 2.0, (height as f32 - 1.0) / 2.0);
+        let k = [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0];
+        let base = 0.25 * f64::from(altitude) * width as f64 / f64::from(f);
+        let cameras = (0..views)
+            .map(|i| {
+                // Nadir: R maps world (x, y, z) to (x, -y, -z); centre (i base, 0, altitude).
+                let c = [i as f64 * base, 0.0, f64::from(altitude)];
+                let ext = [
+                    1.0, 0.0, 0.0, -c[0], 0.0, -1.0, 0.0, c[1], 0.0, 0.0, -1.0, c[2], 0.0, 0.0,
+                    0.0, 1.0,
+                ];
+                camera(&k, &ext)
+            })
+            .collect();
+        let mut rng = Rng::new(seed);
+        let images = rng.vec(views * 3 * height * width, 0.0, 1.0);
+        let mut mono = Vec::with_capacity(height * width);
+        for _y in 0..height {
+            for x in 0..width {
+                let rx = (x as f32 - cx) / f;
+                let depth = altitude / (1.0 + 0.05 * rx);
+                mono.push(1.0 / depth + 1e-5 * rng.range(-1.0, 1.0));
+            }
+        }
+        let r_min = mono.iter().copied().fold(f32::INFINITY, f32::min);
+        let r_max = mono.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let s = (1.0f32 + 0.05 * 0.05).sqrt();
+        let mut normal = Vec::with_capacity(3 * height * width);
+        for v in [0.05 / s, 0.0, -1.0 / s] {
+            normal.extend(std::iter::repeat_n(v, height * width));
+        }
+        let stats = stats_of(&images, height, width);
+        Inputs {
+            images,
+            views,
+            height,
+            width,
+            cameras,
+            range: DepthRange::new(altitude - 40.0, altitude + 40.0).unwrap(),
+            interval: 0.1,
+            mono,
+            mono_range: MonoRange {
+                r_min,
+                r_max,
+                kind: MonoKind::Inverse,
+            },
+            normal,
+            stats,
+        }
+    }
+
+    /// The `input.*` tensors of a golden-format file (absolute path).
+    fn load(path: &str) -> Self {
+        let g = GoldenFile::load(path);
+        let (images, shape) = g.f32("input.images");
+        let (views, height, width) = (shape[0], shape[2], shape[3]);
+        let k = g.v("input.intrinsics");
+        let ext = g.f64("input.extrinsics");
+        let cameras = (0..views)
+            .map(|v| camera(&k[v * 9..v * 9 + 9], &ext[v * 16..v * 16 + 16]))
+            .collect();
+        let mr = g.v("input.mono_range");
+        let stats = stats_of(&images, height, width);
+        Inputs {
+            images,
+            views,
+            height,
+            width,
+            cameras,
+            range: DepthRange::new(g.scalar("input.d_min"), g.scalar("input.d_max")).unwrap(),
+            interval: g.scalar("input.interval"),
+            mono: g.v("input.mono_depth"),
+            mono_range: MonoRange {
+                r_min: mr[0],
+                r_max: mr[1],
+                kind: MonoKind::Inverse,
+            },
+            normal: g.v("input.mono_normal"),
+            stats,
+        }
+    }
+
+    fn view_images(&self) -> Vec<ViewImage<'_>> {
+        self.images
+            .chunks_exact(3 * self.height * self.width)
+            .map(|pixels| ViewImage {
+                pixels,
+                height: self.height,
+                width: self.width,
+            })
+            .collect()
+    }
+
+    fn job<'a>(&'a self, images: &'a [ViewImage<'a>]) -> ForwardJob<'a> {
+        ForwardJob {
+            images,
+            cameras: &self.cameras,
+            range: self.range,
+            interval: self.interval,
+            mono_depth: &self.mono,
+            mono_range: self.mono_range,
+            mono_normal: &self.normal,
+            stats: &self.stats,
+        }
+    }
+
+    fn scene(&self) -> Scene<'_> {
+        Scene {
+            images: &self.images,
+            views: self.views,
+            height: self.height,
+            width: self.width,
+            cameras: &self.cameras,
+            range: self.range,
+            interval: self.interval,
+            mono_depth: &self.mono,
+            mono_range: self.mono_range,
+            mono_normal: &self.normal,
+            stats: &self.stats,
+        }
+    }
+}
+
+/// Output buffers: D_ref of `full` pixels, the rest of `half` each.
+struct Outs {
+    d_ref: Vec<f32>,
+    conf: Vec<f32>,
+    depth: [Vec<f32>; 3],
+    range: [Vec<f32>; 3],
+}
+
+impl Outs {
+    fn new(full: usize, half: usize) -> Self {
+        Outs {
+            d_ref: vec![0.0; full],
+            conf: vec![0.0; half],
+            depth: std::array::from_fn(|_| vec![0.0; half]),
+            range: std::array::from_fn(|_| vec![0.0; half]),
+        }
+    }
+
+    fn forward(&mut self) -> ForwardOutputs<'_> {
+        let [d1, d2, d3] = &mut self.depth;
+        let [r1, r2, r3] = &mut self.range;
+        ForwardOutputs {
+            depth_ref: &mut self.d_ref,
+            confidence: &mut self.conf,
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+        }
+    }
+
+    fn tile(&mut self) -> TileOutputs<'_> {
+        let [d1, d2, d3] = &mut self.depth;
+        let [r1, r2, r3] = &mut self.range;
+        TileOutputs {
+            depth_ref: &mut self.d_ref,
+            confidence: &mut self.conf,
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
+        }
+    }
+}
+
+/// One `forward` on `inputs`, in an arena of exactly the plan.
+fn run_forward(w: &NetworkWeights<'_>, inputs: &Inputs, mem: &mut [u8], outs: &mut Outs) {
+    let images = inputs.view_images();
+    let mut arena = Arena::new(mem);
+    forward(w, &inputs.job(&images), &mut arena, &mut outs.forward()).unwrap();
+}
+
+fn bench_forward(c: &mut Criterion) {
+    let mut group = c.benchmark_group("forward");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(5));
+    let (hh, ww, views) = (128, 128, 3);
+    let inputs = Inputs::plane(views, hh, ww, 7);
+    for (name, config, path) in configs() {
+        let buf = blob_of(&config, &path);
+        let blob = Blob::parse(buf.bytes()).unwrap();
+        let w = NetworkWeights::bind(&blob).unwrap();
+        let plan = forward_plan(&config, hh, ww, views).bytes();
+        let mut mem = AlignedBuf::new(&vec![0u8; plan]);
+        let mut outs = Outs::new(hh * ww, hh * ww / 4);
+        group.bench_function(format!("{name}/{ww}x{hh}x{views}"), |b| {
+            b.iter(|| {
+                run_forward(&w, &inputs, mem.bytes_mut(), &mut outs);
+                black_box(outs.d_ref[0])
+            })
+        });
+    }
+    group.finish();
+}
+
+fn bench_run_tile(c: &mut Criterion) {
+    let mut group = c.benchmark_group("run_tile");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(5));
+    let (hh, ww, views) = (256, 256, 3);
+    let inputs = Inputs::plane(views, hh, ww, 11);
+    let limits = TileLimits::square(48, 16, 192, 0.5);
+    let core = Rect {
+        x0: 40,
+        y0: 40,
+        w: 48,
+        h: 48,
+    };
+    let tile = TileSpec::new(core, ww / 2, hh / 2, 16).unwrap();
+    for (name, config, path) in configs() {
+        let buf = blob_of(&config, &path);
+        let blob = Blob::parse(buf.bytes()).unwrap();
+        let w = NetworkWeights::bind(&blob).unwrap();
+        let plan = tile_plan(&config, &limits, views).bytes();
+        let mut mem = AlignedBuf::new(&vec![0u8; plan]);
+        let mut outs = Outs::new(4 * core.w * core.h, core.w * core.h);
+        group.bench_function(format!("{name}/core48"), |b| {
+            b.iter(|| {
+                let mut arena = Arena::new(mem.bytes_mut());
+                let scene = inputs.scene();
+                run_tile(&w, &scene, &tile, &limits, &mut arena, &mut outs.tile()).unwrap();
+                black_box(outs.d_ref[0])
+            })
+        });
+    }
+    group.finish();
+}
+
+/// Comparison mode: time `forward` on the script's inputs with the script's blob.
+fn compare(blob_path: &str, inputs_path: &str) {
+    let repeat: usize = std::env::var("FORWARD_TILE_REPEAT")
+        .ok()
+        .map_or(3, |s| s.parse().expect("FORWARD_TILE_REPEAT: a count"));
+    let bytes = std::fs::read(blob_path).unwrap_or_else(|e| panic!("{blob_path}: {e}"));
+    let buf = AlignedBuf::new(&bytes);
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let inputs = Inputs::load(inputs_path);
+    let (hh, ww) = (inputs.height, inputs.width);
+    let plan = forward_plan(&w.model.config, hh, ww, inputs.views).bytes();
+    let mut mem = AlignedBuf::new(&vec![0u8; plan]);
+    let mut outs = Outs::new(hh * ww, hh * ww / 4);
+    run_forward(&w, &inputs, mem.bytes_mut(), &mut outs);
+    let mut times = Vec::with_capacity(repeat);
+    for _ in 0..repeat {
+        let t = Instant::now();
+        run_forward(&w, &inputs, mem.bytes_mut(), &mut outs);
+        times.push(t.elapsed().as_secs_f64());
+        black_box(outs.d_ref[0]);
+    }
+    times.sort_by(f64::total_cmp);
+    if let Ok(out) = std::env::var("FORWARD_TILE_DEPTH_OUT") {
+        let raw: Vec<u8> = outs.d_ref.iter().flat_map(|v| v.to_le_bytes()).collect();
+        std::fs::write(&out, raw).unwrap_or_else(|e| panic!("{out}: {e}"));
+    }
+    println!(
+        "{{\"side\": \"kernel\", \"height\": {hh}, \"width\": {ww}, \"views\": {}, \"repeat\": {repeat}, \"arena_bytes\": {plan}, \"s_min\": {:.6}, \"s_median\": {:.6}}}",
+        inputs.views,
+        times[0],
+        times[times.len() / 2],
+    );
+}
+
+criterion_group!(benches, bench_forward, bench_run_tile);
+
+fn main() {
+    if let (Ok(blob), Ok(inputs)) = (
+        std::env::var("FORWARD_TILE_BLOB"),
+        std::env::var("FORWARD_TILE_INPUTS"),
+    ) {
+        compare(&blob, &inputs);
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}
