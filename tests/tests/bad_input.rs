@@ -551,6 +551,17 @@ fn forward_refuses_a_nan_mono_range() {
     assert!(matches!(err, Error::InvalidParameter { .. }), "{err:?}");
 }
 
+#[test]
+#[ignore = "kernel bug: ImageStats (pub fields) are not validated: forward returns Ok with a \
+            NaN mean (that view's features NaN); nothing checks std >= 0 either (-1e-8 makes \
+            the denominator std + 1e-8 zero)"]
+fn forward_refuses_nan_or_negative_image_stats() {
+    let err = forward_err(|i| i.stats[1].mean[0] = f32::NAN);
+    assert!(matches!(err, Error::InvalidParameter { .. }), "{err:?}");
+    let err = forward_err(|i| i.stats[0].std[2] = -1e-8);
+    assert!(matches!(err, Error::InvalidParameter { .. }), "{err:?}");
+}
+
 // ---- forward: slice lengths and sizes ---------------------------------------------------------
 
 #[test]
