@@ -3,7 +3,7 @@
 //! - `forward/<config>/128x128x3`: [`forward`] on a 128x128 full-resolution reference and two
 //!   sources of the same size (a tile run as a small image), in an arena of exactly
 //!   [`forward_plan`] bytes.
-//! - `run_tile/<config>/core48`: [`run_tile`] on one interior tile of a synthetic 256x256,
+//! - `run_tile/<config>/core48`: [`run_tile`] on one tile of a synthetic 384x256 (W x H),
 //!   3-view scene under the default limits `TileLimits::square(48, 16, 192, 0.5)` (160x160
 //!   reference window), in an arena of exactly [`tile_plan`] bytes.
 //!
@@ -28,7 +28,9 @@ use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOut
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
 use adr_mvs_kernel::net::tile::{Rect, TileSpec};
-use adr_mvs_kernel::net::tiled::{run_tile, tile_plan, Scene, TileLimits, TileOutputs};
+use adr_mvs_kernel::net::tiled::{
+    run_tile, source_windows, tile_plan, Scene, TileLimits, TileOutputs,
+};
 use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::{make_blob, weight_specs, GoldenFile};
@@ -305,16 +307,21 @@ fn bench_run_tile(c: &mut Criterion) {
         .sample_size(10)
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(5));
-    let (hh, ww, views) = (256, 256, 3);
+    let (hh, ww, views) = (256, 384, 3);
     let inputs = Inputs::plane(views, hh, ww, 11);
     let limits = TileLimits::square(48, 16, 192, 0.5);
+    // Right of centre: the sources (baseline along +x) see the whole footprint unclipped.
     let core = Rect {
-        x0: 40,
+        x0: 128,
         y0: 40,
         w: 48,
         h: 48,
     };
     let tile = TileSpec::new(core, ww / 2, hh / 2, 16).unwrap();
+    // Every source must see the tile, or the bench would time an empty 16x16 source.
+    let windows = source_windows(&inputs.scene(), &tile, &limits).unwrap();
+    eprintln!("run_tile windows: {windows:?}");
+    assert!(windows.sources[..views - 1].iter().all(Option::is_some));
     for (name, config, path) in configs() {
         let buf = blob_of(&config, &path);
         let blob = Blob::parse(buf.bytes()).unwrap();
