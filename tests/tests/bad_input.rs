@@ -503,7 +503,7 @@ fn empty_inverted_or_non_finite_depth_ranges_are_refused() {
 }
 
 const BAD_INTERVAL: Error = Error::InvalidParameter {
-    what: "depth interval (finite, >= 0)",
+    what: "depth interval (finite, > 0)",
 };
 
 #[test]
@@ -514,8 +514,6 @@ fn forward_refuses_a_negative_or_non_finite_interval() {
 }
 
 #[test]
-#[ignore = "kernel bug: RangeScale::new (net/drp.rs) accepts interval == 0 (`interval >= 0.0`); \
-            forward then runs with a zero DRP range floor"]
 fn forward_refuses_a_zero_interval() {
     let err = forward_err(|i| i.interval = 0.0);
     assert!(matches!(err, Error::InvalidParameter { .. }), "{err:?}");
@@ -530,31 +528,23 @@ fn run_tile_refuses_a_negative_or_non_finite_interval() {
 }
 
 #[test]
-#[ignore = "kernel bug: run_tile validates the interval only inside forward, after it has \
-            copied the tile's windows into the arena (high-water > 0 before the error)"]
 fn run_tile_refuses_a_bad_interval_before_any_work() {
     assert_eq!(tile_err(|i| i.interval = -0.1), BAD_INTERVAL);
 }
 
 #[test]
-#[ignore = "kernel bug: run_tile accepts interval == 0 (RangeScale::new checks `>= 0.0`)"]
 fn run_tile_refuses_a_zero_interval() {
     let err = tile_err(|i| i.interval = 0.0);
     assert!(matches!(err, Error::InvalidParameter { .. }), "{err:?}");
 }
 
 #[test]
-#[ignore = "kernel bug: MonoRange is not validated: with r_max = NaN forward returns Ok \
-            (D_m, hence every depth, is NaN); a NaN r_min is hidden by f32::max in the span"]
 fn forward_refuses_a_nan_mono_range() {
     let err = forward_err(|i| i.mono_range.r_max = f32::NAN);
     assert!(matches!(err, Error::InvalidParameter { .. }), "{err:?}");
 }
 
 #[test]
-#[ignore = "kernel bug: ImageStats (pub fields) are not validated: forward returns Ok with a \
-            NaN mean (that view's features NaN); nothing checks std >= 0 either (-1e-8 makes \
-            the denominator std + 1e-8 zero)"]
 fn forward_refuses_nan_or_negative_image_stats() {
     let err = forward_err(|i| i.stats[1].mean[0] = f32::NAN);
     assert!(matches!(err, Error::InvalidParameter { .. }), "{err:?}");
@@ -910,8 +900,16 @@ fn a_core_outside_the_image_is_refused() {
             have_h: 16
         })
     );
-    // ... and by run_tile for a hand-built spec whose window leaves the grid.
-    let err = tile_spec_err(|t| t.window.x0 = 8);
+    // ... by run_tile for a hand-built spec that disagrees with itself ...
+    assert_eq!(
+        tile_spec_err(|t| t.window.x0 = 8),
+        Error::Tile(TileError::InconsistentSpec)
+    );
+    // ... and for a consistent hand-built spec whose window leaves the grid.
+    let err = tile_spec_err(|t| {
+        t.window.x0 = 8;
+        t.core.x0 = 8 + t.crop.x0;
+    });
     assert_eq!(
         err,
         Error::Tile(TileError::CoreExceedsImage {
@@ -921,23 +919,15 @@ fn a_core_outside_the_image_is_refused() {
             have_h: 16
         })
     );
+    // An empty window cannot hold the crop.
     let err = tile_spec_err(|t| t.window.w = 0);
-    assert!(
-        matches!(err, Error::Tile(TileError::CoreExceedsImage { .. })),
-        "{err:?}"
-    );
+    assert_eq!(err, Error::Tile(TileError::InconsistentSpec));
 }
 
 #[test]
-#[ignore = "kernel bug: run_tile does not check a hand-built spec's crop against its window \
-            (nor crop.w/h against core.w/h): crop.x0 = 12 in a 16-wide window returns Ok, \
-            copy_window reading each output row wrapped into the next window row"]
 fn run_tile_refuses_a_crop_outside_the_window() {
     let err = tile_spec_err(|t| t.crop.x0 = 12);
-    assert!(
-        matches!(err, Error::Tile(TileError::CoreExceedsImage { .. })),
-        "{err:?}"
-    );
+    assert_eq!(err, Error::Tile(TileError::InconsistentSpec));
 }
 
 #[test]
