@@ -688,7 +688,21 @@ fn an_edge_blob_is_refused_where_paper_is_expected() {
             got: Architecture::Edge.code(),
         })
     );
+    assert_eq!(
+        NetworkWeights::bind_expecting(&blob, &ModelConfig::PAPER).unwrap_err(),
+        Error::Model(ModelError::ConfigMismatch {
+            expected: Architecture::Paper.code(),
+            got: Architecture::Edge.code(),
+        })
+    );
     // It binds as what it is.
+    assert_eq!(
+        NetworkWeights::bind_expecting(&blob, &EDGE)
+            .unwrap()
+            .model
+            .config,
+        EDGE
+    );
     assert_eq!(
         NetworkWeights::bind(&blob).unwrap().model.config,
         EDGE,

@@ -624,4 +624,15 @@ impl<'a> NetworkWeights<'a> {
         let ndr = bind.ndr(model.config.ndr_channels)?;
         Ok(NetworkWeights { model, reg, ndr })
     }
+
+    /// [`NetworkWeights::bind`] for a caller that needs one configuration (e.g. firmware whose
+    /// arena was planned for it).
+    ///
+    /// # Errors
+    /// [`ModelError::ConfigMismatch`] if `blob.config()` is not `expected`; then as
+    /// [`NetworkWeights::bind`].
+    pub fn bind_expecting(blob: &Blob<'a>, expected: &ModelConfig) -> Result<Self> {
+        ModelWeights::bind_expecting(blob, expected)?;
+        Self::bind(blob)
+    }
 }
