@@ -86,6 +86,35 @@ impl GoldenFile {
             .collect()
     }
 
+    /// The model configuration in a weights file's metadata (`python -m adrmvs.export`
+    /// writes `architecture`, `feature_channels`, ... as strings).
+    pub fn model_config(&self) -> ModelConfig {
+        let (_, md) = SafeTensors::read_metadata(&self.bytes).expect("golden file parses");
+        let md = md.metadata().clone().unwrap_or_default();
+        let field = |k: &str| -> usize {
+            md.get(k)
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_else(|| panic!("{}: metadata {k}", self.what))
+        };
+        let config = ModelConfig {
+            architecture: match field("architecture") {
+                0 => adr_mvs_kernel::blob::Architecture::Paper,
+                _ => adr_mvs_kernel::blob::Architecture::Edge,
+            },
+            feature_channels: field("feature_channels"),
+            drp_channels: field("drp_channels"),
+            unet_base_channels: field("unet_base_channels"),
+            candidates: [
+                field("candidates0"),
+                field("candidates1"),
+                field("candidates2"),
+            ],
+            ndr_channels: field("ndr_channels"),
+        };
+        config.validate().expect("metadata config is valid");
+        config
+    }
+
     /// Half-resolution `(h, w)` from the features `(V, F, h, w)`.
     pub fn half_dims(&self) -> (usize, usize) {
         let (_, s) = self.f32("features");
@@ -373,4 +402,18 @@ pub fn golden_stems(first: &str) -> Vec<String> {
         "the golden set {first} is missing"
     );
     stems
+}
+
+/// Every golden set (`golden_stems`, the seeded `paper-seed0` first) with the blob of its
+/// weights at f32 and its configuration.
+pub fn golden_sets() -> Vec<(String, ModelConfig, AlignedBuf)> {
+    golden_stems("paper-seed0")
+        .into_iter()
+        .map(|stem| {
+            let file = format!("{stem}.safetensors");
+            let config = GoldenFile::load(&file).model_config();
+            let blob = make_blob(&config, &weight_specs(&file), DType::F32, DType::F32);
+            (stem, config, blob)
+        })
+        .collect()
 }

@@ -28,7 +28,9 @@ use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_tests::golden::{errors, make_blob, weight_specs, GoldenFile, Job, Outs, Report, Spec};
+use adr_mvs_tests::golden::{
+    errors, golden_sets, make_blob, weight_specs, GoldenFile, Job, Outs, Report, Spec,
+};
 use adr_mvs_tests::AlignedBuf;
 
 const CASES: [&str; 3] = ["whole", "corner", "far"];
@@ -121,13 +123,18 @@ fn level0(golden: &GoldenFile, stage: usize, d: usize, n: usize, fc: usize) -> L
 
 #[test]
 fn unet_logits_match_the_twin_in_every_case() {
-    let specs = weight_specs(&format!("{STEM}.safetensors"));
-    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
-    let blob = Blob::parse(buf.bytes()).unwrap();
-    let w = NetworkWeights::bind(&blob).unwrap();
+    let sets = golden_sets();
+    let blobs: Vec<Blob<'_>> = sets
+        .iter()
+        .map(|(_, _, b)| Blob::parse(b.bytes()).unwrap())
+        .collect();
+    let nets: Vec<NetworkWeights<'_>> = blobs
+        .iter()
+        .map(|b| NetworkWeights::bind(b).unwrap())
+        .collect();
     let mut failures = Vec::new();
-    for case in CASES {
-        let golden = GoldenFile::load(&format!("{STEM}-{case}.safetensors"));
+    for (w, stem, case) in stem_cases(&nets, &sets) {
+        let golden = GoldenFile::load(&format!("{stem}-{case}.safetensors"));
         let fs = golden.f32("features").1;
         let (fc, h, wd) = (fs[1], fs[2], fs[3]);
         for stage in 1..=STAGES {
@@ -165,12 +172,16 @@ fn unet_logits_match_the_twin_in_every_case() {
                 &mut logits,
             )
             .unwrap();
-            assert_eq!(arena.high_water(), bytes, "{case} {p}: plan is exact");
+            assert_eq!(
+                arena.high_water(),
+                bytes,
+                "{stem} {case} {p}: plan is exact"
+            );
             let (want, _) = golden.f32(&format!("{p}.logits"));
             let (rel, abs) = errors(&logits, &want);
             println!("{case:<6} {p}.logits rel.L2 {rel:.3e} max|e| {abs:.3e} (arena {bytes} B)");
             if rel.is_nan() || rel > REL_L2 {
-                failures.push(format!("{case} {p}.logits: rel. L2 {rel:e}"));
+                failures.push(format!("{stem} {case} {p}.logits: rel. L2 {rel:e}"));
             }
         }
     }
@@ -259,13 +270,18 @@ const DEPTH_ABS: f64 = 0.01;
 
 #[test]
 fn stages_chained_from_the_images_match_the_twin_in_every_case() {
-    let specs = weight_specs(&format!("{STEM}.safetensors"));
-    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
-    let blob = Blob::parse(buf.bytes()).unwrap();
-    let w = NetworkWeights::bind(&blob).unwrap();
+    let sets = golden_sets();
+    let blobs: Vec<Blob<'_>> = sets
+        .iter()
+        .map(|(_, _, b)| Blob::parse(b.bytes()).unwrap())
+        .collect();
+    let nets: Vec<NetworkWeights<'_>> = blobs
+        .iter()
+        .map(|b| NetworkWeights::bind(b).unwrap())
+        .collect();
     let mut report = Report::default();
-    for case in CASES {
-        let g = GoldenFile::load(&format!("{STEM}-{case}.safetensors"));
+    for (w, stem, case) in stem_cases(&nets, &sets) {
+        let g = GoldenFile::load(&format!("{stem}-{case}.safetensors"));
         let (images, is) = g.f32("input.images");
         let (views, hh, ww) = (is[0], is[2], is[3]);
         let (h, wd) = (hh / 2, ww / 2);
@@ -298,7 +314,7 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
         )
         .unwrap();
         report.check_abs(
-            format!("{case} prior.depth"),
+            format!("{stem} {case} prior.depth"),
             &d_m,
             &g.v("prior.depth"),
             REL_L2,
@@ -314,13 +330,13 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
         )
         .unwrap();
         report.check(
-            format!("{case} prior.normal_full"),
+            format!("{stem} {case} prior.normal_full"),
             &n_full,
             &g.v("prior.normal_full"),
             REL_L2,
         );
         report.check(
-            format!("{case} prior.normal"),
+            format!("{stem} {case} prior.normal"),
             &n_half,
             &g.v("prior.normal"),
             REL_L2,
@@ -363,26 +379,26 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
         let plan = stages_plan(ArenaPlan::new(), &w.model.config, views - 1, h, wd);
         let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
         let mut arena = Arena::new(mem.bytes_mut());
-        run_stages(&w, &inputs, &d_m, &mut arena, &mut out).unwrap();
+        run_stages(w, &inputs, &d_m, &mut arena, &mut out).unwrap();
         assert_eq!(arena.high_water(), plan.bytes(), "stages_plan is exact");
-        println!("{case} stage loop arena {} bytes", plan.bytes());
+        println!("{stem} {case} stage loop arena {} bytes", plan.bytes());
         for k in 0..STAGES {
             let p = format!("stage{}", k + 1);
             report.check(
-                format!("{case} {p}.range"),
+                format!("{stem} {case} {p}.range"),
                 out.range[k],
                 &g.v(&format!("{p}.range")),
                 REL_L2,
             );
             report.check_abs(
-                format!("{case} {p}.depth"),
+                format!("{stem} {case} {p}.depth"),
                 out.depth[k],
                 &g.v(&format!("{p}.depth")),
                 REL_L2,
                 DEPTH_ABS,
             );
             report.check(
-                format!("{case} {p}.confidence"),
+                format!("{stem} {case} {p}.confidence"),
                 out.confidence[k],
                 &g.v(&format!("{p}.confidence")),
                 CHAINED_CONFIDENCE_REL_L2,
@@ -411,7 +427,7 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
             .unwrap();
             assert_eq!(arena.high_water(), plan.bytes(), "ndr_plan is exact");
             report.check_abs(
-                format!("{case} depth_ref ({what})"),
+                format!("{stem} {case} depth_ref ({what})"),
                 &d_ref,
                 &want,
                 REL_L2,
@@ -420,6 +436,17 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
         }
     }
     report.finish();
+}
+
+/// Every (weights, stem, case) of the golden sets: the seeded paper set and any trained one.
+fn stem_cases<'a>(
+    nets: &'a [NetworkWeights<'a>],
+    sets: &'a [(String, ModelConfig, AlignedBuf)],
+) -> Vec<(&'a NetworkWeights<'a>, &'a str, &'static str)> {
+    nets.iter()
+        .zip(sets)
+        .flat_map(|(w, (stem, _, _))| CASES.iter().map(move |&c| (w, stem.as_str(), c)))
+        .collect()
 }
 
 fn paper_weights() -> AlignedBuf {
@@ -433,16 +460,22 @@ fn paper_weights() -> AlignedBuf {
 
 #[test]
 fn forward_matches_the_twin_end_to_end() {
-    let buf = paper_weights();
-    let blob = Blob::parse(buf.bytes()).unwrap();
-    let w = NetworkWeights::bind(&blob).unwrap();
+    let sets = golden_sets();
+    let blobs: Vec<Blob<'_>> = sets
+        .iter()
+        .map(|(_, _, b)| Blob::parse(b.bytes()).unwrap())
+        .collect();
+    let nets: Vec<NetworkWeights<'_>> = blobs
+        .iter()
+        .map(|b| NetworkWeights::bind(b).unwrap())
+        .collect();
     let mut report = Report::default();
-    for case in CASES {
-        let g = GoldenFile::load(&format!("{STEM}-{case}.safetensors"));
+    for (w, stem, case) in stem_cases(&nets, &sets) {
+        let g = GoldenFile::load(&format!("{stem}-{case}.safetensors"));
         let job = Job::from_golden(&g);
         let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
         println!(
-            "{case}: forward arena {} bytes for {}x{}, {} views",
+            "{stem} {case}: forward arena {} bytes for {}x{}, {} views",
             plan.bytes(),
             job.ww,
             job.hh,
@@ -452,7 +485,7 @@ fn forward_matches_the_twin_end_to_end() {
         let mut arena = Arena::new(mem.bytes_mut());
         let mut outs = Outs::new(job.hh, job.ww);
         forward(
-            &w,
+            w,
             &job.job(&job.view_images()),
             &mut arena,
             &mut outs.view(),
@@ -462,13 +495,13 @@ fn forward_matches_the_twin_end_to_end() {
         for k in 0..STAGES {
             let p = format!("stage{}", k + 1);
             report.check(
-                format!("{case} fwd {p}.range"),
+                format!("{stem} {case} fwd {p}.range"),
                 &outs.range[k],
                 &g.v(&format!("{p}.range")),
                 REL_L2,
             );
             report.check_abs(
-                format!("{case} fwd {p}.depth"),
+                format!("{stem} {case} fwd {p}.depth"),
                 &outs.depth[k],
                 &g.v(&format!("{p}.depth")),
                 REL_L2,
@@ -476,13 +509,13 @@ fn forward_matches_the_twin_end_to_end() {
             );
         }
         report.check(
-            format!("{case} fwd stage3.confidence"),
+            format!("{stem} {case} fwd stage3.confidence"),
             &outs.conf,
             &g.v("stage3.confidence"),
             CHAINED_CONFIDENCE_REL_L2,
         );
         report.check_abs(
-            format!("{case} fwd depth_ref"),
+            format!("{stem} {case} fwd depth_ref"),
             &outs.d_ref,
             &g.v("depth_ref"),
             REL_L2,
