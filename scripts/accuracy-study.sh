@@ -16,6 +16,7 @@ cd "$root"
 cli=target/release/adr-mvs
 cargo build --release -q --bin adr-mvs
 mkdir -p "$out"
+out=$(cd "$out" && pwd)
 [ -d data/test-preset ] || $cli synth --preset test --out data/test-preset >/dev/null
 [ -d data/test-scene0 ] || $cli synth --preset test --scenes 1 --out data/test-scene0 >/dev/null
 
@@ -27,7 +28,7 @@ echo "== kernel f32 whole-image vs twin, scene 0"
 $cli run --data data/test-scene0 --out "$out/kernel-whole" --whole-image --threads 1 \
     --no-pictures --json "$out/kernel-whole.json" | tail -3
 (cd train && PYTHONPATH=. python3 -m adrmvs.predict --data ../data/test-scene0 \
-    --weights ../models/edge.safetensors --out "$root/$out/twin" --threads 1)
+    --weights ../models/edge.safetensors --out "$out/twin" --threads 1)
 $cli eval --pred "$out/twin" --gt data/test-scene0 --json "$out/twin.json" | tail -2
 
 echo "== weights f32 / f16 / int8, tiled, scene 0"
