@@ -14,7 +14,7 @@ use adr_mvs_kernel::ops::nca::{
     nca, nca_geometry, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
 };
 use adr_mvs_kernel::weights::Weights;
-use adr_mvs_tests::golden::{errors, GoldenFile};
+use adr_mvs_tests::golden::{errors, golden_stems, GoldenFile};
 
 const SEEDED_PREFIX: &str = "paper-seed0";
 const STAGES: usize = 3;
@@ -132,10 +132,27 @@ fn stage_levels(golden: &GoldenFile, stage: usize) -> (Vec<Level>, usize, Vec<f3
     (levels, d, cost)
 }
 
+/// The trained `edge` set: one NCA layer on the twin's own input differs by up to 2.7e-4
+/// rel. L2 (measured 2026-12-14; first stage1.reg.conv0, 2.1e-4) while its offsets and omega
+/// agree to 1e-7: the (3,1,1) sum of a trained layer is a small difference of large terms,
+/// and the kernel's and PyTorch's f32 summation orders round it differently. Open (issue 5).
+const TRAINED_LAYER_REL_L2: f64 = 4e-4;
+
 #[test]
 fn nca_layers_match_the_twin() {
-    let golden = GoldenFile::load(&format!("{SEEDED_PREFIX}-whole.safetensors"));
-    let weights = GoldenFile::load(&format!("{SEEDED_PREFIX}.safetensors"));
+    for stem in golden_stems(SEEDED_PREFIX) {
+        let tol = if stem == SEEDED_PREFIX {
+            LAYER_REL_L2
+        } else {
+            TRAINED_LAYER_REL_L2
+        };
+        nca_layers_match(&stem, tol);
+    }
+}
+
+fn nca_layers_match(stem: &str, layer_tol: f64) {
+    let golden = GoldenFile::load(&format!("{stem}-whole.safetensors"));
+    let weights = GoldenFile::load(&format!("{stem}.safetensors"));
     let fc = golden.f32("features").1[1];
     let mut failures = Vec::new();
     for stage in 1..=STAGES {
@@ -213,7 +230,7 @@ fn nca_layers_match_the_twin() {
                 "{lp:<20} out rel.L2 {rel:.3e} max|e| {max_abs:.3e} | offsets rel.L2 {orel:.3e} \
                  max|e| {oabs:.3e} | omega rel.L2 {wrel:.3e} max|e| {wabs:.3e}"
             );
-            if !(rel <= LAYER_REL_L2 && orel <= GEOMETRY_REL_L2 && wrel <= GEOMETRY_REL_L2) {
+            if !(rel <= layer_tol && orel <= GEOMETRY_REL_L2 && wrel <= GEOMETRY_REL_L2) {
                 failures.push(format!(
                     "{lp}: out {rel:e}, offsets {orel:e}, omega {wrel:e}"
                 ));
@@ -233,9 +250,15 @@ fn nca_layers_match_the_twin() {
 /// even where they leave out the layer outputs), computed from the level geometry alone.
 #[test]
 fn nca_geometry_matches_the_twin_in_every_case() {
-    let weights = GoldenFile::load(&format!("{SEEDED_PREFIX}.safetensors"));
+    for stem in golden_stems(SEEDED_PREFIX) {
+        nca_geometry_matches(&stem);
+    }
+}
+
+fn nca_geometry_matches(stem: &str) {
+    let weights = GoldenFile::load(&format!("{stem}.safetensors"));
     for case in ["whole", "corner", "far"] {
-        let golden = GoldenFile::load(&format!("{SEEDED_PREFIX}-{case}.safetensors"));
+        let golden = GoldenFile::load(&format!("{stem}-{case}.safetensors"));
         let fc = golden.f32("features").1[1];
         let mut worst = (0.0f64, 0.0f64);
         for stage in 1..=STAGES {
@@ -277,7 +300,7 @@ fn nca_geometry_matches_the_twin_in_every_case() {
             }
         }
         println!(
-            "{SEEDED_PREFIX} {case}: worst offsets rel.L2 {:.3e}, worst omega rel.L2 {:.3e}",
+            "{stem} {case}: worst offsets rel.L2 {:.3e}, worst omega rel.L2 {:.3e}",
             worst.0, worst.1
         );
     }
