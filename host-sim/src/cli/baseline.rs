@@ -216,6 +216,27 @@ fn write_pfm(path: &Path, map: &DepthMap) -> Result<()> {
     pfm::write(path, map)
 }
 
+/// `Pictures/<set>/<view>/<name>_depth.png` of `depth` over the view's range and, where the
+/// view has GT depth, `_error.png` (|e - g| over the benchmark mask).
+pub fn write_depth_pictures(out: &Path, view: &ViewRecord, depth: &DepthMap) -> Result<()> {
+    let (w, h) = (depth.width, depth.height);
+    let pic = depth_picture(&depth.data, w, h, view.d_min, view.d_max)?;
+    write_image_png(&output_path(out, "Pictures", view, "_depth.png"), &pic)?;
+    if view.depth.is_some() {
+        let gt = view.load_depth()?;
+        let range = ScoreRange {
+            d_min: view.d_min,
+            d_max: view.d_max,
+            interval: view.interval,
+        };
+        let pic = error_picture(&depth.data, &gt.data, w, h, ERROR_PICTURE_SCALE_M, |g| {
+            in_mask(g, &range)
+        })?;
+        write_image_png(&output_path(out, "Pictures", view, "_error.png"), &pic)?;
+    }
+    Ok(())
+}
+
 fn write_outputs(
     args: &BaselineArgs,
     view: &ViewRecord,
@@ -232,20 +253,7 @@ fn write_outputs(
     }
     let (w, h) = (depth.width, depth.height);
     if !args.no_pictures {
-        let pic = depth_picture(&depth.data, w, h, view.d_min, view.d_max)?;
-        write_image_png(&output_path(out, "Pictures", view, "_depth.png"), &pic)?;
-        if view.depth.is_some() {
-            let gt = view.load_depth()?;
-            let range = ScoreRange {
-                d_min: view.d_min,
-                d_max: view.d_max,
-                interval: view.interval,
-            };
-            let pic = error_picture(&depth.data, &gt.data, w, h, ERROR_PICTURE_SCALE_M, |g| {
-                in_mask(g, &range)
-            })?;
-            write_image_png(&output_path(out, "Pictures", view, "_error.png"), &pic)?;
-        }
+        write_depth_pictures(out, view, depth)?;
         if let Some(c) = confidence {
             let pic = confidence_picture(&c.data, w, h)?;
             write_image_png(&output_path(out, "Pictures", view, "_confidence.png"), &pic)?;

@@ -13,13 +13,12 @@
 //!
 //! Then the eval table when the dataset has GT, the arena bytes per worker and the wall time.
 
-use crate::cli::baseline::ERROR_PICTURE_SCALE_M;
+use crate::cli::baseline::write_depth_pictures;
 use crate::cli::eval::{evaluate, prediction_path, report_json, report_table, EvalReport};
 use crate::dataset::{write_depth_png, write_image_png, Dataset, DepthMap, Sample, ViewRecord};
 use crate::error::{Result, SimError};
-use crate::metrics::{in_mask, ScoreRange};
 use crate::pfm;
-use crate::pictures::{confidence_picture, depth_picture, error_picture};
+use crate::pictures::{confidence_picture, depth_picture};
 use crate::pointcloud::{back_project, write_ply, PlyFormat};
 use crate::tiling::{
     default_threads, run_scene, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
@@ -334,20 +333,7 @@ pub fn write_outputs(
     };
     write_pfm(&output_path(out, "Confidence", view, ".pfm"), &confidence)?;
     if options.pictures {
-        let pic = depth_picture(&depth.data, w, h, view.d_min, view.d_max)?;
-        write_image_png(&output_path(out, "Pictures", view, "_depth.png"), &pic)?;
-        if view.depth.is_some() {
-            let gt = view.load_depth()?;
-            let range = ScoreRange {
-                d_min: view.d_min,
-                d_max: view.d_max,
-                interval: view.interval,
-            };
-            let pic = error_picture(&depth.data, &gt.data, w, h, ERROR_PICTURE_SCALE_M, |g| {
-                in_mask(g, &range)
-            })?;
-            write_image_png(&output_path(out, "Pictures", view, "_error.png"), &pic)?;
-        }
+        write_depth_pictures(out, view, &depth)?;
         let pic = confidence_picture(&confidence.data, hw, hh)?;
         write_image_png(&output_path(out, "Pictures", view, "_confidence.png"), &pic)?;
         let r3 = &result.range[2];
