@@ -25,6 +25,8 @@ struct Case {
     normal: Vec<f32>,
     feat: Vec<f32>,
     k: [f32; 4],
+    /// The depth `start` is an offset from (0: absolute starts).
+    depth_base: f32,
     conv: WeightSet,
     bias: Option<Vec<f32>>,
     offset: WeightSet,
@@ -83,6 +85,7 @@ impl Case {
                 w as f32 / 2.0,
                 h as f32 / 2.0,
             ],
+            depth_base: 0.0,
             conv: WeightSet::new(rng.vec(conv_ch * cin * 9 * 3, -0.3, 0.3), conv_ch),
             bias: Some(rng.vec(conv_ch, -0.2, 0.2)),
             offset: WeightSet::new(rng.vec(18 * 27, -offset_scale, offset_scale), 18),
@@ -101,6 +104,7 @@ impl Case {
             fy: self.k[1],
             cx: self.k[2],
             cy: self.k[3],
+            depth_base: self.depth_base,
         }
     }
 
@@ -192,7 +196,8 @@ fn oracle(c: &Case, conv_w: &[f64], off_w: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<f
                 }
                 let smp = |m: &[f32], ch: usize| bilinear(&m[ch * plane..], h, w, px, py);
                 let n = [smp(&c.normal, 0), smp(&c.normal, 1), smp(&c.normal, 2)];
-                let (s_k, t_k) = (smp(&c.start, 0), smp(&c.step, 0));
+                let base = f64::from(c.depth_base);
+                let (s_k, t_k) = (base + smp(&c.start, 0), smp(&c.step, 0));
                 let num = n[0] * (xc - cx) / fx + n[1] * (yc - cy) / fy + n[2];
                 let mut den = n[0] * (px - cx) / fx + n[1] * (py - cy) / fy + n[2];
                 if den.abs() < 1e-8 {
@@ -216,7 +221,7 @@ fn oracle(c: &Case, conv_w: &[f64], off_w: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<f
                     omega = 0.5 * (1.0 + dot / (aa.sqrt() * bb.sqrt()).max(1e-6));
                     omegas[k * gp + i * wo + j] = omega;
                 }
-                let s_c = f64::from(c.start[s * i * w + s * j]);
+                let s_c = base + f64::from(c.start[s * i * w + s * j]);
                 let t_c = f64::from(c.step[s * i * w + s * j]);
                 for l in 0..d {
                     let tau = if d == 1 {
@@ -323,6 +328,37 @@ fn nca_up_layer_matches_oracle() {
     let mut rng = Rng::new(0x4ca3);
     let c = Case::new(&mut rng, 4, 2, 5, 3, 5, 1, true, Aggregation::Nca, 1.5);
     check(&c, "nca up 4->2 D5 3x5");
+}
+
+/// Aerial magnitudes: hypotheses ~530 m as offsets from a 520 m base with 2-6 cm steps. The
+/// oracle works with the absolute depths in f64; the layer's offset form of `tau` keeps it
+/// within the usual tolerance (the literal `rho d - s_k` in f32 loses ~1e-3 of a step here).
+#[test]
+fn offsets_from_a_depth_base_match_the_absolute_oracle() {
+    let mut rng = Rng::new(0x4ca9);
+    for (stride, up) in [(1, false), (2, false), (1, true)] {
+        let mut c = Case::new(&mut rng, 2, 3, 7, 6, 8, stride, up, Aggregation::Nca, 1.5);
+        let plane = 6 * 8;
+        c.depth_base = 520.0;
+        c.step = rng.vec(plane, 0.02, 0.06);
+        c.k[0] = 800.0;
+        c.k[1] = 800.0;
+        // No bias and a zero skip, so every non-zero output comes from gathered costs.
+        c.bias = None;
+        if let Some(skip) = c.skip.as_mut() {
+            skip.fill(0.0);
+        }
+        check(&c, &format!("nca base 520 m s{stride} up {up}"));
+        // Not a trivial case: many neighbours' indices land inside the list (ReLU zeroes
+        // about half of the rest).
+        let (want, _, _) = oracle(
+            &c,
+            &c.conv.dequantised(Dt::F32),
+            &c.offset.dequantised(Dt::F32),
+        );
+        let live = want.iter().filter(|v| v.abs() > 1e-6).count();
+        assert!(live * 4 > want.len(), "{live} of {}", want.len());
+    }
 }
 
 #[test]
@@ -627,6 +663,7 @@ fn garbage_parameters_never_panic() {
             fy: 1.0,
             cx: f32::NAN,
             cy: 2.0,
+            depth_base: f32::INFINITY,
         };
         let w = NcaWeights {
             conv: Weights::f32(&data[..lc]),

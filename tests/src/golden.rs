@@ -202,6 +202,12 @@ pub fn d_cur_name(k: usize) -> String {
     }
 }
 
+/// The same D_cur as the network carries it, minus d_min (the offset its candidates and NCA
+/// levels are built from; the absolute tensor is that plus d_min, rounded).
+pub fn d_cur_offset_name(k: usize) -> String {
+    format!("{}_offset", d_cur_name(k))
+}
+
 /// Owned inputs of one golden case for `forward`.
 pub struct Job {
     /// RGB images `(V, 3, H, W)`.

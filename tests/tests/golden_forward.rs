@@ -20,7 +20,7 @@ use adr_mvs_kernel::net::forward::{forward, forward_plan};
 use adr_mvs_kernel::net::fpn::{fpn_features, ImageStats};
 use adr_mvs_kernel::net::ndr::{ndr_plan, refine_depth};
 use adr_mvs_kernel::net::stages::{
-    prior_depth, prior_normals, run_stages, stages_plan, MonoKind, MonoRange, StageInputs,
+    prior_depth_offset, prior_normals, run_stages, stages_plan, MonoKind, MonoRange, StageInputs,
     StageOutputs,
 };
 use adr_mvs_kernel::net::unet::{unet, unet_plan, UnetDims};
@@ -29,7 +29,8 @@ use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::{
-    errors, golden_sets, make_blob, weight_specs, GoldenFile, Job, Outs, Report, Spec,
+    d_cur_offset_name, errors, golden_sets, make_blob, weight_specs, GoldenFile, Job, Outs, Report,
+    Spec,
 };
 use adr_mvs_tests::AlignedBuf;
 
@@ -91,26 +92,23 @@ fn network_binding_finds_the_unets_and_ndr_and_names_a_bad_tensor() {
     );
 }
 
-/// The twin's level-0 geometry of stage `stage` (1-based): start `D_cur - R`, step
-/// `2 R / (D - 1)`, the prior normal, the reference features, K at half resolution.
+/// The twin's level-0 geometry of stage `stage` (1-based): start `D_cur - R` (an offset from
+/// d_min, as the network carries it), step `2 R / (D - 1)`, the prior normal, the reference
+/// features, K at half resolution.
 struct Level0 {
     start: Vec<f32>,
     step: Vec<f32>,
     normal: Vec<f32>,
     feat: Vec<f32>,
     k: [f32; 4],
+    d_min: f32,
 }
 
 fn level0(golden: &GoldenFile, stage: usize, d: usize, n: usize, fc: usize) -> Level0 {
     let (feats, _) = golden.f32("features");
     let (normal, _) = golden.f32("prior.normal");
     let (kk, _) = golden.f32("input.intrinsics");
-    let d_cur = if stage == 1 {
-        "prior.depth".to_string()
-    } else {
-        format!("stage{}.depth", stage - 1)
-    };
-    let (d_cur, _) = golden.f32(&d_cur);
+    let (d_cur, _) = golden.f32(&d_cur_offset_name(stage));
     let (range, _) = golden.f32(&format!("stage{stage}.range"));
     Level0 {
         start: d_cur.iter().zip(&range).map(|(a, r)| a - r).collect(),
@@ -118,6 +116,7 @@ fn level0(golden: &GoldenFile, stage: usize, d: usize, n: usize, fc: usize) -> L
         normal,
         feat: feats[..fc * n].to_vec(),
         k: [kk[0] * 0.5, kk[4] * 0.5, kk[2] * 0.5, kk[5] * 0.5],
+        d_min: golden.scalar("input.d_min"),
     }
 }
 
@@ -151,6 +150,7 @@ fn unet_logits_match_the_twin_in_every_case() {
                 fy: lv.k[1],
                 cx: lv.k[2],
                 cy: lv.k[3],
+                depth_base: lv.d_min,
             };
             let dims = UnetDims {
                 base: w.reg[stage - 1].base,
@@ -211,6 +211,7 @@ fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
         fy: 10.0,
         cx: 8.0,
         cy: 6.0,
+        depth_base: 0.0,
     };
     let mut dims = UnetDims {
         base: 8,
@@ -259,36 +260,14 @@ fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
     );
 }
 
-/// Chained max-probability confidence: the one tensor above 1e-4 (corner stage 3: 1.13e-4,
-/// max abs 9.4e-5, from the 0.3 mm stage-2 depth drift moving stage 3's narrow candidate
-/// window; with the twin's own cost the corner stage-3 logits agree to 8e-6).
-const CHAINED_CONFIDENCE_REL_L2: f64 = 2e-4;
-
-/// The trained `edge` set (tests/golden/edge-*.safetensors) is sharper: its softmax turns the
-/// same f32 rounding into larger probability differences. Measured 2026-12-14: U-Net logits
-/// from the twin's own cost up to 1.16e-4 rel. L2 (stage 1, whole), chained max-probability
-/// confidences up to 1.29e-3 (stage 2, corner); every depth stays within the 1 cm budget
-/// and within rel. L2 1e-4. Open: find which layer amplifies it (issue 5 notes).
-const TRAINED_LOGITS_REL_L2: f64 = 2e-4;
-/// See [`TRAINED_LOGITS_REL_L2`].
-const TRAINED_CONFIDENCE_REL_L2: f64 = 2e-3;
-
 /// The logits tolerance for a golden set.
-fn logits_tol(stem: &str) -> f64 {
-    if stem.starts_with("paper-seed") {
-        REL_L2
-    } else {
-        TRAINED_LOGITS_REL_L2
-    }
+fn logits_tol(_stem: &str) -> f64 {
+    REL_L2
 }
 
 /// The chained-confidence tolerance for a golden set.
-fn confidence_tol(stem: &str) -> f64 {
-    if stem.starts_with("paper-seed") {
-        CHAINED_CONFIDENCE_REL_L2
-    } else {
-        TRAINED_CONFIDENCE_REL_L2
-    }
+fn confidence_tol(_stem: &str) -> f64 {
+    REL_L2
 }
 
 /// Depth budget: 1 cm.
@@ -330,7 +309,7 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
             kind: MonoKind::Inverse,
         };
         let mut d_m = vec![0.0f32; n];
-        prior_depth(
+        prior_depth_offset(
             &g.v("input.mono_depth"),
             (hh, ww),
             &mono,
@@ -340,9 +319,9 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
         )
         .unwrap();
         report.check_abs(
-            format!("{stem} {case} prior.depth"),
+            format!("{stem} {case} prior.depth_offset"),
             &d_m,
-            &g.v("prior.depth"),
+            &g.v("prior.depth_offset"),
             REL_L2,
             DEPTH_ABS,
         );

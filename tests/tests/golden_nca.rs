@@ -14,7 +14,7 @@ use adr_mvs_kernel::ops::nca::{
     nca, nca_geometry, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
 };
 use adr_mvs_kernel::weights::Weights;
-use adr_mvs_tests::golden::{errors, golden_stems, GoldenFile};
+use adr_mvs_tests::golden::{d_cur_offset_name, errors, golden_stems, GoldenFile};
 
 const SEEDED_PREFIX: &str = "paper-seed0";
 const STAGES: usize = 3;
@@ -45,6 +45,7 @@ struct Level {
     feat: Vec<f32>,
     feat_channels: usize,
     k: [f32; 4],
+    depth_base: f32,
 }
 
 impl Level {
@@ -59,6 +60,7 @@ impl Level {
             feat: subsample2(&self.feat, self.feat_channels, h, w),
             feat_channels: self.feat_channels,
             k: self.k.map(|v| v * 0.5),
+            depth_base: self.depth_base,
         }
     }
 
@@ -72,6 +74,7 @@ impl Level {
             fy: self.k[1],
             cx: self.k[2],
             cy: self.k[3],
+            depth_base: self.depth_base,
         }
     }
 }
@@ -100,20 +103,18 @@ fn stage_levels(golden: &GoldenFile, stage: usize) -> (Vec<Level>, usize, Vec<f3
     let (kk, _) = golden.f32("input.intrinsics");
     // Reference view's K at half resolution (scale_intrinsics 0.5).
     let k_half = [kk[0] * 0.5, kk[4] * 0.5, kk[2] * 0.5, kk[5] * 0.5];
-    let d_cur_name = if stage == 1 {
-        "prior.depth".to_string()
-    } else {
-        format!("stage{}.depth", stage - 1)
-    };
-    let (d_cur, _) = golden.f32(&d_cur_name);
+    let d_min = golden.scalar("input.d_min");
+    let (d_cur, _) = golden.f32(&d_cur_offset_name(stage));
     let (range, _) = golden.f32(&format!("{p}.range"));
     let (cost, cs) = golden.f32(&format!("{p}.cost"));
     let d = cs[0];
-    // drp_candidates: start D_cur - R, step 2 R / (D - 1), in f32 as the twin.
+    // drp_candidates: start D_cur - R, step 2 R / (D - 1), in f32 as the twin, as offsets
+    // from d_min.
     let start: Vec<f32> = d_cur.iter().zip(&range).map(|(a, r)| a - r).collect();
     let step: Vec<f32> = range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect();
     let (cand, _) = golden.f32(&format!("{p}.candidates"));
-    let (e, _) = errors(&cand[..h * w], &start);
+    let absolute: Vec<f32> = start.iter().map(|s| s + d_min).collect();
+    let (e, _) = errors(&cand[..h * w], &absolute);
     assert!(e < 1e-6, "{p}: start vs candidates[0] rel. L2 {e:e}");
     let mut levels = vec![Level {
         h,
@@ -124,6 +125,7 @@ fn stage_levels(golden: &GoldenFile, stage: usize) -> (Vec<Level>, usize, Vec<f3
         feat: feats[..fc * h * w].to_vec(),
         feat_channels: fc,
         k: k_half,
+        depth_base: d_min,
     }];
     for _ in 0..3 {
         let next = levels.last().unwrap().down();
@@ -132,21 +134,12 @@ fn stage_levels(golden: &GoldenFile, stage: usize) -> (Vec<Level>, usize, Vec<f3
     (levels, d, cost)
 }
 
-/// The trained `edge` set: one NCA layer on the twin's own input differs by up to 2.7e-4
-/// rel. L2 (measured 2026-12-14; first stage1.reg.conv0, 2.1e-4) while its offsets and omega
-/// agree to 1e-7: the (3,1,1) sum of a trained layer is a small difference of large terms,
-/// and the kernel's and PyTorch's f32 summation orders round it differently. Open (issue 5).
-const TRAINED_LAYER_REL_L2: f64 = 4e-4;
-
 #[test]
 fn nca_layers_match_the_twin() {
+    // Every set, seeded and trained, at the same tolerance. (Before the depth-offset form of
+    // the plane-induced index, ops::nca step 5, the trained set needed 4e-4 here.)
     for stem in golden_stems(SEEDED_PREFIX) {
-        let tol = if stem == SEEDED_PREFIX {
-            LAYER_REL_L2
-        } else {
-            TRAINED_LAYER_REL_L2
-        };
-        nca_layers_match(&stem, tol);
+        nca_layers_match(&stem, LAYER_REL_L2);
     }
 }
 

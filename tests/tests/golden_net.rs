@@ -19,8 +19,8 @@ use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
 use adr_mvs_kernel::error::{Error, ModelError, TensorPart};
 use adr_mvs_kernel::geometry::{Intrinsics, PairHomography};
 use adr_mvs_kernel::net::cost::{
-    fuse_cost, range_candidates, similarity, stage_cost, stage_cost_plan, view_weight, Source,
-    ViewWeights,
+    fuse_cost, range_candidates, similarity, stage_cost, stage_cost_plan, view_weight, Candidates,
+    Source, ViewWeights,
 };
 use adr_mvs_kernel::net::drp::{
     combine_ranges, depth_range, depth_range_plan, dpm_raw, mfe_features, RangeScale,
@@ -29,7 +29,9 @@ use adr_mvs_kernel::net::fpn::{feature_len, fpn_features, fpn_plan, ImageStats};
 use adr_mvs_kernel::net::ModelWeights;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_tests::golden::{d_cur_name, make_blob, weight_specs, GoldenFile, Report};
+use adr_mvs_tests::golden::{
+    d_cur_name, d_cur_offset_name, make_blob, weight_specs, GoldenFile, Report,
+};
 use adr_mvs_tests::AlignedBuf;
 
 const CASES: [&str; 3] = ["whole", "corner", "far"];
@@ -349,17 +351,20 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
         for k in 1..=STAGES {
             let (want_cand, cs) = g.f32(&format!("stage{k}.candidates"));
             let d = cs[0];
+            // Offsets from d_min as the network builds them; the golden holds offset + d_min.
+            let d_min = g.scalar("input.d_min");
             let mut cand = vec![0.0; d * n];
             range_candidates(
-                &g.v(&d_cur_name(k)),
+                &g.v(&d_cur_offset_name(k)),
                 &g.v(&format!("stage{k}.range")),
                 d,
                 &mut cand,
             )
             .unwrap();
+            let absolute: Vec<f32> = cand.iter().map(|c| c + d_min).collect();
             report.check(
                 format!("{case} stage{k}.candidates"),
-                &cand,
+                &absolute,
                 &want_cand,
                 CANDIDATE_REL_L2,
             );
@@ -374,7 +379,7 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
                     src,
                     dims,
                     hom,
-                    &want_cand,
+                    Candidates::absolute(&want_cand),
                     d,
                     &mut scratch,
                     out,
@@ -476,6 +481,7 @@ fn chained_stage_costs_match_the_twin() {
         for k in 1..=STAGES {
             let d = w.config.candidates[k - 1];
             let d_cur = g.v(&d_cur_name(k));
+            let d_cur_offset = g.v(&d_cur_offset_name(k));
             let mut range = vec![0.0; n];
             let mut arena = Arena::new(mem.bytes_mut());
             depth_range(
@@ -490,10 +496,12 @@ fn chained_stage_costs_match_the_twin() {
             )
             .unwrap();
             let mut cand = vec![0.0; d * n];
-            range_candidates(&d_cur, &range, d, &mut cand).unwrap();
+            range_candidates(&d_cur_offset, &range, d, &mut cand).unwrap();
+            let d_min = scale.d_min;
+            let absolute: Vec<f32> = cand.iter().map(|c| c + d_min).collect();
             report.check(
                 format!("{case} stage{k}.candidates (chained)"),
-                &cand,
+                &absolute,
                 &g.v(&format!("stage{k}.candidates")),
                 REL_L2,
             );
@@ -508,7 +516,10 @@ fn chained_stage_costs_match_the_twin() {
                 &feats[..fplane],
                 &sources,
                 MapDims::new(ch, h, wd),
-                &cand,
+                Candidates {
+                    offsets: &cand,
+                    base: d_min,
+                },
                 d,
                 vw,
                 &mut arena,

@@ -5,6 +5,7 @@
     "w/o DRP"  : stage 1 start = d_min, step = (d_max - d_min) / (D - 1);
                  stage k > 1 start = D_cur - (D/2) r_k delta, step = D r_k delta / (D - 1),
                  delta = (d_max - d_min) / 192, r = 4, 2, 1 (CasMVSNet / GoMVS).
+  Depths are offsets from d_min here (network.py), so the "w/o DRP" stage-1 start is 0.
 - similarity of source i: channel mean of ref_feat * warped_src_i (one-group correlation).
 - view weights (stage 1 only, reused in stages 2-3, A10): 1x1x1 convs 1->16->8->1
   (ConvBnReLU, ConvBnReLU, conv with bias), sigmoid, max over depth.
@@ -27,11 +28,10 @@ def drp_candidates(d_cur, r, d: int):
 
 
 def fixed_candidates(stage: int, d_cur, d: int, d_min, d_max):
-    """'w/o DRP' `(start, step)`; `stage` is 0-based."""
+    """'w/o DRP' `(start, step)`, offsets from d_min like `d_cur`; `stage` is 0-based."""
     span = (d_max - d_min).view(-1, 1, 1)
     if stage == 0:
-        start = torch.zeros_like(d_cur) + d_min.view(-1, 1, 1)
-        return start, torch.zeros_like(d_cur) + span / (d - 1)
+        return torch.zeros_like(d_cur), torch.zeros_like(d_cur) + span / (d - 1)
     delta = span / FIXED_RANGE_BASE_DEPTHS
     half = (d / 2.0) * FIXED_RANGE_RATIOS[stage] * delta
     return d_cur - half, torch.zeros_like(d_cur) + 2.0 * half / (d - 1)

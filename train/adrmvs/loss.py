@@ -46,8 +46,9 @@ def depth_loss(pred, gt, mask):
     return _masked_mean(F.smooth_l1_loss(pred, gt, reduction="none", beta=1.0), mask)
 
 
-def total_loss(out: dict, batch: dict, use_drp: bool = True):
-    """Returns (total, dict of the terms as floats)."""
+def total_loss(out: dict, batch: dict, use_drp: bool = True, ranges_only: bool = False):
+    """Returns (total, dict of the terms as floats). `ranges_only`: the total is sum_k L_r^k
+    (fine-tuning the range heads); the depth terms are still reported."""
     gt = batch["depth_gt"].float()
     d_min, d_max = batch["d_min"].float(), batch["d_max"].float()
     gt_half = ops.subsample2(gt)
@@ -58,14 +59,16 @@ def total_loss(out: dict, batch: dict, use_drp: bool = True):
     for k in range(3):
         ld = depth_loss(out["depths"][k], gt_half, m_half)
         terms[f"l_d{k + 1}"] = ld
-        total = total + ld
+        if not ranges_only:
+            total = total + ld
         if use_drp:
             lr = range_loss(out["ranges"][k], out["d_cur"][k], gt_half, m_half)
             terms[f"l_r{k + 1}"] = lr
             total = total + lr
     lref = depth_loss(out["depth_ref"], gt, m_full)
     terms["l_ref"] = lref
-    total = total + lref
+    if not ranges_only:
+        total = total + lref
     return total, {k: float(v.detach()) for k, v in terms.items()}
 
 

@@ -17,6 +17,18 @@ output pixel (i, j) is centred at input pixel (s i, s j)):
    `|den| < 1e-8` becomes `sign(den) 1e-8` (sign(0) = 0); NaN or infinite rho becomes 1.
 5. For each centre hypothesis `d_l = s_c + l t_c`: `q = rho d_l`, fractional index into the
    neighbour's own list `tau = (q - s_k) / t_k`.
+
+   Computed in a form that keeps f32 accurate. Depths here are offsets from the image's
+   `d_base` (= d_min, see network.py), hypotheses `d'_l = d_l - d_base`, and
+
+       rho - 1 = (n_k . (r_c - r_k)) / den,   r_c - r_k = ((x_c - p_x) / fx, (y_c - p_y) / fy, 0)
+       q'      = d'_l + (rho - 1) (d'_l + d_base)
+       tau     = (q' - s'_k) / t_k
+
+   (a NaN or infinite `rho - 1` becomes 0). The literal `rho d_l - s_k` subtracts two
+   absolute depths of ~500 m whose f32 rounding (3e-5 m) is a sizeable part of a step of a
+   few centimetres; measured on the trained goldens it put 2.5e-4 relative error into the
+   first U-Net layer against a float64 run, and 1e-3 into later stages.
 6. Cost sample: trilinear (x, y, tau) of the input volume, zeros padding (in x and y the
    position is in range; along depth taps outside 0..D-1 are zero).
 7. NCA only (A7): the sample is multiplied by `omega = (1 + cos(F_c, F_k)) / 2`, where F is
@@ -54,11 +66,12 @@ class Level:
     normal: torch.Tensor  # (B, 3, h, w)
     feat: torch.Tensor  # (B, F, h, w) reference features
     k: torch.Tensor  # (B, 3, 3)
+    d_base: torch.Tensor  # (B,) the depth `start` is measured from (d_min)
 
     def down(self) -> "Level":
         return Level(ops.subsample2(self.start), ops.subsample2(self.step),
                      ops.subsample2(self.normal), ops.subsample2(self.feat),
-                     ops.scale_intrinsics(self.k, 0.5))
+                     ops.scale_intrinsics(self.k, 0.5), self.d_base)
 
 
 def _ray(px, py, k):
@@ -69,11 +82,13 @@ def _ray(px, py, k):
     return (px - cx) / fx, (py - cy) / fy
 
 
-def _safe_ratio(num, den):
+def _safe_ratio_minus_one(num_minus_den, den):
+    """`rho - 1` for `rho = num / den` with the step-4 guards: a tiny denominator becomes
+    `sign(den) 1e-8`, a NaN or infinite result 0 (rho = 1)."""
     small = den.abs() < ops.RATIO_DEN_EPS
     den = torch.where(small, torch.sign(den) * ops.RATIO_DEN_EPS, den)
-    rho = num / den
-    return torch.where(torch.isfinite(rho), rho, torch.ones_like(rho))
+    rm1 = num_minus_den / den
+    return torch.where(torch.isfinite(rm1), rm1, torch.zeros_like(rm1))
 
 
 class NCAGather(nn.Module):
@@ -112,15 +127,17 @@ class NCAGather(nn.Module):
         n_k = ops.bilinear_sample(lv.normal, px, py)  # (B, 3, 9, h', w')
         s_k = ops.bilinear_sample(lv.start.unsqueeze(1), px, py)[:, 0]  # (B, 9, h', w')
         t_k = ops.bilinear_sample(lv.step.unsqueeze(1), px, py)[:, 0]
-        rxc, ryc = _ray(xc.expand(b, 1, ho, wo), yc.expand(b, 1, ho, wo), lv.k)
         rxk, ryk = _ray(px, py, lv.k)
-        num = n_k[:, 0] * rxc + n_k[:, 1] * ryc + n_k[:, 2]
+        fx = lv.k[:, 0, 0].view(b, 1, 1, 1)
+        fy = lv.k[:, 1, 1].view(b, 1, 1, 1)
         den = n_k[:, 0] * rxk + n_k[:, 1] * ryk + n_k[:, 2]
-        rho = _safe_ratio(num, den)  # (B, 9, h', w')
+        num_minus_den = n_k[:, 0] * ((xc - px) / fx) + n_k[:, 1] * ((yc - py) / fy)
+        rm1 = _safe_ratio_minus_one(num_minus_den, den)  # rho - 1, (B, 9, h', w')
         s_c = lv.start[:, ::s, ::s][:, :ho, :wo]
         t_c = lv.step[:, ::s, ::s][:, :ho, :wo]
-        hyp_c = ops.uniform_hypotheses(s_c, t_c, d)  # (B, D, h', w')
-        q = rho.unsqueeze(1) * hyp_c.unsqueeze(2)  # (B, D, 9, h', w')
+        hyp_c = ops.uniform_hypotheses(s_c, t_c, d).unsqueeze(2)  # (B, D, 1, h', w'), offsets
+        base = lv.d_base.view(b, 1, 1, 1, 1)
+        q = hyp_c + rm1.unsqueeze(1) * (hyp_c + base)  # (B, D, 9, h', w')
         tau = (q - s_k.unsqueeze(1)) / t_k.unsqueeze(1)
         # Trilinear sample (x, y, tau) with zeros padding (ops.trilinear_sample), with the grid
         # built directly: x, y are finite and in range, tau is finite (steps are > 0).

@@ -2,7 +2,7 @@
 `Refinement` with the RGB branch replaced by the normal (N = ndr_channels):
 
     D_up   = bilinear x2 (align_corners=False) of D_pred^3          (H x W)
-    D_s    = (D_up - d_min) / (d_max - d_min)
+    D_s    = (D_up - d_min) / (d_max - d_min)   (D_up - d_min is what the network carries)
     N_s    = (N_m + 1) / 2                                          (full-res unit N_m)
     f_rd   = ConvBnReLU 1->N 3x3, ConvBnReLU N->N 3x3   on D_s
     f_rn   = ConvBnReLU 3->N 3x3                        on N_s
@@ -31,10 +31,11 @@ class NDR(nn.Module):
         self.r0 = ConvBn2d(2 * c, c)
         self.r1 = conv2d(c, 1, 3, bias=False)
 
-    def forward(self, d_up, n_full, d_min, d_max, named=None):
+    def forward(self, d_up_offset, n_full, d_min, d_max, named=None):
+        """`d_up_offset` is `D_up - d_min` `(B, H, W)`; returns D_ref (absolute metres)."""
         lo = d_min.view(-1, 1, 1, 1)
         span = (d_max - d_min).view(-1, 1, 1, 1)
-        d_s = (d_up.unsqueeze(1) - lo) / span
+        d_s = d_up_offset.unsqueeze(1) / span
         n_s = (n_full + 1.0) * 0.5
         f = torch.cat((self.rd1(self.rd0(d_s)), self.rn0(n_s)), dim=1)
         res = self.r1(self.r0(f))

@@ -13,6 +13,7 @@ Inputs (a batch dict, B samples, V = 1 + N views, view 0 the reference):
 Named intermediates (returned when `named=True`; every tensor batch-first):
     features            (B, V, F, h, w)   FPN half-res head of every view
     prior.depth         (B, h, w)         scaled mono depth (A5), the stage-1 D_cur
+    prior.depth_offset  (B, h, w)         the same as the network carries it, minus d_min
     prior.normal        (B, 3, h, w)      unit N_m at half res (nearest, even pixels)
     prior.normal_full   (B, 3, H, W)      unit N_m at full res
     homography.rot      (B, N, 3, 3), homography.trans (B, N, 3)  at half res
@@ -25,6 +26,11 @@ Named intermediates (returned when `named=True`; every tensor batch-first):
     stage{k}.cost       (B, D_k, h, w)    fused cost
     stage{k}.reg.<layer> U-Net outputs (and .offsets, .omega of NCA layers)
     stage{k}.logits, stage{k}.prob (B, D_k, h, w); stage{k}.depth, stage{k}.confidence (B, h, w)
+    stage{k}.depth_offset (B, h, w)       D_pred^k minus d_min (what the next stage reads)
+
+Depths inside the network are offsets from d_min (see `forward`); the named `.depth`,
+`.candidates`, `prior.depth` and `ndr.depth_up` are absolute (offset + d_min in f32), the
+`*_offset` tensors are the exact values the next step reads.
     ndr.depth_up (B, H, W), ndr.residual (B, H, W), depth_ref (B, H, W)
 """
 
@@ -55,6 +61,9 @@ class ADRMVS(nn.Module):
         super().__init__()
         cfg.validate()
         self.cfg = cfg
+        # False while only the range heads are trained: the candidates then see R detached,
+        # so no graph is kept through the matcher (weights and outputs are unchanged).
+        self.range_grad_to_matcher = True
         self.fpn = FeatureNet(cfg.feature_channels)
         self.view_weight = ViewWeightNet()
         self.stage1 = Stage(cfg, 0)
@@ -86,15 +95,19 @@ class ADRMVS(nn.Module):
 
         r = batch["mono_depth"].float()
         rng = batch["mono_range"].float()
-        d_m_full = ops.scale_mono_depth(r, rng[:, 0].view(-1, 1, 1), rng[:, 1].view(-1, 1, 1),
-                                        d_min.view(-1, 1, 1), d_max.view(-1, 1, 1),
-                                        inverse=mono_inverse)
-        d_cur = ops.subsample2(d_m_full)
+        # Depths inside the network are offsets from d_min (`base`): f32 holds a 500 m depth
+        # only to 3e-5 m, a sizeable part of a late-stage step; offsets of tens of metres keep
+        # the NCA's plane-induced indices accurate (nca.py, step 5). Outputs are absolute.
+        base = d_min.view(-1, 1, 1)
+        d_cur = ops.subsample2(ops.scale_mono_depth(
+            r, rng[:, 0].view(-1, 1, 1), rng[:, 1].view(-1, 1, 1), base, d_max.view(-1, 1, 1),
+            inverse=mono_inverse, offset=True))
         n_full = ops.unit_normals(batch["mono_normal"].float())
         n_half = ops.subsample2(n_full)
         if nm is not None:
             nm["features"] = feats
-            nm["prior.depth"] = d_cur
+            nm["prior.depth"] = d_cur + base
+            nm["prior.depth_offset"] = d_cur
             nm["prior.normal"] = n_half
             nm["prior.normal_full"] = n_full
             nm["homography.rot"] = torch.stack([h[0] for h in homs], 1)
@@ -106,52 +119,56 @@ class ADRMVS(nn.Module):
         for k, stage in enumerate(self.stages()):
             p = f"stage{k + 1}"
             n_cand = cfg.candidates[k]
-            d_curs.append(d_cur)
+            d_curs.append(d_cur + base)
             if cfg.use_drp:
-                n_d = ops.depth_to_normal(d_cur, k_half[:, 0], toward_camera=True)
+                n_d = ops.depth_to_normal(d_cur + base, k_half[:, 0], toward_camera=True)
                 rk = stage.drp(n_d, n_half, d_min, d_max, interval, nm, p + ".drp")
-                start, step = drp_candidates(d_cur, rk, n_cand)
+                start, step = drp_candidates(
+                    d_cur, rk if self.range_grad_to_matcher else rk.detach(), n_cand)
                 if nm is not None:
                     nm[p + ".normal_d"] = n_d
             else:
                 start, step = fixed_candidates(k, d_cur, n_cand, d_min, d_max)
                 rk = step * (n_cand - 1) / 2.0
-            hyp = ops.uniform_hypotheses(start, step, n_cand)
-            sims = [correlation(ref, ops.warp_features(feats[:, i], rot, trans, hyp))
+            hyp = ops.uniform_hypotheses(start, step, n_cand)  # offsets
+            hyp_abs = hyp + base.unsqueeze(1)
+            sims = [correlation(ref, ops.warp_features(feats[:, i], rot, trans, hyp_abs))
                     for i, (rot, trans) in enumerate(homs, start=1)]
             if weights is None:
                 weights = [self.view_weight(s) for s in sims]
             cost = fuse(sims, weights)
-            lv0 = Level(start, step, n_half, ref, k_half[:, 0])
+            lv0 = Level(start, step, n_half, ref, k_half[:, 0], d_min)
             logits = stage.reg(cost, lv0, nm, p + ".reg")
             prob = ops.softmax_depth(logits)
-            depth = ops.depth_regression(prob, hyp)
+            depth = ops.depth_regression(prob, hyp)  # offset
+            depth_abs = depth + base
             conf = ops.confidence_max(prob)
             if nm is not None:
                 nm[p + ".range"] = rk
-                nm[p + ".candidates"] = hyp
+                nm[p + ".candidates"] = hyp_abs
                 nm[p + ".similarity"] = torch.stack(sims, 1)
                 nm[p + ".cost"] = cost
                 nm[p + ".logits"] = logits
                 nm[p + ".prob"] = prob
-                nm[p + ".depth"] = depth
+                nm[p + ".depth"] = depth_abs
+                nm[p + ".depth_offset"] = depth
                 nm[p + ".confidence"] = conf
                 if k == 0:
                     nm["view_weights"] = torch.stack(weights, 1)
             ranges.append(rk)
-            depths.append(depth)
+            depths.append(depth_abs)
             confs.append(conf)
             probs.append(prob)
-            hyps.append(hyp)
+            hyps.append(hyp_abs)
             d_cur = depth.detach()
 
-        d_up = ops.upsample_bilinear2(depths[-1].unsqueeze(1))[:, 0]
+        d_up = ops.upsample_bilinear2(depth.unsqueeze(1))[:, 0]  # offset, D_pred^3
         if cfg.use_ndr:
             d_ref = self.ndr(d_up, n_full, d_min, d_max, nm)
         else:
-            d_ref = d_up
+            d_ref = d_up + base
         if nm is not None:
-            nm["ndr.depth_up"] = d_up
+            nm["ndr.depth_up"] = d_up + base
             nm["depth_ref"] = d_ref
         return {
             "depth_ref": d_ref,

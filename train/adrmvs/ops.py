@@ -45,13 +45,16 @@ def normalize_image(img: torch.Tensor) -> torch.Tensor:
     return (img - mean) / (std + IMAGE_STD_EPS)
 
 
-def scale_mono_depth(r, r_min, r_max, d_min, d_max, inverse: bool = True):
+def scale_mono_depth(r, r_min, r_max, d_min, d_max, inverse: bool = True,
+                     offset: bool = False):
     """A5: scale the relative mono depth `r` to `[d_min, d_max]` with the image's `r_min`,
     `r_max` (tensors broadcastable to `r`). `inverse=True` (DepthAnythingV2, larger = nearer):
-    `d_min + (d_max - d_min) (r_max - r) / (r_max - r_min)`; depth-like: `(r - r_min)`."""
+    `d_min + (d_max - d_min) (r_max - r) / (r_max - r_min)`; depth-like: `(r - r_min)`.
+    `offset=True` leaves out the `d_min +` (the depth offset the network carries)."""
     span = torch.as_tensor(r_max - r_min, dtype=r.dtype).clamp_min(1e-12)
     frac = (r_max - r) / span if inverse else (r - r_min) / span
-    return d_min + (d_max - d_min) * frac
+    off = (d_max - d_min) * frac
+    return off if offset else d_min + off
 
 
 def unit_normals(n: torch.Tensor) -> torch.Tensor:

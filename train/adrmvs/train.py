@@ -6,6 +6,12 @@ network-facts 4.3, a JSON-lines log in train/runs/<name>/log.jsonl.
 
 Resuming: run the same command again; it continues from train/runs/<name>/last.pt (model,
 optimiser, scheduler, step, RNG states).
+
+Fine-tuning the range heads only (`--init CKPT --only drp`): the model starts from another
+run's checkpoint with a fresh optimiser; every module but the three DRPs is frozen and kept in
+eval mode (BatchNorm statistics unchanged), the candidates see R detached, and the loss is the
+range terms alone, sum_k L_r^k. The DRP is a few small 2-D layers at half resolution, so a step
+costs about one forward pass of the network.
 """
 
 from __future__ import annotations
@@ -55,8 +61,18 @@ def validate(model, ds, max_samples=None):
         mono = ops.scale_mono_depth(s["mono_depth"], s["mono_range"][0], s["mono_range"][1],
                                     d_min, d_max)
         per_mono.append(image_metrics(mono, gt, d_min, d_max, itv))
-    model.train()
     return {"model": mean_metrics(per), "mono_prior": mean_metrics(per_mono)}
+
+
+def set_train_mode(model, only):
+    """Train mode for what is trained; with `only == "drp"` every other module stays in eval
+    mode so its BatchNorm statistics do not move."""
+    if only == "drp":
+        model.eval()
+        for st in model.stages():
+            st.drp.train()
+    else:
+        model.train()
 
 
 def save_ckpt(path: Path, model, opt, sched, step, args):
@@ -99,6 +115,9 @@ def build_parser():
                     help="centred instead of random training crops (overfitting checks)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--init", help="start from this checkpoint's weights (fresh optimiser)")
+    ap.add_argument("--only", choices=["drp"],
+                    help="train only these modules (drp: the range heads, loss sum_k L_r^k)")
     ap.add_argument("--grad-clip", type=float, default=10.0)
     return ap
 
@@ -115,7 +134,19 @@ def main(argv=None):
     np.random.seed(args.seed)
     random.seed(args.seed)
     model = ADRMVS(cfg)
-    opt = torch.optim.Adam(model.parameters(), lr=args.lr, betas=(0.9, 0.999))
+    if args.init:
+        model.load_state_dict(torch.load(args.init, map_location="cpu",
+                                         weights_only=False)["model"])
+    params = list(model.parameters())
+    if args.only == "drp":
+        if not cfg.use_drp:
+            raise SystemExit("--only drp needs a model with DRP")
+        model.range_grad_to_matcher = False
+        params = [p for st in model.stages() for p in st.drp.parameters()]
+        drp_ids = {id(p) for p in params}
+        for p in model.parameters():
+            p.requires_grad_(id(p) in drp_ids)
+    opt = torch.optim.Adam(params, lr=args.lr, betas=(0.9, 0.999))
     milestones = [int(args.steps * 0.5), int(args.steps * 8 / 12)]
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones, gamma=0.5)
     step = 0
@@ -142,17 +173,17 @@ def main(argv=None):
     gen = torch.Generator().manual_seed(args.seed + step)
     loader = torch.utils.data.DataLoader(ds, batch_size=args.batch, shuffle=True,
                                          generator=gen, num_workers=0, drop_last=True)
-    model.train()
+    set_train_mode(model, args.only)
     t0 = time.time()
     while step < args.steps:
         for batch in loader:
             if step >= args.steps:
                 break
             out = model(batch)
-            loss, terms = total_loss(out, batch, use_drp=cfg.use_drp)
+            loss, terms = total_loss(out, batch, use_drp=cfg.use_drp, ranges_only=args.only == "drp")
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            gn = torch.nn.utils.clip_grad_norm_(model.parameters(), args.grad_clip)
+            gn = torch.nn.utils.clip_grad_norm_(params, args.grad_clip)
             opt.step()
             sched.step()
             step += 1
@@ -164,6 +195,7 @@ def main(argv=None):
                 save_ckpt(run / f"ckpt_{step:06d}.pt", model, opt, sched, step, args)
             if val is not None and (step % args.val_every == 0 or step == args.steps):
                 _log(log, {"step": step, "val": validate(model, val, args.val_samples)})
+                set_train_mode(model, args.only)
     _log(log, {"event": "done", "step": step, "elapsed_s": time.time() - t0})
     return run
 

@@ -184,17 +184,22 @@ def test_pixel_shuffle_3d_index_map_and_confidence_sum4():
 
 def test_gca_gather_matches_naive_loop():
     """NCA with zero offsets and GCA: replicate-clamped 3x3, neighbour-normal ratio, 1-D
-    interpolation along the neighbour's own hypotheses (network-facts 1.6.1)."""
+    interpolation along the neighbour's own hypotheses (network-facts 1.6.1). Aerial
+    magnitudes: hypotheses ~510 m above a 500 m base, steps of 20-30 cm; the float64 loop uses
+    the literal `rho d - s_k`, the layer its offset form (nca.py step 5). The focal length
+    keeps the plane-induced shifts within a few steps, so most samples are inside the list."""
     g = torch.Generator().manual_seed(7)
     b, c, d, h, w = 1, 2, 5, 6, 8
+    base = 500.0
     x = torch.rand(b, c, d, h, w, generator=g)
-    start = 50 + torch.rand(b, h, w, generator=g)
+    start = 10 + 0.1 * torch.rand(b, h, w, generator=g)  # offsets from `base`
     step = 0.2 + 0.1 * torch.rand(b, h, w, generator=g)
     normal = ops.unit_normals(torch.randn(b, 3, h, w, generator=g) * 0.2
                               + torch.tensor([0, 0, -1.0]).view(1, 3, 1, 1))
-    k = torch.tensor([[[20.0, 0, 3.5], [0, 22.0, 2.5], [0, 0, 1]]])
+    k = torch.tensor([[[200.0, 0, 3.5], [0, 220.0, 2.5], [0, 0, 1]]])
     feat = torch.rand(b, 4, h, w, generator=g)
-    lv = Level(start, step, normal, feat, k)
+    lv = Level(start, step, normal, feat, k, torch.tensor([base]))
+    inside = total = 0
     for stride in (1, 2):
         gca = NCAGather(stride, "gca")(x, lv)
         nca = NCAGather(stride, "nca")
@@ -204,23 +209,27 @@ def test_gca_gather_matches_naive_loop():
         for i in range(ho):
             for j in range(wo):
                 yc, xc = stride * i, stride * j
-                rc = torch.tensor([(xc - 3.5) / 20, (yc - 2.5) / 22, 1.0])
+                rc = torch.tensor([(xc - 3.5) / 200, (yc - 2.5) / 220, 1.0], dtype=torch.float64)
                 fc = feat[0, :, yc, xc]
                 for kk in range(9):
                     yy = min(max(yc + kk // 3 - 1, 0), h - 1)
                     xx = min(max(xc + kk % 3 - 1, 0), w - 1)
                     nk = normal[0, :, yy, xx]
-                    rk = torch.tensor([(xx - 3.5) / 20, (yy - 2.5) / 22, 1.0])
-                    rho = float(nk @ rc) / float(nk @ rk)
+                    rk = torch.tensor([(xx - 3.5) / 200, (yy - 2.5) / 220, 1.0],
+                                      dtype=torch.float64)
+                    rho = float(nk.double() @ rc) / float(nk.double() @ rk)
                     fk = feat[0, :, yy, xx]
                     omega = 0.5 * (1 + float(fc @ fk) / float(fc.norm() * fk.norm()))
                     for l in range(d):
-                        q = rho * float(start[0, yc, xc] + l * step[0, yc, xc])
-                        t = (q - float(start[0, yy, xx])) / float(step[0, yy, xx])
+                        q = rho * (base + float(start[0, yc, xc]) + l * float(step[0, yc, xc]))
+                        t = (q - base - float(start[0, yy, xx])) / float(step[0, yy, xx])
+                        inside += 0 <= t <= d - 1
+                        total += 1
                         for ch in range(c):
                             want = float(ops.interp_linear(x[0, ch, :, yy, xx], torch.tensor([t]))[0])
                             assert abs(float(gca[0, ch * 9 + kk, l, i, j]) - want) < 2e-5
                             assert abs(float(out_nca[0, ch * 9 + kk, l, i, j]) - omega * want) < 2e-5
+    assert inside > total // 2, (inside, total)
 
 
 def test_image_normalisation_and_mono_scaling():

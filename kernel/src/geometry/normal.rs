@@ -7,7 +7,8 @@
 //! nothing to `A^T A` or `A^T 1` (the zero padding of the reference), and so do pixels of depth
 //! zero. The raw result faces away from the camera (`n . r > 0`).
 //!
-//! Numerics: the fit runs in f32 in **sheared** coordinates `X' = T X` with
+//! Numerics: the fit runs in f64 (inputs and outputs are f32) in **sheared** coordinates
+//! `X' = T X` with
 //! `T = [[1, 0, -a], [0, 1, -b], [0, 0, 1]]`, where `(a, b, 1)` is the ray through the
 //! neighbourhood's centroid (the centre pixel's ray plus the centroid offset found in a first
 //! pass over the taps). Then `x' = d ((x_j - x_c) / fx - alpha)` is computed without
@@ -15,6 +16,11 @@
 //! `z` even where the border or zero depths cut the window. That keeps `M' = T M T^T` well
 //! conditioned at aerial scale, where the window spans about a metre laterally at hundreds of
 //! metres depth: a naive f32 `A^T A` loses 0.6-1.8 degrees there, the sheared one ~0.01.
+//! Even sheared, f32 moments left ~7e-5 relative error in the normals of trained-model depth
+//! maps (against the twin, which also fits in f64), enough to move a sharp stage softmax by
+//! 1e-4; in f64 the two agree to rounding of the f32 result. Without an f64 FPU (Cortex-M4F)
+//! this is soft-float: ~600 f64 operations per pixel and stage, a few percent of a tile's
+//! NCA work.
 //! Mathematically nothing changes: `det T = 1`, so `det M' = det M` and the 1e-5 threshold is
 //! the same test, and `n = T^T n'` (or `A^T 1` in the fallback) is the same solution.
 //! `tests/geometry_normal.rs` measures the result against a naive f64 oracle.
@@ -34,11 +40,11 @@ const TAP_RADIUS: isize = 2;
 /// Pixel spacing between taps (dilation).
 const DILATION: isize = 2;
 /// GoMVS's determinant threshold for the least-squares solve.
-pub const DET_THRESHOLD: f32 = 1e-5;
+pub const DET_THRESHOLD: f64 = 1e-5;
 /// Below this `det M / (M00 M11 M22)` (scale free, in `[0, 1]`) the neighbourhood is treated
 /// as rank deficient. Any non-collinear set of taps sits orders of magnitude above it; exactly
 /// collinear ones (where `det M = 0` exactly) sit at f32 rounding level, ~1e-7.
-const DEGENERATE_RATIO: f32 = 1e-4;
+const DEGENERATE_RATIO: f64 = 1e-4;
 
 /// Which way the unit normals point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -104,36 +110,59 @@ pub fn depth_to_normal(
     // plane * 3 fits in usize, so height and width fit in isize (both < isize::MAX).
     let (nx, rest) = normals.split_at_mut(plane);
     let (ny, nz) = rest.split_at_mut(plane);
-    let inv_fx = 1.0 / intrinsics.fx();
-    let inv_fy = 1.0 / intrinsics.fy();
+    let cam = Camera64::new(intrinsics);
     let flip = orientation == NormalOrientation::TowardCamera;
 
     for y in 0..height {
         for x in 0..width {
             let i = y * width + x;
-            let Some(n) = pixel_normal(depth, height, width, x, y, intrinsics, inv_fx, inv_fy)
-            else {
+            let Some(n) = pixel_normal(depth, height, width, x, y, &cam) else {
                 nx[i] = 0.0;
                 ny[i] = 0.0;
                 nz[i] = 0.0;
                 continue;
             };
             // Orient by the centre ray r = (a, b, 1): away means n . r > 0.
-            let a = (x as f32 - intrinsics.cx()) * inv_fx;
-            let b = (y as f32 - intrinsics.cy()) * inv_fy;
+            let (a, b) = cam.ray(x, y);
             let away = n[0] * a + n[1] * b + n[2] > 0.0;
             let sign = if away == flip { -1.0 } else { 1.0 };
-            nx[i] = sign * n[0];
-            ny[i] = sign * n[1];
-            nz[i] = sign * n[2];
+            nx[i] = (sign * n[0]) as f32;
+            ny[i] = (sign * n[1]) as f32;
+            nz[i] = (sign * n[2]) as f32;
         }
     }
     Ok(())
 }
 
+/// The intrinsics in f64, for the fit.
+struct Camera64 {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+}
+
+impl Camera64 {
+    fn new(k: &Intrinsics) -> Self {
+        Self {
+            fx: f64::from(k.fx()),
+            fy: f64::from(k.fy()),
+            cx: f64::from(k.cx()),
+            cy: f64::from(k.cy()),
+        }
+    }
+
+    /// The lateral components `(a, b)` of the ray `(a, b, 1)` through pixel `(x, y)`.
+    fn ray(&self, x: usize, y: usize) -> (f64, f64) {
+        (
+            (x as f64 - self.cx) / self.fx,
+            (y as f64 - self.cy) / self.fy,
+        )
+    }
+}
+
 /// The unit normal at `(x, y)` (away from the camera, before any flip), or `None` when it is
 /// undefined (no usable point, or non-finite arithmetic).
-#[allow(clippy::too_many_arguments)]
 #[inline]
 fn pixel_normal(
     depth: &[f32],
@@ -141,19 +170,16 @@ fn pixel_normal(
     width: usize,
     x: usize,
     y: usize,
-    intrinsics: &Intrinsics,
-    inv_fx: f32,
-    inv_fy: f32,
-) -> Option<[f32; 3]> {
+    cam: &Camera64,
+) -> Option<[f64; 3]> {
     // Pass 1: A^T 1 in the frame sheared by the centre ray, s' = T_c A^T 1.
-    let (mut sx, mut sy, mut sz) = (0.0f32, 0.0, 0.0);
+    let (mut sx, mut sy, mut sz) = (0.0f64, 0.0, 0.0);
     for_each_point(depth, height, width, x, y, |dx, dy, d| {
-        sx += d * (dx * inv_fx);
-        sy += d * (dy * inv_fy);
+        sx += d * (dx / cam.fx);
+        sy += d * (dy / cam.fy);
         sz += d;
     });
-    let a = (x as f32 - intrinsics.cx()) * inv_fx;
-    let b = (y as f32 - intrinsics.cy()) * inv_fy;
+    let (a, b) = cam.ray(x, y);
     // The fallback solution n = A^T 1 = T_c^-1 s'.
     let fallback = [sx + a * sz, sy + b * sz, sz];
 
@@ -165,11 +191,11 @@ fn pixel_normal(
     } else {
         (0.0, 0.0)
     };
-    let (mut mxx, mut mxy, mut mxz, mut myy, mut myz, mut mzz) = (0.0f32, 0.0, 0.0, 0.0, 0.0, 0.0);
-    let (mut tx, mut ty) = (0.0f32, 0.0);
+    let (mut mxx, mut mxy, mut mxz, mut myy, mut myz, mut mzz) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut tx, mut ty) = (0.0f64, 0.0);
     for_each_point(depth, height, width, x, y, |dx, dy, d| {
-        let px = d * (dx * inv_fx - alpha);
-        let py = d * (dy * inv_fy - beta);
+        let px = d * (dx / cam.fx - alpha);
+        let py = d * (dy / cam.fy - beta);
         mxx += px * px;
         mxy += px * py;
         mxz += px * d;
@@ -207,7 +233,7 @@ fn pixel_normal(
     if !(norm2.is_finite() && norm2 > 0.0) {
         return None;
     }
-    let inv = 1.0 / libm::sqrtf(norm2);
+    let inv = 1.0 / libm::sqrt(norm2);
     let unit = [n[0] * inv, n[1] * inv, n[2] * inv];
     if unit.iter().all(|v| v.is_finite()) {
         Some(unit)
@@ -216,7 +242,7 @@ fn pixel_normal(
     }
 }
 
-/// Call `f(dx, dy, depth)` for every in-bounds, nonzero-depth tap of the 5x5 dilation-2
+/// Call `f(dx, dy, depth)` (in f64) for every in-bounds, nonzero-depth tap of the 5x5 dilation-2
 /// neighbourhood of `(x, y)`, with the tap's pixel offsets. Zero depths are skipped because
 /// zero points add nothing to any sum (exactly like the reference's zero padding).
 #[inline(always)]
@@ -226,7 +252,7 @@ fn for_each_point(
     width: usize,
     x: usize,
     y: usize,
-    mut f: impl FnMut(f32, f32, f32),
+    mut f: impl FnMut(f64, f64, f64),
 ) {
     for ty in -TAP_RADIUS..=TAP_RADIUS {
         let dy = ty * DILATION;
@@ -243,7 +269,7 @@ fn for_each_point(
             // In bounds: 0 <= row < height, 0 <= col < width, depth.len() == height * width.
             let d = depth[row as usize * width + col as usize];
             if d != 0.0 {
-                f(dx as f32, dy as f32, d);
+                f(dx as f64, dy as f64, f64::from(d));
             }
         }
     }

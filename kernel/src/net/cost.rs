@@ -63,13 +63,37 @@ pub fn range_candidates(
     Ok(())
 }
 
+/// Per-pixel depth candidates `(depth, h, w)` as offsets from `base` (metres).
+///
+/// The network carries depths as offsets from d_min: in f32 a 500 m depth is only good to
+/// 3e-5 m, a sizeable part of a late-stage step, while the NCA's plane-induced indices need
+/// differences of depths (`ops::nca`, step 5). The warp adds `base` back per candidate.
+#[derive(Debug, Clone, Copy)]
+pub struct Candidates<'c> {
+    /// `(depth, h, w)` offsets from `base`.
+    pub offsets: &'c [f32],
+    /// The depth the offsets are measured from (metres).
+    pub base: f32,
+}
+
+impl<'c> Candidates<'c> {
+    /// Absolute depths (`base` 0).
+    pub const fn absolute(depths: &'c [f32]) -> Self {
+        Self {
+            offsets: depths,
+            base: 0.0,
+        }
+    }
+}
+
 /// Warp + correlation of one source view: `similarity` `(depth, h, w)` gets, at each
 /// reference pixel and candidate, the channel mean of `reference * warped source`.
 ///
 /// `reference` is the `(c, h, w)` map of `dims`, `source` the `(c, hs, ws)` map of
 /// `source_dims` (same channels; a tile's source window may be larger than the reference
 /// window), `hom` the pair's homography between these two maps, `candidates`
-/// `(depth, h, w)`. `scratch` holds `c` floats (one warped feature vector).
+/// `(depth, h, w)` (each warped at `base + offset`). `scratch` holds `c` floats (one warped
+/// feature vector).
 ///
 /// # Errors
 /// `ZeroDimension` / `Unsupported` for empty sizes or `depth < 2`; `LengthMismatch` for a
@@ -81,11 +105,15 @@ pub fn similarity(
     source: &[f32],
     source_dims: MapDims,
     hom: &PairHomography,
-    candidates: &[f32],
+    candidates: Candidates<'_>,
     depth: usize,
     scratch: &mut [f32],
     similarity: &mut [f32],
 ) -> Result<()> {
+    let Candidates {
+        offsets: candidates,
+        base,
+    } = candidates;
     let map_len = dims.element_count()?;
     let (c, h, w) = (dims.channels, dims.height, dims.width);
     let n = h * w;
@@ -111,7 +139,7 @@ pub fn similarity(
             for l in 0..depth {
                 // j < n and l < depth: inside the validated (depth, n) volumes.
                 let idx = l * n + j;
-                similarity[idx] = match hom.map_rotated(rotated, candidates[idx]) {
+                similarity[idx] = match hom.map_rotated(rotated, candidates[idx] + base) {
                     Some([u, v]) => {
                         sample_bilinear(source, source_dims, u, v, warped)?;
                         let mut dot = 0.0f32;
@@ -278,7 +306,7 @@ pub fn stage_cost(
     reference: &[f32],
     sources: &[Source<'_>],
     dims: MapDims,
-    candidates: &[f32],
+    candidates: Candidates<'_>,
     depth: usize,
     weights: ViewWeights<'_>,
     arena: &mut Arena<'_>,

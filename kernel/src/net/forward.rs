@@ -7,7 +7,8 @@ use super::drp::RangeScale;
 use super::fpn::{fpn_features, fpn_plan, ImageStats};
 use super::ndr::{ndr_plan, refine_depth};
 use super::stages::{
-    prior_depth, prior_normals, run_stages, stages_plan, MonoRange, StageInputs, StageOutputs,
+    prior_depth_offset, prior_normals, run_stages, stages_plan, MonoRange, StageInputs,
+    StageOutputs,
 };
 use super::weights::{NetworkWeights, STAGES};
 use crate::arena::{Arena, ArenaPlan};
@@ -293,7 +294,7 @@ pub fn forward(
             f,
         )?;
     }
-    prior_depth(job.mono_depth, (hh, ww), &job.mono_range, d_min, d_max, d_m)?;
+    prior_depth_offset(job.mono_depth, (hh, ww), &job.mono_range, d_min, d_max, d_m)?;
     prior_normals(job.mono_normal, (hh, ww), n_full, n_half)?;
 
     let placeholder = Source {

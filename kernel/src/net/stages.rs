@@ -4,7 +4,7 @@
 //!
 //! Every map here is at the feature (half) resolution `h x w` except the prior's inputs.
 
-use super::cost::{range_candidates, stage_cost, stage_cost_plan, Source, ViewWeights};
+use super::cost::{range_candidates, stage_cost, stage_cost_plan, Candidates, Source, ViewWeights};
 use super::drp::{depth_range, depth_range_plan, RangeScale};
 use super::unet::{unet, unet_plan, UnetDims};
 use super::weights::{NetworkWeights, STAGES};
@@ -57,15 +57,16 @@ impl MonoRange {
     }
 }
 
-/// D_m (A5) at half resolution: the mono map `mono` `(H, W)` scaled to `[d_min, d_max]`,
-/// `d_min + (d_max - d_min) frac` with `frac = (r_max - r) / span` (inverse) or
-/// `(r - r_min) / span`, `span = max(r_max - r_min, 1e-12)`, then every even pixel kept
-/// (`out` `(H / 2, W / 2)`, H and W even).
+/// D_m (A5) at half resolution as the offset the stages carry, `D_m - d_min`: the mono map
+/// `mono` `(H, W)` scaled to `[0, d_max - d_min]`, `(d_max - d_min) frac` with
+/// `frac = (r_max - r) / span` (inverse) or `(r - r_min) / span`,
+/// `span = max(r_max - r_min, 1e-12)`, then every even pixel kept (`out` `(H / 2, W / 2)`,
+/// H and W even). D_m itself is `d_min + out`.
 ///
 /// # Errors
 /// `Unsupported` for odd H or W; `LengthMismatch` for a wrong slice length;
 /// `InvalidParameter` for a bad `range` ([`MonoRange::validate`]).
-pub fn prior_depth(
+pub fn prior_depth_offset(
     mono: &[f32],
     (height, width): (usize, usize),
     range: &MonoRange,
@@ -88,7 +89,7 @@ pub fn prior_depth(
                 MonoKind::Inverse => (range.r_max - r) / span,
                 MonoKind::Depth => (r - range.r_min) / span,
             };
-            *v = d_min + (d_max - d_min) * frac;
+            *v = (d_max - d_min) * frac;
         }
     }
     Ok(())
@@ -237,8 +238,12 @@ pub const fn stages_plan(
     parent.join(joined)
 }
 
-/// Stages 1..3 from D_m `prior_depth` `(h, w)`: each stage's range, depth and confidence into
-/// `out`, its depth the next stage's D_cur. Scratch: exactly [`stages_plan`].
+/// Stages 1..3 from the prior offset `prior_offset` `(h, w)` (D_m - d_min, as
+/// [`prior_depth_offset`] writes it): each stage's range, depth (absolute metres) and
+/// confidence into `out`, its depth the next stage's D_cur. Scratch: exactly [`stages_plan`].
+///
+/// Inside, depths are offsets from d_min (see [`Candidates`]); `out.depth` holds the offsets
+/// while the stages run and gets d_min added once all three are done.
 ///
 /// # Errors
 /// `ZeroDimension` without sources; `LengthMismatch` for a wrong slice length;
@@ -246,7 +251,7 @@ pub const fn stages_plan(
 pub fn run_stages(
     weights: &NetworkWeights<'_>,
     inputs: &StageInputs<'_>,
-    prior_depth: &[f32],
+    prior_offset: &[f32],
     arena: &mut Arena<'_>,
     out: &mut StageOutputs<'_>,
 ) -> Result<()> {
@@ -268,7 +273,7 @@ pub fn run_stages(
         .checked_mul(inputs.dims.channels)
         .ok_or(ShapeError::Overflow)?;
     check_len("stage reference features", inputs.reference.len(), fl)?;
-    check_len("stage prior depth", prior_depth.len(), n)?;
+    check_len("stage prior depth", prior_offset.len(), n)?;
     check_len(
         "stage prior normals",
         inputs.prior_normal.len(),
@@ -281,6 +286,7 @@ pub fn run_stages(
     }
     let plan = stages_plan(ArenaPlan::new(), config, inputs.sources.len(), h, w);
     arena.check(&plan)?;
+    let base = inputs.scale.d_min;
 
     let mut outer = arena.scope();
     let view_weights = outer.alloc::<f32>(
@@ -301,7 +307,7 @@ pub fn run_stages(
         let (done, rest) = depth.split_at_mut(k);
         let d_cur: &[f32] = match done.last() {
             Some(prev) => prev,
-            None => prior_depth,
+            None => prior_offset,
         };
         let (Some(depth_k), Some(range_k), Some(conf_k)) =
             (rest.first_mut(), range.get_mut(k), confidence.get_mut(k))
@@ -315,9 +321,14 @@ pub fn run_stages(
         let start = s.alloc::<f32>(n)?;
         let step = s.alloc::<f32>(n)?;
         let drp = weights.model.drp.get(k).ok_or(ShapeError::Overflow)?;
+        // The DRP's depth-to-normal needs absolute depths; `start` holds them until it is
+        // filled below.
+        for (a, &c) in start.iter_mut().zip(d_cur) {
+            *a = c + base;
+        }
         depth_range(
             drp,
-            d_cur,
+            &*start,
             inputs.prior_normal,
             (h, w),
             inputs.k_half,
@@ -346,7 +357,10 @@ pub fn run_stages(
             inputs.reference,
             inputs.sources,
             inputs.dims,
-            cand,
+            Candidates {
+                offsets: cand,
+                base,
+            },
             d,
             vw,
             &mut s,
@@ -361,6 +375,7 @@ pub fn run_stages(
             fy: inputs.k_half.fy(),
             cx: inputs.k_half.cx(),
             cy: inputs.k_half.cy(),
+            depth_base: base,
         };
         let dims = UnetDims {
             base: config.unet_base_channels,
@@ -379,6 +394,11 @@ pub fn run_stages(
             depth_k,
             Some((Confidence::MaxProb, conf_k)),
         )?;
+    }
+    for d in depth.iter_mut() {
+        for v in d.iter_mut() {
+            *v += base;
+        }
     }
     Ok(())
 }

@@ -104,6 +104,7 @@ struct LevelBufs<'a> {
     normal: &'a mut [f32],
     feat: &'a mut [f32],
     k: [f32; 4],
+    depth_base: f32,
 }
 
 /// Even-pixel subsample of `channels` planes `h x w` into `out` `(channels, h/2, w/2)`.
@@ -214,6 +215,7 @@ pub fn unet(
             normal: s.alloc::<f32>(n.saturating_mul(3))?,
             feat: s.alloc::<f32>(dims.feat_channels * n)?,
             k: [0.0; 4],
+            depth_base: level0.depth_base,
         };
         let (prev, k): (NcaLevel<'_>, [f32; 4]) = match l
             .checked_sub(2)
@@ -288,5 +290,6 @@ fn view<'b>(l: &'b LevelBufs<'_>) -> NcaLevel<'b> {
         fy: l.k[1],
         cx: l.k[2],
         cy: l.k[3],
+        depth_base: l.depth_base,
     }
 }

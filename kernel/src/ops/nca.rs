@@ -15,6 +15,14 @@
 //!    `sign(den) 1e-8` (`sign(0) = 0`), a non-finite `rho` becomes 1.
 //! 5. Centre hypothesis `d_l = s_c + l t_c`, fractional index into the neighbour's list
 //!    `tau = (rho d_l - s_k) / t_k`.
+//!
+//!    Starts and hypotheses are offsets from the level's `depth_base` (the network passes
+//!    d_min), and the index is computed as
+//!    `tau = (d'_l + (rho - 1) (d'_l + base) - s'_k) / t_k` with
+//!    `rho - 1 = (n_k . (r_c - r_k)) / den`, `r_c - r_k = ((x_c - p_x) / fx, (y_c - p_y) / fy, 0)`
+//!    (a non-finite `rho - 1` becomes 0). Equal to the literal form in exact arithmetic; in
+//!    f32 the literal `rho d_l - s_k` subtracts two ~500 m depths whose rounding (3e-5 m) is a
+//!    sizeable part of a late-stage step (the twin, `train/adrmvs/nca.py`, does the same).
 //! 6. Trilinear sample `(p_k, tau)` of the input volume; depth taps outside `0..D` are zero (a
 //!    non-finite `tau` samples 0; with `D = 1` every `tau` reads slice 0, as the twin's
 //!    `grid_sample` does).
@@ -187,6 +195,9 @@ pub struct NcaLevel<'a> {
     pub cx: f32,
     /// Principal point y of this level (pixels, corner-aligned).
     pub cy: f32,
+    /// The depth `start` is measured from (metres; the network passes d_min, 0 makes
+    /// `start` absolute). Only `(rho - 1) (d'_l + depth_base)` uses it.
+    pub depth_base: f32,
 }
 
 /// Parameters of one layer, in the export's layouts.
@@ -241,8 +252,8 @@ const DEPTH_TAP_FIELDS: usize = 4;
 struct Neighbour {
     /// Bilinear taps `(plane offset, weight)`; unused entries have weight 0.
     taps: [(usize, f32); 4],
-    /// Depth ratio `rho`.
-    rho: f32,
+    /// Depth ratio minus one, `rho - 1`.
+    rho_minus_one: f32,
     /// Sampled hypothesis start and step.
     start: f32,
     step: f32,
@@ -285,8 +296,9 @@ fn sample(plane: &[f32], taps: &[(usize, f32); 4]) -> f32 {
     acc
 }
 
-/// `rho = num / den` with the twin's tiny-denominator and non-finite handling (A6).
-fn safe_ratio(num: f32, den: f32) -> f32 {
+/// `rho - 1 = (num - den) / den` from `num - den`, with the twin's tiny-denominator handling
+/// (A6); a non-finite result is 0 (`rho = 1`).
+fn safe_ratio_minus_one(num_minus_den: f32, den: f32) -> f32 {
     let den = if den.abs() < RATIO_DEN_EPS {
         if den > 0.0 {
             RATIO_DEN_EPS
@@ -298,11 +310,11 @@ fn safe_ratio(num: f32, den: f32) -> f32 {
     } else {
         den
     };
-    let rho = num / den;
-    if rho.is_finite() {
-        rho
+    let rm1 = num_minus_den / den;
+    if rm1.is_finite() {
+        rm1
     } else {
-        1.0
+        0.0
     }
 }
 
@@ -389,13 +401,12 @@ impl<'a> Plan<'a> {
             [0.0; OFFSET_CHANNELS]
         };
         let (xc, yc) = ((s * j) as f32, (s * i) as f32);
-        let (rxc, ryc) = ((xc - lv.cx) / lv.fx, (yc - lv.cy) / lv.fy);
         let (wm1, hm1) = ((w - 1) as f32, (h - 1) as f32);
         // Centre features (stride grid pixel, in range: s i < h, s j < w).
         let centre = (s * i) * w + s * j;
         let mut result = [Neighbour {
             taps: [(0, 0.0); 4],
-            rho: 1.0,
+            rho_minus_one: 0.0,
             start: 0.0,
             step: 0.0,
             omega: 1.0,
@@ -414,8 +425,10 @@ impl<'a> Plan<'a> {
             };
             let (n0, n1, n2) = (nrm(0), nrm(1), nrm(2));
             let (rxk, ryk) = ((px - lv.cx) / lv.fx, (py - lv.cy) / lv.fy);
-            let num = n0 * rxc + n1 * ryc + n2;
             let den = n0 * rxk + n1 * ryk + n2;
+            // n . (r_c - r_k): the rays' difference directly, not the difference of two dot
+            // products near 1, so rho - 1 keeps its f32 precision (step 5).
+            let num_minus_den = n0 * ((xc - px) / lv.fx) + n1 * ((yc - py) / lv.fy);
             let mut omega = 1.0;
             if nca {
                 let (mut dot, mut cc, mut kk) = (0.0f32, 0.0f32, 0.0f32);
@@ -431,7 +444,7 @@ impl<'a> Plan<'a> {
             }
             *nb = Neighbour {
                 taps,
-                rho: safe_ratio(num, den),
+                rho_minus_one: safe_ratio_minus_one(num_minus_den, den),
                 start: sample(lv.start, &taps),
                 step: sample(lv.step, &taps),
                 omega,
@@ -592,7 +605,7 @@ pub fn nca(
                     let tau = if d == 1 {
                         0.0
                     } else {
-                        (nb.rho * hyp - nb.start) / nb.step
+                        (hyp + nb.rho_minus_one * (hyp + level.depth_base) - nb.start) / nb.step
                     };
                     // Depth taps (index, weight) inside 0..D; weight 0 for non-finite or far tau.
                     dt.copy_from_slice(&[0.0; DEPTH_TAP_FIELDS]);
