@@ -104,7 +104,6 @@ struct LevelBufs<'a> {
     normal: &'a mut [f32],
     feat: &'a mut [f32],
     k: [f32; 4],
-    depth_base: f32,
 }
 
 /// Even-pixel subsample of `channels` planes `h x w` into `out` `(channels, h/2, w/2)`.
@@ -215,14 +214,13 @@ pub fn unet(
             normal: s.alloc::<f32>(n.saturating_mul(3))?,
             feat: s.alloc::<f32>(dims.feat_channels * n)?,
             k: [0.0; 4],
-            depth_base: level0.depth_base,
         };
         let (prev, k): (NcaLevel<'_>, [f32; 4]) = match l
             .checked_sub(2)
             .and_then(|i| below.get(i))
             .and_then(Option::as_ref)
         {
-            Some(p) => (view(p), p.k),
+            Some(p) => (view(p, level0.depth_base), p.k),
             None => (*level0, [level0.fx, level0.fy, level0.cx, level0.cy]),
         };
         subsample2(prev.start, 1, ph, pw, lv.start);
@@ -239,7 +237,8 @@ pub fn unet(
     let [Some(l1), Some(l2), Some(l3)] = &below else {
         return Err(ShapeError::ZeroDimension { what: "unet level" }.into());
     };
-    let levels = [*level0, view(l1), view(l2), view(l3)];
+    let base = level0.depth_base;
+    let levels = [*level0, view(l1, base), view(l2, base), view(l3, base)];
 
     let c0 = s.alloc::<f32>(volume(dims, 0))?;
     let c2 = s.alloc::<f32>(volume(dims, 1))?;
@@ -279,8 +278,9 @@ pub fn unet(
     run(10, w0, None, logits, scratch)
 }
 
-/// A level's buffers as the NCA layer's view.
-fn view<'b>(l: &'b LevelBufs<'_>) -> NcaLevel<'b> {
+/// A level's buffers as the NCA layer's view; every level's starts are offsets from the same
+/// `depth_base` as level 0's.
+fn view<'b>(l: &'b LevelBufs<'_>, depth_base: f32) -> NcaLevel<'b> {
     NcaLevel {
         start: l.start,
         step: l.step,
@@ -290,6 +290,6 @@ fn view<'b>(l: &'b LevelBufs<'_>) -> NcaLevel<'b> {
         fy: l.k[1],
         cx: l.k[2],
         cy: l.k[3],
-        depth_base: l.depth_base,
+        depth_base,
     }
 }
