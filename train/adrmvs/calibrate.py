@@ -31,7 +31,7 @@ import torch
 
 from .data import WhuDataset
 from .export import load_checkpoint_model
-from .loss import image_metrics, mean_metrics
+from .train import validate
 
 #: Range multipliers tried per stage (stage 1 first).
 DEFAULT_GRID = ((1.0, 1.5, 2.0, 3.0, 4.0, 6.0), (1.0, 1.5, 2.0, 3.0), (1.0, 1.5, 2.0, 3.0))
@@ -54,17 +54,6 @@ def set_shifts(model, base_biases, shifts) -> None:
         for stage, base, beta in zip(model.stages(), base_biases, shifts):
             for dpm, b0 in zip((stage.drp.dpm1, stage.drp.dpm2), base):
                 dpm.head.bias.copy_(b0 + beta)
-
-
-@torch.no_grad()
-def evaluate(model, ds, indices) -> dict:
-    per = []
-    for i in indices:
-        s = ds[i]
-        out = model({k: v.unsqueeze(0) for k, v in s.items()})
-        per.append(image_metrics(out["depth_ref"][0], s["depth_gt"], float(s["d_min"]),
-                                 float(s["d_max"]), float(s["interval"])))
-    return mean_metrics(per)
 
 
 def main(argv=None) -> None:
@@ -104,7 +93,7 @@ def main(argv=None) -> None:
             key = tuple(trial)
             if key not in seen:
                 set_shifts(model, base, [math.log(x) for x in trial])
-                seen[key] = evaluate(model, ds, indices)
+                seen[key] = validate(model, ds, indices=indices)["model"]
                 with open(log_path, "a") as f:
                     f.write(json.dumps({"gains": trial, "indices": indices,
                                         "metrics": seen[key],

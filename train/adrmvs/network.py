@@ -27,11 +27,11 @@ Named intermediates (returned when `named=True`; every tensor batch-first):
     stage{k}.reg.<layer> U-Net outputs (and .offsets, .omega of NCA layers)
     stage{k}.logits, stage{k}.prob (B, D_k, h, w); stage{k}.depth, stage{k}.confidence (B, h, w)
     stage{k}.depth_offset (B, h, w)       D_pred^k minus d_min (what the next stage reads)
+    ndr.depth_up (B, H, W), ndr.residual (B, H, W), depth_ref (B, H, W)
 
 Depths inside the network are offsets from d_min (see `forward`); the named `.depth`,
 `.candidates`, `prior.depth` and `ndr.depth_up` are absolute (offset + d_min in f32), the
 `*_offset` tensors are the exact values the next step reads.
-    ndr.depth_up (B, H, W), ndr.residual (B, H, W), depth_ref (B, H, W)
 """
 
 from __future__ import annotations

@@ -46,12 +46,14 @@ def _to(batch, dev):
 
 
 @torch.no_grad()
-def validate(model, ds, max_samples=None):
-    """Mean metrics of D_ref and of the scaled mono prior (the baseline) over `ds`."""
+def validate(model, ds, max_samples=None, indices=None):
+    """Mean metrics of D_ref and of the scaled mono prior (the baseline) over `ds` (its first
+    `max_samples`, or the samples `indices`)."""
     model.eval()
     per, per_mono = [], []
-    n = len(ds) if max_samples is None else min(len(ds), max_samples)
-    for i in range(n):
+    if indices is None:
+        indices = range(len(ds) if max_samples is None else min(len(ds), max_samples))
+    for i in indices:
         s = ds[i]
         batch = {k: v.unsqueeze(0) for k, v in s.items()}
         out = model(batch)
