@@ -8,6 +8,7 @@ use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, Vec3d};
 use adr_mvs_kernel::net::forward::{ForwardJob, ForwardOutputs, ViewImage};
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
+use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::{write_blob, TensorSpec};
 use safetensors::{Dtype, SafeTensors};
@@ -206,6 +207,59 @@ pub fn d_cur_name(k: usize) -> String {
 /// levels are built from; the absolute tensor is that plus d_min, rounded).
 pub fn d_cur_offset_name(k: usize) -> String {
     format!("{}_offset", d_cur_name(k))
+}
+
+/// The twin's level-0 U-Net geometry of stage `k` (1-based) with `d` candidates, rebuilt from a
+/// golden file as the network builds it: start `D'_cur - R` (an offset from d_min), step
+/// `2 R / (D - 1)` in f32, the half-resolution prior normal, the reference view's features and
+/// K at half resolution.
+pub struct StageLevel0 {
+    /// Hypothesis start `(h, w)`, offsets from `d_min`.
+    pub start: Vec<f32>,
+    /// Hypothesis step `(h, w)`.
+    pub step: Vec<f32>,
+    /// Unit prior normals `(3, h, w)`.
+    pub normal: Vec<f32>,
+    /// Reference features `(F, h, w)`.
+    pub feat: Vec<f32>,
+    /// `fx, fy, cx, cy` at half resolution.
+    pub k: [f32; 4],
+    /// The depth the starts are offsets from.
+    pub d_min: f32,
+}
+
+impl StageLevel0 {
+    /// Reads stage `k`'s level 0 (`d` candidates) from `golden`.
+    pub fn from_golden(golden: &GoldenFile, k: usize, d: usize) -> Self {
+        let (feats, fs) = golden.f32("features");
+        let plane = fs[1] * fs[2] * fs[3];
+        let kk = golden.v("input.intrinsics");
+        let d_cur = golden.v(&d_cur_offset_name(k));
+        let range = golden.v(&format!("stage{k}.range"));
+        Self {
+            start: d_cur.iter().zip(&range).map(|(a, r)| a - r).collect(),
+            step: range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect(),
+            normal: golden.v("prior.normal"),
+            feat: feats[..plane].to_vec(),
+            k: [kk[0] * 0.5, kk[4] * 0.5, kk[2] * 0.5, kk[5] * 0.5],
+            d_min: golden.scalar("input.d_min"),
+        }
+    }
+
+    /// As the NCA layer's level.
+    pub fn view(&self) -> NcaLevel<'_> {
+        NcaLevel {
+            start: &self.start,
+            step: &self.step,
+            normal: &self.normal,
+            feat: &self.feat,
+            fx: self.k[0],
+            fy: self.k[1],
+            cx: self.k[2],
+            cy: self.k[3],
+            depth_base: self.d_min,
+        }
+    }
 }
 
 /// Owned inputs of one golden case for `forward`.

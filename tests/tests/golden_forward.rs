@@ -29,8 +29,7 @@ use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::{
-    d_cur_offset_name, errors, golden_sets, make_blob, weight_specs, GoldenFile, Job, Outs, Report,
-    Spec,
+    errors, golden_sets, make_blob, weight_specs, GoldenFile, Job, Outs, Report, Spec, StageLevel0,
 };
 use adr_mvs_tests::AlignedBuf;
 
@@ -92,34 +91,6 @@ fn network_binding_finds_the_unets_and_ndr_and_names_a_bad_tensor() {
     );
 }
 
-/// The twin's level-0 geometry of stage `stage` (1-based): start `D_cur - R` (an offset from
-/// d_min, as the network carries it), step `2 R / (D - 1)`, the prior normal, the reference
-/// features, K at half resolution.
-struct Level0 {
-    start: Vec<f32>,
-    step: Vec<f32>,
-    normal: Vec<f32>,
-    feat: Vec<f32>,
-    k: [f32; 4],
-    d_min: f32,
-}
-
-fn level0(golden: &GoldenFile, stage: usize, d: usize, n: usize, fc: usize) -> Level0 {
-    let (feats, _) = golden.f32("features");
-    let (normal, _) = golden.f32("prior.normal");
-    let (kk, _) = golden.f32("input.intrinsics");
-    let (d_cur, _) = golden.f32(&d_cur_offset_name(stage));
-    let (range, _) = golden.f32(&format!("stage{stage}.range"));
-    Level0 {
-        start: d_cur.iter().zip(&range).map(|(a, r)| a - r).collect(),
-        step: range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect(),
-        normal,
-        feat: feats[..fc * n].to_vec(),
-        k: [kk[0] * 0.5, kk[4] * 0.5, kk[2] * 0.5, kk[5] * 0.5],
-        d_min: golden.scalar("input.d_min"),
-    }
-}
-
 #[test]
 fn unet_logits_match_the_twin_in_every_case() {
     let sets = golden_sets();
@@ -140,18 +111,8 @@ fn unet_logits_match_the_twin_in_every_case() {
             let p = format!("stage{stage}");
             let (cost, cs) = golden.f32(&format!("{p}.cost"));
             let d = cs[0];
-            let lv = level0(&golden, stage, d, h * wd, fc);
-            let view = NcaLevel {
-                start: &lv.start,
-                step: &lv.step,
-                normal: &lv.normal,
-                feat: &lv.feat,
-                fx: lv.k[0],
-                fy: lv.k[1],
-                cx: lv.k[2],
-                cy: lv.k[3],
-                depth_base: lv.d_min,
-            };
+            let lv = StageLevel0::from_golden(&golden, stage, d);
+            let view = lv.view();
             let dims = UnetDims {
                 base: w.reg[stage - 1].base,
                 depth: d,

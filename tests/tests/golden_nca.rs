@@ -14,7 +14,7 @@ use adr_mvs_kernel::ops::nca::{
     nca, nca_geometry, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
 };
 use adr_mvs_kernel::weights::Weights;
-use adr_mvs_tests::golden::{d_cur_offset_name, errors, golden_stems, GoldenFile};
+use adr_mvs_tests::golden::{errors, golden_stems, GoldenFile, StageLevel0};
 
 const SEEDED_PREFIX: &str = "paper-seed0";
 const STAGES: usize = 3;
@@ -97,35 +97,26 @@ const LAYERS: [(&str, usize, usize, bool, &str, &str); 11] = [
 /// Stage `stage`'s four U-Net levels as the twin builds them, the depth `D` and the cost.
 fn stage_levels(golden: &GoldenFile, stage: usize) -> (Vec<Level>, usize, Vec<f32>) {
     let p = format!("stage{stage}");
-    let (feats, fs) = golden.f32("features");
+    let fs = golden.f32("features").1;
     let (fc, h, w) = (fs[1], fs[2], fs[3]);
-    let (normal, _) = golden.f32("prior.normal");
-    let (kk, _) = golden.f32("input.intrinsics");
-    // Reference view's K at half resolution (scale_intrinsics 0.5).
-    let k_half = [kk[0] * 0.5, kk[4] * 0.5, kk[2] * 0.5, kk[5] * 0.5];
-    let d_min = golden.scalar("input.d_min");
-    let (d_cur, _) = golden.f32(&d_cur_offset_name(stage));
-    let (range, _) = golden.f32(&format!("{p}.range"));
     let (cost, cs) = golden.f32(&format!("{p}.cost"));
     let d = cs[0];
-    // drp_candidates: start D_cur - R, step 2 R / (D - 1), in f32 as the twin, as offsets
-    // from d_min.
-    let start: Vec<f32> = d_cur.iter().zip(&range).map(|(a, r)| a - r).collect();
-    let step: Vec<f32> = range.iter().map(|r| 2.0 * r / (d - 1) as f32).collect();
+    let lv = StageLevel0::from_golden(golden, stage, d);
+    // The rebuilt starts are the twin's candidates (offsets from d_min).
     let (cand, _) = golden.f32(&format!("{p}.candidates"));
-    let absolute: Vec<f32> = start.iter().map(|s| s + d_min).collect();
+    let absolute: Vec<f32> = lv.start.iter().map(|s| s + lv.d_min).collect();
     let (e, _) = errors(&cand[..h * w], &absolute);
     assert!(e < 1e-6, "{p}: start vs candidates[0] rel. L2 {e:e}");
     let mut levels = vec![Level {
         h,
         w,
-        start,
-        step,
-        normal,
-        feat: feats[..fc * h * w].to_vec(),
+        start: lv.start,
+        step: lv.step,
+        normal: lv.normal,
+        feat: lv.feat,
         feat_channels: fc,
-        k: k_half,
-        depth_base: d_min,
+        k: lv.k,
+        depth_base: lv.d_min,
     }];
     for _ in 0..3 {
         let next = levels.last().unwrap().down();
