@@ -10,7 +10,7 @@ mod support;
 
 use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::ops::nca::{
-    nca, nca_geometry, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
+    nca, nca_geometry, nca_onto_skip, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
 };
 use adr_mvs_kernel::weights::Weights;
 use common::{assert_close, Rng};
@@ -286,6 +286,27 @@ fn check(c: &Case, what: &str) {
         let (want, want_off, want_omega) = oracle(c, &conv_w, &off_w);
         let got = c.run(dt);
         assert_close(&format!("{what} {dt:?} output"), &got, &want, 2e-4, 2e-4);
+        if let Some(skip) = &c.skip {
+            // The in-place form: the output buffer holds the skip on entry.
+            let mut onto = skip.clone();
+            let mut scratch = vec![f32::NAN; nca_scratch_len(&c.p).unwrap()];
+            nca_onto_skip(
+                &c.p,
+                &c.x,
+                &c.level(),
+                &c.weights(dt),
+                &mut onto,
+                &mut scratch,
+            )
+            .unwrap();
+            assert_close(
+                &format!("{what} {dt:?} onto skip"),
+                &onto,
+                &want,
+                2e-4,
+                2e-4,
+            );
+        }
         if c.p.mode == Aggregation::Nca {
             let (ho, wo) = c.p.gather_dims();
             let mut off = vec![f32::NAN; 18 * ho * wo];
@@ -591,6 +612,22 @@ fn typed_errors() {
             &mut us,
         ),
         "nca skip",
+    );
+    // Adding onto a skip in place: only an up layer, and the buffer is the output's size.
+    mismatch(
+        nca_onto_skip(&c.p, &c.x, &lv, &wts, &mut out, &mut scratch),
+        "nca skip",
+    );
+    mismatch(
+        nca_onto_skip(
+            &u.p,
+            &u.x,
+            &u.level(),
+            &u.weights(Dt::F32),
+            &mut uo[1..],
+            &mut us,
+        ),
+        "nca output",
     );
     // Geometry: GCA has none; output lengths are checked.
     let g = NcaParams {

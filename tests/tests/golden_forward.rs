@@ -123,16 +123,8 @@ fn unet_logits_match_the_twin_in_every_case() {
             let bytes = unet_plan(ArenaPlan::new(), &dims).bytes();
             let mut mem = AlignedBuf::new(&vec![0u8; bytes]);
             let mut arena = Arena::new(mem.bytes_mut());
-            let mut logits = vec![f32::NAN; d * h * wd];
-            unet(
-                &w.reg[stage - 1],
-                &dims,
-                &view,
-                &cost,
-                &mut arena,
-                &mut logits,
-            )
-            .unwrap();
+            let mut logits = cost.clone();
+            unet(&w.reg[stage - 1], &dims, &view, &mut logits, &mut arena).unwrap();
             assert_eq!(
                 arena.high_water(),
                 bytes,
@@ -181,11 +173,10 @@ fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
         width: wd,
         feat_channels: fc,
     };
-    let cost = vec![0.0; d * n];
-    let mut logits = vec![0.0; d * n];
+    let mut cost = vec![0.0; d * n];
     let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);
     let mut arena = Arena::new(mem.bytes_mut());
-    let err = unet(&w.reg[0], &dims, &view, &cost, &mut arena, &mut logits).unwrap_err();
+    let err = unet(&w.reg[0], &dims, &view, &mut cost, &mut arena).unwrap_err();
     assert!(
         matches!(err, Error::Shape(ShapeError::Unsupported { got: 12, .. })),
         "{err:?}"
@@ -206,12 +197,11 @@ fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
         feat: &feat,
         ..view
     };
-    let cost = vec![0.0; d * n];
-    let mut logits = vec![0.0; d * n];
+    let mut cost = vec![0.0; d * n];
     let need = unet_plan(ArenaPlan::new(), &dims).bytes();
     let mut mem = AlignedBuf::new(&vec![0u8; need - 1]);
     let mut arena = Arena::new(mem.bytes_mut());
-    let err = unet(&w.reg[0], &dims, &view, &cost, &mut arena, &mut logits).unwrap_err();
+    let err = unet(&w.reg[0], &dims, &view, &mut cost, &mut arena).unwrap_err();
     assert_eq!(
         err,
         Error::ArenaTooSmall {

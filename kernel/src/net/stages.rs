@@ -199,8 +199,9 @@ pub struct StageOutputs<'o> {
 }
 
 /// `parent` followed by [`run_stages`]'s scratch for `config`, `sources` source views and a
-/// `h x w` feature map: the shared view weights, then per stage its candidates, cost,
-/// logits, start and step plus the deepest of the DRP, cost and U-Net scratch.
+/// `h x w` feature map: the shared view weights, then per stage its candidates, cost (the
+/// U-Net turns it into the logits in place), start and step plus the deepest of the DRP,
+/// cost and U-Net scratch.
 pub const fn stages_plan(
     parent: ArenaPlan,
     config: &ModelConfig,
@@ -217,7 +218,6 @@ pub const fn stages_plan(
         let dn = d.saturating_mul(n);
         let mut stage = outer
             .child()
-            .with::<f32>(dn)
             .with::<f32>(dn)
             .with::<f32>(dn)
             .with::<f32>(n)
@@ -316,8 +316,8 @@ pub fn run_stages(
         };
         let mut s = outer.scope();
         let cand = s.alloc::<f32>(dn)?;
+        // The fused cost, then (the U-Net writes over it) the logits.
         let cost = s.alloc::<f32>(dn)?;
-        let logits = s.alloc::<f32>(dn)?;
         let start = s.alloc::<f32>(n)?;
         let step = s.alloc::<f32>(n)?;
         let drp = weights.model.drp.get(k).ok_or(ShapeError::Overflow)?;
@@ -385,9 +385,9 @@ pub fn run_stages(
             feat_channels: config.feature_channels,
         };
         let reg = weights.reg.get(k).ok_or(ShapeError::Overflow)?;
-        unet(reg, &dims, &level0, cost, &mut s, logits)?;
+        unet(reg, &dims, &level0, cost, &mut s)?;
         softmax_regression(
-            logits,
+            cost,
             d,
             n,
             Hypotheses::PerPixel(cand),

@@ -7,15 +7,20 @@
 //! after their ReLU: conv4, conv2, conv0) and 0 (`prob`, no BN, no ReLU).
 //!
 //! Memory: the three pyramid levels below the input, the three skip volumes (conv0, conv2,
-//! conv4 outputs), three working volumes one per level 0..2 that the down path's strided
-//! outputs and the up path's outputs take turns in, and one layer's NCA scratch; exactly
-//! [`unet_plan`].
+//! conv4 outputs), one working volume of level 1's size for the down path's other outputs
+//! (conv1, conv3, and conv5 / conv6 side by side), and one layer's NCA scratch; exactly
+//! [`unet_plan`]. The up layers add onto their skip volume in place
+//! ([`nca_onto_skip`]) and the last layer writes the logits over the cost it no longer needs,
+//! so the up path and the output take no memory of their own (in the edge configuration's
+//! stage 1 this is 5 of the 15 volume-sized buffers the straightforward layout takes).
 
 use super::weights::{UnetLayerShape, UnetWeights, UNET_LAYERS, UNET_SHAPES};
 use crate::arena::{Arena, ArenaPlan};
-use crate::error::{Result, ShapeError};
+use crate::error::{Error, Result, ShapeError};
 use crate::ops::check_len;
-use crate::ops::nca::{nca, nca_scratch_elems, nca_scratch_len, Aggregation, NcaLevel, NcaParams};
+use crate::ops::nca::{
+    nca, nca_onto_skip, nca_scratch_elems, nca_scratch_len, Aggregation, NcaLevel, NcaParams,
+};
 
 /// Levels of the pyramid (the input level and three below it).
 pub const UNET_LEVELS: usize = 4;
@@ -58,16 +63,13 @@ pub const fn unet_plan(parent: ArenaPlan, dims: &UnetDims) -> ArenaPlan {
             .with::<f32>(n.saturating_mul(dims.feat_channels));
         l += 1;
     }
-    // Skips c0, c2, c4, then the working volumes of levels 0, 1, 2 (same sizes).
-    let mut round = 0;
-    while round < 2 {
-        let mut l = 0;
-        while l < 3 {
-            child = child.with::<f32>(volume(dims, l));
-            l += 1;
-        }
-        round += 1;
+    // Skips c0, c2, c4, then one working volume of level 1's size.
+    let mut l = 0;
+    while l < 3 {
+        child = child.with::<f32>(volume(dims, l));
+        l += 1;
     }
+    child = child.with::<f32>(volume(dims, 1));
     child = child.with::<f32>(scratch_len(dims));
     parent.join(child)
 }
@@ -138,7 +140,8 @@ fn layer_params(dims: &UnetDims, shape: &UnetLayerShape, level: usize) -> NcaPar
 
 /// Raw logits `(D, h, w)` of stage `weights` from the fused cost `(D, h, w)` and the input
 /// level's geometry `level0` (start, step, normal, reference features at `h x w`, K of that
-/// resolution). Scratch from `arena`: exactly [`unet_plan`].
+/// resolution). `cost_logits` holds the cost on entry and the logits on return. Scratch from
+/// `arena`: exactly [`unet_plan`].
 ///
 /// # Errors
 /// `ZeroDimension` for a zero size; `Unsupported` if `h` or `w` is not a multiple of
@@ -148,9 +151,8 @@ pub fn unet(
     weights: &UnetWeights<'_>,
     dims: &UnetDims,
     level0: &NcaLevel<'_>,
-    cost: &[f32],
+    cost_logits: &mut [f32],
     arena: &mut Arena<'_>,
-    logits: &mut [f32],
 ) -> Result<()> {
     let zero = |what| Err(ShapeError::ZeroDimension { what }.into());
     if dims.base == 0 {
@@ -195,8 +197,7 @@ pub fn unet(
     check_len("unet normal", level0.normal.len(), n0.saturating_mul(3))?;
     check_len("unet features", level0.feat.len(), fn0)?;
     let vol = n0.checked_mul(dims.depth).ok_or(ShapeError::Overflow)?;
-    check_len("unet cost", cost.len(), vol)?;
-    check_len("unet logits", logits.len(), vol)?;
+    check_len("unet cost", cost_logits.len(), vol)?;
     arena.check(&unet_plan(ArenaPlan::new(), dims))?;
     // Every layer's sizes must be representable (the plan saturates, the layers check).
     for (shape, &l) in UNET_SHAPES.iter().zip(&LAYER_LEVEL) {
@@ -243,39 +244,55 @@ pub fn unet(
     let c0 = s.alloc::<f32>(volume(dims, 0))?;
     let c2 = s.alloc::<f32>(volume(dims, 1))?;
     let c4 = s.alloc::<f32>(volume(dims, 2))?;
-    let w0 = s.alloc::<f32>(volume(dims, 0))?;
-    let w1 = s.alloc::<f32>(volume(dims, 1))?;
-    let w2 = s.alloc::<f32>(volume(dims, 2))?;
+    let work = s.alloc::<f32>(volume(dims, 1))?;
     let scratch = s.alloc::<f32>(scratch_len(dims))?;
 
-    let run = |i: usize, x: &[f32], skip: Option<&[f32]>, out: &mut [f32], sc: &mut [f32]| {
+    // Layer `i`'s parameters, its input cut to length, its level and weights.
+    let layer = |i: usize| {
         let (Some(shape), Some(&l), Some(w)) = (
             UNET_SHAPES.get(i),
             LAYER_LEVEL.get(i),
             weights.layers.get(i),
         ) else {
-            return Err(ShapeError::ZeroDimension { what: "unet layer" }.into());
+            return Err(Error::from(ShapeError::ZeroDimension {
+                what: "unet layer",
+            }));
         };
         let p = layer_params(dims, shape, l);
+        let level = levels.get(l).ok_or(ShapeError::Overflow)?;
+        Ok((p, level, w))
+    };
+    let run = |i: usize, x: &[f32], out: &mut [f32], sc: &mut [f32]| {
+        let (p, level, w) = layer(i)?;
         let (out_len, sc_len) = (p.output_len()?, nca_scratch_len(&p)?);
         let out = out.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
         let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
         let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
-        let level = levels.get(l).ok_or(ShapeError::Overflow)?;
-        nca(&p, x, level, w, skip, out, sc)
+        nca(&p, x, level, w, None, out, sc)
     };
-    run(0, cost, None, c0, scratch)?;
-    run(1, c0, None, w1, scratch)?;
-    run(2, w1, None, c2, scratch)?;
-    run(3, c2, None, w2, scratch)?;
-    run(4, w2, None, c4, scratch)?;
-    // conv5 (level 3 output) and conv6 live in the level-0 and level-1 working volumes.
-    run(5, c4, None, w0, scratch)?;
-    run(6, w0, None, w1, scratch)?;
-    run(7, w1, Some(c4), w2, scratch)?;
-    run(8, w2, Some(c2), w1, scratch)?;
-    run(9, w1, Some(c0), w0, scratch)?;
-    run(10, w0, None, logits, scratch)
+    // An up layer adds onto its skip volume in place.
+    let run_up = |i: usize, x: &[f32], skip: &mut [f32], sc: &mut [f32]| {
+        let (p, level, w) = layer(i)?;
+        let (out_len, sc_len) = (p.output_len()?, nca_scratch_len(&p)?);
+        let skip = skip.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
+        let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
+        let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
+        nca_onto_skip(&p, x, level, w, skip, sc)
+    };
+    run(0, cost_logits, c0, scratch)?;
+    run(1, c0, work, scratch)?;
+    run(2, work, c2, scratch)?;
+    run(3, c2, work, scratch)?;
+    run(4, work, c4, scratch)?;
+    // conv5 (level 3) and conv6 take the two halves of the first level-2-sized part of the
+    // working volume (level 3 has half of level 2's elements).
+    let (deep_a, deep_b) = work.split_at_mut(volume(dims, 3));
+    run(5, c4, deep_a, scratch)?;
+    run(6, deep_a, deep_b, scratch)?;
+    run_up(7, deep_b, c4, scratch)?;
+    run_up(8, c4, c2, scratch)?;
+    run_up(9, c2, c0, scratch)?;
+    run(10, c0, cost_logits, scratch)
 }
 
 /// A level's buffers as the NCA layer's view; every level's starts are offsets from the same

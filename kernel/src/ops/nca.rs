@@ -521,16 +521,77 @@ pub fn nca(
     out: &mut [f32],
     scratch: &mut [f32],
 ) -> Result<()> {
+    let skip = match (params.up, skip) {
+        (true, Some(s)) => SkipAdd::From(s),
+        (true, None) => SkipAdd::Missing,
+        (false, Some(s)) => SkipAdd::Unexpected(s.len()),
+        (false, None) => SkipAdd::No,
+    };
+    nca_layer(params, x, level, weights, skip, out, scratch)
+}
+
+/// An up layer whose `out` already holds the skip volume: the ReLU'd up convolution is added
+/// onto it in place, giving the values [`nca`] gives with that volume as `skip`. The U-Net's
+/// up path uses this so the sum needs no buffer of its own (each output element is read and
+/// written exactly once, so nothing is overwritten before it is used).
+///
+/// # Errors
+/// As [`nca`]; `LengthMismatch` (skip) for a layer that is not an up layer.
+pub fn nca_onto_skip(
+    params: &NcaParams,
+    x: &[f32],
+    level: &NcaLevel<'_>,
+    weights: &NcaWeights<'_>,
+    out_and_skip: &mut [f32],
+    scratch: &mut [f32],
+) -> Result<()> {
+    nca_layer(
+        params,
+        x,
+        level,
+        weights,
+        SkipAdd::InPlace,
+        out_and_skip,
+        scratch,
+    )
+}
+
+/// What an up layer adds after its ReLU, as the caller asked for it.
+#[derive(Clone, Copy)]
+enum SkipAdd<'s> {
+    /// Nothing (every layer but the up layers).
+    No,
+    /// This volume (`out`'s shape).
+    From(&'s [f32]),
+    /// What `out` holds on entry.
+    InPlace,
+    /// An up layer given no skip (an error).
+    Missing,
+    /// A skip of this length given to a layer that is not an up layer (an error).
+    Unexpected(usize),
+}
+
+/// [`nca`] and [`nca_onto_skip`].
+fn nca_layer(
+    params: &NcaParams,
+    x: &[f32],
+    level: &NcaLevel<'_>,
+    weights: &NcaWeights<'_>,
+    skip: SkipAdd<'_>,
+    out: &mut [f32],
+    scratch: &mut [f32],
+) -> Result<()> {
     let plan = Plan::new(params, level, weights)?;
     let p = *params;
     check_len("nca input", x.len(), p.input_len()?)?;
     let out_len = p.output_len()?;
     check_len("nca output", out.len(), out_len)?;
-    match (p.up, skip) {
-        (true, Some(s)) => check_len("nca skip", s.len(), out_len)?,
-        (true, None) => check_len("nca skip", 0, out_len)?,
-        (false, Some(s)) => check_len("nca skip", s.len(), 0)?,
-        (false, None) => {}
+    match skip {
+        SkipAdd::From(s) => check_len("nca skip", s.len(), out_len)?,
+        SkipAdd::Missing => check_len("nca skip", 0, out_len)?,
+        SkipAdd::Unexpected(len) => check_len("nca skip", len, 0)?,
+        SkipAdd::InPlace if !p.up => check_len("nca skip", out_len, 0)?,
+        SkipAdd::No | SkipAdd::InPlace => {}
     }
     let gathered = p.gathered_channels()?;
     let conv_channels = p.conv_channels()?;
@@ -687,7 +748,15 @@ pub fn nca(
                     }
                     let at = (o * d + l) * out_plane + y * ow + xo;
                     // at < C_out D H W = out_len (o < C_out, y < H, xo < W).
-                    out[at] = acc + skip.and_then(|s| s.get(at).copied()).unwrap_or(0.0);
+                    let Some(slot) = out.get_mut(at) else {
+                        return Err(ShapeError::Overflow.into());
+                    };
+                    *slot = acc
+                        + match skip {
+                            SkipAdd::No | SkipAdd::Missing | SkipAdd::Unexpected(_) => 0.0,
+                            SkipAdd::From(s) => s.get(at).copied().unwrap_or(0.0),
+                            SkipAdd::InPlace => *slot,
+                        };
                 }
             }
         }
