@@ -3,7 +3,7 @@
 docs/memory.md "Tiling".
 
     scripts/tiling-study.py --data DIR --out DIR [--weights FILE] [--threads 2]
-        [--config CORE:HALO:EXTRA ...]
+        [--config CORE:HALO:EXTRA ...] [--reuse-whole]
 
 Runs `adr-mvs run --whole-image` once, then `adr-mvs run` per tile configuration (core and
 halo in half-resolution pixels, extra source pixels at full resolution), and prints one
@@ -82,14 +82,20 @@ def main() -> None:
     ap.add_argument("--config", nargs="+", default=["32:16:192", "48:16:192", "48:8:192",
                                                      "64:24:192"])
     ap.add_argument("--size", default="768x384", help="image WxH (for the window overhead)")
+    ap.add_argument("--reuse-whole", action="store_true",
+                    help="take the whole-image run already in OUT/whole (same data and weights)")
     a = ap.parse_args()
     common = ["--data", a.data, "--threads", str(a.threads), "--no-pictures"]
     if a.weights:
         common += ["--weights", a.weights]
     width, height = (int(v) for v in a.size.split("x"))
     whole_dir = os.path.join(a.out, "whole")
-    whole = run(a.cli, common + ["--out", whole_dir, "--whole-image",
-                                 "--json", os.path.join(a.out, "whole.json")])
+    whole_json = os.path.join(a.out, "whole.json")
+    if a.reuse_whole and os.path.exists(whole_json):
+        with open(whole_json) as f:
+            whole = json.load(f)
+    else:
+        whole = run(a.cli, common + ["--out", whole_dir, "--whole-image", "--json", whole_json])
     ref = depth_maps(whole_dir)
     rows = [("whole image", whole, None, 1.0, 0.0, 0.0)]
     for c in a.config:
