@@ -335,15 +335,17 @@ pub struct TileConfig {
 }
 
 impl Default for TileConfig {
-    /// Core 40, halo 16, sources 384 px larger, depth margin 0.5: 30.0 MiB for the edge
-    /// configuration with 3 views (`adr-mvs plan`). The source allowance covers the
+    /// Core 48, halo 24, sources 384 px larger, depth margin 0.5: 26.1 MiB for the edge
+    /// configuration with 3 views (`adr-mvs plan`). The 24-pixel halo keeps the tiled depth
+    /// within a few millimetres of a whole-image run in MAE (docs/memory.md "Tiling"; 16
+    /// pixels cost 0.75 cm with the committed model). The source allowance covers the
     /// parallax of the test preset with room to spare and that of the large 3536x3888
     /// synthetic scene (a 74 m baseline: about 270 px over the widened range); the driver
     /// splits any tile that still does not fit.
     fn default() -> Self {
         TileConfig {
-            core: 40,
-            halo: 16,
+            core: 48,
+            halo: 24,
             source_extra: 384,
             depth_margin: 0.5,
             whole_image: false,

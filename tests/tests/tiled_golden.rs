@@ -1,13 +1,19 @@
 //! `net::tiled` on the golden inputs (seeded `paper` weights): one tile over the whole image
 //! is the whole-image `forward`; a grid of tiles whose halo reaches the whole image stitches
 //! to the whole-image result core by core; an arena of exactly `tile_plan` bytes runs every
-//! tile; source windows are aligned, inside the image and contain the candidate footprint.
+//! tile; source windows are aligned, inside the image and contain the candidate footprint;
+//! the FPN in row strips equals the FPN of the copied window.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use adr_mvs_kernel::arena::Arena;
+use adr_mvs_kernel::arena::{Arena, ArenaPlan};
 use adr_mvs_kernel::blob::{Blob, ModelConfig};
+use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::geometry::DepthRange;
 use adr_mvs_kernel::net::forward::{forward, forward_plan};
+use adr_mvs_kernel::net::fpn::{
+    feature_len, fpn_features, fpn_plan, fpn_window_features, fpn_window_plan, ImageStats,
+    ImageWindow,
+};
 use adr_mvs_kernel::net::tile::{source_window, Rect, TileGrid, TileSpec, WindowBudget};
 use adr_mvs_kernel::net::tiled::{
     run_tile, source_windows, tile_plan, Scene, TileLimits, TileOutputs, FEATURE_MARGIN_PX,
@@ -262,4 +268,171 @@ fn source_windows_are_aligned_inside_and_contain_the_footprint() {
         }
     }
     assert!(some > 0, "some tile sees some source");
+}
+
+/// An image of smooth structure plus noise, `(3, h, w)` in [0, 1].
+fn test_image(h: usize, w: usize, seed: u32) -> Vec<f32> {
+    let mut state = seed;
+    let mut noise = || {
+        state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (state >> 8) as f32 / (1u32 << 24) as f32
+    };
+    let mut img = vec![0.0; 3 * h * w];
+    for c in 0..3 {
+        for y in 0..h {
+            for x in 0..w {
+                let wave =
+                    ((x as f32 * 0.11 + c as f32).sin() * (y as f32 * 0.07).cos() + 1.0) / 2.0;
+                img[(c * h + y) * w + x] = 0.7 * wave + 0.3 * noise();
+            }
+        }
+    }
+    img
+}
+
+#[test]
+fn the_fpn_in_strips_equals_the_fpn_of_the_copied_window() {
+    let buf = paper_blob();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let fpn = &w.model.fpn;
+    let (hh, ww) = (208, 176);
+    let image = test_image(hh, ww, 7);
+    let stats = ImageStats::of(&image, hh, ww).unwrap();
+    // A window away from every image edge, and one on the image's bottom-right corner.
+    for rect in [
+        Rect {
+            x0: 16,
+            y0: 32,
+            w: 128,
+            h: 144,
+        },
+        Rect {
+            x0: 48,
+            y0: 112,
+            w: 128,
+            h: 96,
+        },
+    ] {
+        let mut copy = vec![0.0; 3 * rect.w * rect.h];
+        for c in 0..3 {
+            for y in 0..rect.h {
+                let src = (c * hh + rect.y0 + y) * ww + rect.x0;
+                let dst = (c * rect.h + y) * rect.w;
+                copy[dst..dst + rect.w].copy_from_slice(&image[src..src + rect.w]);
+            }
+        }
+        let want_len = feature_len(fpn, rect.h, rect.w);
+        let mut want = vec![f32::NAN; want_len];
+        let bytes = fpn_plan(ArenaPlan::new(), fpn.base, rect.h, rect.w).bytes();
+        let mut mem = AlignedBuf::new(&vec![0u8; bytes]);
+        fpn_features(
+            fpn,
+            &copy,
+            (rect.h, rect.w),
+            &stats,
+            &mut Arena::new(mem.bytes_mut()),
+            &mut want,
+        )
+        .unwrap();
+        let window = ImageWindow {
+            image: &image,
+            height: hh,
+            width: ww,
+            rect,
+        };
+        // One row strip of 16 (margins on both sides), strips that do not divide the window,
+        // one strip of the whole window and one taller than it.
+        for strip in [16, 32, 48, 80, rect.h, 4096] {
+            let plan = fpn_window_plan(ArenaPlan::new(), fpn.base, strip, rect.h, rect.w).bytes();
+            // Garbage (NaN bit patterns) in the arena.
+            let mut mem = AlignedBuf::new(&vec![0xFF; plan]);
+            let mut arena = Arena::new(mem.bytes_mut());
+            let mut got = vec![f32::NAN; want_len];
+            fpn_window_features(fpn, &window, &stats, strip, &mut arena, &mut got).unwrap();
+            assert_eq!(
+                arena.high_water(),
+                plan,
+                "{rect:?} strip {strip}: plan is exact"
+            );
+            // The same operations on the same pixels: equal up to rounding (0 in practice).
+            let d = max_abs(&got, &want);
+            assert!(d <= 1e-6, "{rect:?} strip {strip}: features differ by {d}");
+        }
+    }
+}
+
+#[test]
+fn the_fpn_in_strips_rejects_bad_strips_windows_and_short_arenas() {
+    let buf = paper_blob();
+    let blob = Blob::parse(buf.bytes()).unwrap();
+    let w = NetworkWeights::bind(&blob).unwrap();
+    let fpn = &w.model.fpn;
+    let (hh, ww) = (64, 64);
+    let image = test_image(hh, ww, 3);
+    let stats = ImageStats::of(&image, hh, ww).unwrap();
+    let rect = Rect {
+        x0: 16,
+        y0: 16,
+        w: 32,
+        h: 48,
+    };
+    let window = |rect| ImageWindow {
+        image: &image,
+        height: hh,
+        width: ww,
+        rect,
+    };
+    let mut out = vec![0.0; feature_len(fpn, rect.h, rect.w)];
+    let mut mem = AlignedBuf::new(&vec![0u8; 1 << 22]);
+    let mut run = |win: &ImageWindow<'_>, strip: usize, out: &mut [f32], bytes: usize| {
+        let mut arena = Arena::new(&mut mem.bytes_mut()[..bytes]);
+        fpn_window_features(fpn, win, &stats, strip, &mut arena, out)
+    };
+    let all = 1 << 22;
+    for strip in [0, 24] {
+        assert!(matches!(
+            run(&window(rect), strip, &mut out, all),
+            Err(Error::Shape(ShapeError::Unsupported {
+                what: "FPN strip rows",
+                ..
+            }))
+        ));
+    }
+    let outside = Rect { x0: 48, ..rect };
+    assert_eq!(
+        run(&window(outside), 16, &mut out, all),
+        Err(Error::Shape(ShapeError::Overflow))
+    );
+    let ragged = Rect { w: 40, ..rect };
+    assert!(matches!(
+        run(&window(ragged), 16, &mut out, all),
+        Err(Error::Shape(ShapeError::Unsupported { .. }))
+    ));
+    assert!(matches!(
+        run(&window(rect), 16, &mut out[1..], all),
+        Err(Error::Shape(ShapeError::LengthMismatch {
+            what: "features",
+            ..
+        }))
+    ));
+    let short = ImageWindow {
+        image: &image[1..],
+        ..window(rect)
+    };
+    assert!(matches!(
+        run(&short, 16, &mut out, all),
+        Err(Error::Shape(ShapeError::LengthMismatch {
+            what: "image",
+            ..
+        }))
+    ));
+    let need = fpn_window_plan(ArenaPlan::new(), fpn.base, 16, rect.h, rect.w).bytes();
+    assert_eq!(
+        run(&window(rect), 16, &mut out, need - 1),
+        Err(Error::ArenaTooSmall {
+            need,
+            have: need - 1
+        })
+    );
 }

@@ -1,16 +1,17 @@
 //! `adr-mvs plan`: one tile's arena plan, region by region, for a model configuration and a
-//! tile geometry. The rows follow the kernel's allocation order (`net::tiled::run_tile`, then
-//! `net::forward::forward`); the total is checked against `tile_plan(..).bytes()`.
+//! tile geometry. The rows follow the kernel's allocation order (`net::tiled::run_tile`, the
+//! FPN in strips, then the rest of the network); the total is checked against
+//! `tile_plan(..).bytes()`.
 
 use crate::cli::run::TileArgs;
 use crate::error::{Result, SimError};
 use crate::tiling::ModelBlob;
 use adr_mvs_kernel::arena::ArenaPlan;
 use adr_mvs_kernel::blob::ModelConfig;
-use adr_mvs_kernel::net::fpn::fpn_plan;
+use adr_mvs_kernel::net::fpn::{fpn_window_plan, strip_input_rows};
 use adr_mvs_kernel::net::ndr::ndr_plan;
 use adr_mvs_kernel::net::stages::stages_plan;
-use adr_mvs_kernel::net::tiled::{tile_plan, TileLimits};
+use adr_mvs_kernel::net::tiled::{fpn_strip_rows, tile_plan, TileLimits};
 use adr_mvs_kernel::net::weights::STAGES;
 use std::fmt::Write;
 use std::path::PathBuf;
@@ -74,16 +75,6 @@ pub fn plan_rows(config: &ModelConfig, limits: &TileLimits, views: usize) -> (Ve
         });
         next
     };
-    plan = add(
-        plan,
-        format!("reference window image (3 x {wh} x {ww})"),
-        3 * full,
-    );
-    plan = add(
-        plan,
-        format!("source windows ({sources} x 3 x {sh} x {sw})"),
-        sources * 3 * sh * sw,
-    );
     plan = add(plan, format!("mono depth window ({wh} x {ww})"), full);
     plan = add(
         plan,
@@ -116,35 +107,55 @@ pub fn plan_rows(config: &ModelConfig, limits: &TileLimits, views: usize) -> (Ve
         ),
         sources * fc * source_n,
     );
+    // The FPN runs first, in strips, over the buffers so far; then the prior's buffers and
+    // the stage loop or NDR take the same space.
+    let (tallest, widest) = (wh.max(sh), ww.max(sw));
+    let strip = fpn_strip_rows(config, limits, views);
+    let strip_in = strip_input_rows(strip, tallest);
+    let fpn_peak = fpn_window_plan(plan, fc / 2, strip, tallest, widest).bytes();
+    let phase = |rows: &mut Vec<PlanRow>, region: String, peak: usize, base: usize| {
+        rows.push(PlanRow {
+            region,
+            bytes: peak.saturating_sub(base),
+            peak: true,
+        });
+        peak
+    };
+    let features_end = plan.end();
+    let mut total = phase(
+        &mut rows,
+        format!(
+            "FPN scratch peak ({strip} rows a strip: {strip_in} x {widest} px in, windows up to \
+             {tallest} x {widest})"
+        ),
+        fpn_peak,
+        features_end,
+    );
+    let mut add = |plan: ArenaPlan, region: String, count: usize| {
+        let next = plan.with::<f32>(count);
+        rows.push(PlanRow {
+            region,
+            bytes: next.end() - plan.end(),
+            peak: false,
+        });
+        next
+    };
     plan = add(plan, "prior depth D_m (half res)".into(), n);
     plan = add(plan, "prior normals N_m (full res)".into(), 3 * full);
     plan = add(plan, "prior normals N_m (half res)".into(), 3 * n);
     plan = add(plan, "stage confidence A".into(), n);
     plan = add(plan, "stage confidence B".into(), n);
     let base = plan.end();
-    let phases = [
-        (
-            format!("FPN scratch peak ({} x {})", wh.max(sh), ww.max(sw)),
-            fpn_plan(plan, fc / 2, wh.max(sh), ww.max(sw)).bytes(),
-        ),
-        (
-            "stages scratch peak (DRP, cost volume, U-Net)".to_string(),
-            stages_plan(plan, config, sources, wh / 2, ww / 2).bytes(),
-        ),
-        (
-            "NDR scratch peak".to_string(),
-            ndr_plan(plan, config.ndr_channels, wh, ww).bytes(),
-        ),
-    ];
-    let mut total = base;
-    for (region, peak) in phases {
-        total = total.max(peak);
-        rows.push(PlanRow {
-            region,
-            bytes: peak.saturating_sub(base),
-            peak: true,
-        });
-    }
+    total = total.max(base);
+    let stages = stages_plan(plan, config, sources, wh / 2, ww / 2).bytes();
+    let ndr = ndr_plan(plan, config.ndr_channels, wh, ww).bytes();
+    total = total.max(phase(
+        &mut rows,
+        "stages scratch peak (DRP, cost volume, U-Net)".to_string(),
+        stages,
+        base,
+    ));
+    total = total.max(phase(&mut rows, "NDR scratch peak".to_string(), ndr, base));
     (rows, total)
 }
 

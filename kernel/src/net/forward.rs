@@ -115,12 +115,10 @@ pub const fn forward_plan_after(
     views: usize,
     (source_height, source_width): (usize, usize),
 ) -> ArenaPlan {
-    let full = height.saturating_mul(width);
-    let (h, w) = (height / 2, width / 2);
-    let n = h.saturating_mul(w);
+    let n = (height / 2).saturating_mul(width / 2);
     let source_n = (source_height / 2).saturating_mul(source_width / 2);
     let fc = config.feature_channels;
-    let mut child = parent
+    let features = parent
         .child()
         .with::<f32>(fc.saturating_mul(n))
         .with::<f32>(
@@ -128,21 +126,37 @@ pub const fn forward_plan_after(
                 .saturating_sub(1)
                 .saturating_mul(fc)
                 .saturating_mul(source_n),
-        )
+        );
+    let child = fpn_plan(
+        features,
+        config.feature_channels / 2,
+        max(height, source_height),
+        max(width, source_width),
+    );
+    parent.join(after_fpn_plan(child, config, height, width, views))
+}
+
+/// `parent` followed by [`forward_from_features`]'s scratch: D_m, N_m at both resolutions and
+/// two stage confidences, then the deeper of the stage loop and NDR.
+pub(crate) const fn after_fpn_plan(
+    parent: ArenaPlan,
+    config: &ModelConfig,
+    height: usize,
+    width: usize,
+    views: usize,
+) -> ArenaPlan {
+    let full = height.saturating_mul(width);
+    let (h, w) = (height / 2, width / 2);
+    let n = h.saturating_mul(w);
+    let child = parent
+        .child()
         .with::<f32>(n)
         .with::<f32>(full.saturating_mul(3))
         .with::<f32>(n.saturating_mul(3))
         .with::<f32>(n)
         .with::<f32>(n);
-    child = fpn_plan(
-        child,
-        config.feature_channels / 2,
-        max(height, source_height),
-        max(width, source_width),
-    );
-    child = stages_plan(child, config, views.saturating_sub(1), h, w);
-    child = ndr_plan(child, config.ndr_channels, height, width);
-    parent.join(child)
+    let child = stages_plan(child, config, views.saturating_sub(1), h, w);
+    parent.join(ndr_plan(child, config.ndr_channels, height, width))
 }
 
 const fn max(a: usize, b: usize) -> usize {
@@ -175,6 +189,17 @@ fn check_view_size(image: &ViewImage<'_>) -> Result<()> {
         .and_then(|p| p.checked_mul(3))
         .ok_or(ShapeError::Overflow)?;
     check_len("image", image.pixels.len(), len).map_err(Error::from)
+}
+
+/// Check the output slices against a `hh x ww` reference.
+fn check_outputs(out: &ForwardOutputs<'_>, full: usize, n: usize) -> Result<()> {
+    check_len("depth_ref", out.depth_ref.len(), full)?;
+    check_len("confidence", out.confidence.len(), n)?;
+    for k in 0..STAGES {
+        check_len("stage depth", out.depth[k].len(), n)?;
+        check_len("stage range", out.range[k].len(), n)?;
+    }
+    Ok(())
 }
 
 /// Run the whole network on `job` into `out`, scratch from `arena` (exactly
@@ -212,26 +237,210 @@ pub fn forward(
     }
     let (hh, ww) = (job.images[0].height, job.images[0].width);
     let full = hh.checked_mul(ww).ok_or(ShapeError::Overflow)?;
-    let (h, w) = (hh / 2, ww / 2);
     let n = full / 4;
-    let image_len = full.checked_mul(3).ok_or(ShapeError::Overflow)?;
-    check_len("cameras", job.cameras.len(), v)?;
     check_len("image stats", job.stats.len(), v)?;
-    check_len("mono depth", job.mono_depth.len(), full)?;
-    check_len("mono normals", job.mono_normal.len(), image_len)?;
-    check_len("depth_ref", out.depth_ref.len(), full)?;
-    check_len("confidence", out.confidence.len(), n)?;
-    for k in 0..STAGES {
-        check_len("stage depth", out.depth[k].len(), n)?;
-        check_len("stage range", out.range[k].len(), n)?;
-    }
-    let (d_min, d_max) = (job.range.d_min(), job.range.d_max());
-    let scale = RangeScale::new(d_min, d_max, job.interval)?;
-    job.mono_range.validate()?;
     for stats in job.stats {
         stats.validate()?;
     }
+    let fc = config.feature_channels;
+    if fc == 0 {
+        return Err(ShapeError::ZeroDimension {
+            what: "feature channels",
+        }
+        .into());
+    }
+    let mut sources = [SourceFeatures::EMPTY; MAX_VIEWS - 1];
+    let mut source_total = 0usize;
+    for (slot, image) in sources.iter_mut().zip(&job.images[1..]) {
+        let len = fc
+            .checked_mul(image.height / 2)
+            .and_then(|p| p.checked_mul(image.width / 2))
+            .ok_or(ShapeError::Overflow)?;
+        source_total = source_total.checked_add(len).ok_or(ShapeError::Overflow)?;
+        *slot = SourceFeatures {
+            features: &[],
+            height: image.height,
+            width: image.width,
+        };
+    }
+    with_features(job, &[], &sources[..v - 1]).check_inputs()?;
+    check_outputs(out, full, n)?;
     arena.check(&forward_plan_windows(config, hh, ww, v, max_sh, max_sw))?;
+
+    let mut s = arena.scope();
+    let ref_feats = s.alloc::<f32>(fc.checked_mul(n).ok_or(ShapeError::Overflow)?)?;
+    let src_feats = s.alloc::<f32>(source_total)?;
+    let (ref_image, src_images) = (&job.images[0], &job.images[1..]);
+    fpn_features(
+        &weights.model.fpn,
+        ref_image.pixels,
+        (hh, ww),
+        &job.stats[0],
+        &mut s,
+        ref_feats,
+    )?;
+    let mut rest: &mut [f32] = src_feats;
+    for (image, stats) in src_images.iter().zip(&job.stats[1..]) {
+        let len = fc * (image.height / 2) * (image.width / 2);
+        let (f, tail) = core::mem::take(&mut rest).split_at_mut(len);
+        rest = tail;
+        fpn_features(
+            &weights.model.fpn,
+            image.pixels,
+            (image.height, image.width),
+            stats,
+            &mut s,
+            f,
+        )?;
+    }
+    let mut rest: &[f32] = src_feats;
+    for slot in sources.iter_mut().take(v - 1) {
+        let (f, tail) = rest.split_at(fc * (slot.height / 2) * (slot.width / 2));
+        rest = tail;
+        slot.features = f;
+    }
+    let featured = with_features(job, ref_feats, &sources[..v - 1]);
+    forward_from_features(weights, &featured, &mut s, out)
+}
+
+/// `job` with these features for its pixels.
+fn with_features<'a>(
+    job: &ForwardJob<'a>,
+    reference: &'a [f32],
+    sources: &'a [SourceFeatures<'a>],
+) -> FeatureJob<'a> {
+    let (height, width) = job.images.first().map_or((0, 0), |i| (i.height, i.width));
+    FeatureJob {
+        reference,
+        height,
+        width,
+        sources,
+        cameras: job.cameras,
+        range: job.range,
+        interval: job.interval,
+        mono_depth: job.mono_depth,
+        mono_range: job.mono_range,
+        mono_normal: job.mono_normal,
+    }
+}
+
+/// One source view's FPN features `(F, height / 2, width / 2)`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SourceFeatures<'a> {
+    /// The features.
+    pub features: &'a [f32],
+    /// Full-resolution height of the view (or window) they were computed on.
+    pub height: usize,
+    /// Full-resolution width.
+    pub width: usize,
+}
+
+impl SourceFeatures<'_> {
+    /// A placeholder for unused slots.
+    pub const EMPTY: SourceFeatures<'static> = SourceFeatures {
+        features: &[],
+        height: 0,
+        width: 0,
+    };
+}
+
+/// The network's inputs once the FPN has run: [`ForwardJob`] with features for pixels.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FeatureJob<'a> {
+    /// Reference features `(F, height / 2, width / 2)`.
+    pub reference: &'a [f32],
+    /// Full-resolution reference height (a multiple of [`SIZE_DIVISOR`]).
+    pub height: usize,
+    /// Full-resolution reference width (a multiple of [`SIZE_DIVISOR`]).
+    pub width: usize,
+    /// Every source's features, `V - 1` of them.
+    pub sources: &'a [SourceFeatures<'a>],
+    /// Full-resolution camera of every view, the reference first.
+    pub cameras: &'a [Camera],
+    /// The scene's depth bounds.
+    pub range: DepthRange,
+    /// Depth interval.
+    pub interval: f32,
+    /// Relative mono depth of the reference `(H, W)`.
+    pub mono_depth: &'a [f32],
+    /// Its per-image range and kind.
+    pub mono_range: MonoRange,
+    /// Mono normals of the reference `(3, H, W)`.
+    pub mono_normal: &'a [f32],
+}
+
+impl FeatureJob<'_> {
+    /// Check everything but the feature slices: views, cameras, mono maps, range.
+    fn check_inputs(&self) -> Result<()> {
+        let v = self.sources.len().saturating_add(1);
+        if !(2..=MAX_VIEWS).contains(&v) {
+            return Err(ShapeError::Unsupported {
+                what: "views (2..=8)",
+                got: v,
+            }
+            .into());
+        }
+        let full = self
+            .height
+            .checked_mul(self.width)
+            .ok_or(ShapeError::Overflow)?;
+        check_len("cameras", self.cameras.len(), v)?;
+        check_len("mono depth", self.mono_depth.len(), full)?;
+        check_len(
+            "mono normals",
+            self.mono_normal.len(),
+            full.checked_mul(3).ok_or(ShapeError::Overflow)?,
+        )?;
+        RangeScale::new(self.range.d_min(), self.range.d_max(), self.interval)?;
+        self.mono_range.validate()
+    }
+}
+
+/// The network after the FPN: the mono prior, stages 1..3 and NDR into `out`, scratch from
+/// `arena` (exactly [`after_fpn_plan`]). [`forward`] runs this after the FPN of whole views;
+/// [`super::tiled::run_tile`] after the FPN of a tile's windows, strip by strip.
+///
+/// # Errors
+/// As [`forward`], for the feature slices too.
+pub(crate) fn forward_from_features(
+    weights: &NetworkWeights<'_>,
+    job: &FeatureJob<'_>,
+    arena: &mut Arena<'_>,
+    out: &mut ForwardOutputs<'_>,
+) -> Result<()> {
+    let config = &weights.model.config;
+    job.check_inputs()?;
+    let v = job.sources.len() + 1;
+    let (hh, ww) = (job.height, job.width);
+    for what in [hh, ww] {
+        if what == 0 || !what.is_multiple_of(SIZE_DIVISOR) {
+            return Err(ShapeError::Unsupported {
+                what: "image size not a multiple of 16",
+                got: what,
+            }
+            .into());
+        }
+    }
+    let full = hh.checked_mul(ww).ok_or(ShapeError::Overflow)?;
+    let (h, w) = (hh / 2, ww / 2);
+    let n = full / 4;
+    let fc = config.feature_channels;
+    check_len(
+        "reference features",
+        job.reference.len(),
+        fc.checked_mul(n).ok_or(ShapeError::Overflow)?,
+    )?;
+    for src in job.sources {
+        let len = fc
+            .checked_mul(src.height / 2)
+            .and_then(|p| p.checked_mul(src.width / 2))
+            .ok_or(ShapeError::Overflow)?;
+        check_len("source features", src.features.len(), len)?;
+    }
+    check_outputs(out, full, n)?;
+    let (d_min, d_max) = (job.range.d_min(), job.range.d_max());
+    let scale = RangeScale::new(d_min, d_max, job.interval)?;
+    arena.check(&after_fpn_plan(ArenaPlan::new(), config, hh, ww, v))?;
 
     // Half-resolution cameras and the reference -> source homographies.
     let (reference, sources_cams) = job
@@ -245,55 +454,12 @@ pub fn forward(
         *slot = PairHomography::new(&reference, &cam.scaled(0.5)?)?;
     }
 
-    let fc = config.feature_channels;
-    if fc == 0 {
-        return Err(ShapeError::ZeroDimension {
-            what: "feature channels",
-        }
-        .into());
-    }
-    let fplane = fc.checked_mul(n).ok_or(ShapeError::Overflow)?;
-    let mut source_lens = [0usize; MAX_VIEWS];
-    let mut source_total = 0usize;
-    for (slot, image) in source_lens.iter_mut().zip(&job.images[1..]) {
-        *slot = fc
-            .checked_mul(image.height / 2)
-            .and_then(|p| p.checked_mul(image.width / 2))
-            .ok_or(ShapeError::Overflow)?;
-        source_total = source_total
-            .checked_add(*slot)
-            .ok_or(ShapeError::Overflow)?;
-    }
     let mut s = arena.scope();
-    let ref_feats = s.alloc::<f32>(fplane)?;
-    let src_feats = s.alloc::<f32>(source_total)?;
     let d_m = s.alloc::<f32>(n)?;
-    let n_full = s.alloc::<f32>(image_len)?;
+    let n_full = s.alloc::<f32>(full.saturating_mul(3))?;
     let n_half = s.alloc::<f32>(n.saturating_mul(3))?;
     let conf1 = s.alloc::<f32>(n)?;
     let conf2 = s.alloc::<f32>(n)?;
-    let (ref_image, src_images) = (&job.images[0], &job.images[1..]);
-    fpn_features(
-        &weights.model.fpn,
-        ref_image.pixels,
-        (hh, ww),
-        &job.stats[0],
-        &mut s,
-        ref_feats,
-    )?;
-    let mut rest: &mut [f32] = src_feats;
-    for ((image, stats), &len) in src_images.iter().zip(&job.stats[1..]).zip(&source_lens) {
-        let (f, tail) = core::mem::take(&mut rest).split_at_mut(len);
-        rest = tail;
-        fpn_features(
-            &weights.model.fpn,
-            image.pixels,
-            (image.height, image.width),
-            stats,
-            &mut s,
-            f,
-        )?;
-    }
     prior_depth_offset(job.mono_depth, (hh, ww), &job.mono_range, d_min, d_max, d_m)?;
     prior_normals(job.mono_normal, (hh, ww), n_full, n_half)?;
 
@@ -304,25 +470,17 @@ pub fn forward(
         homography: &identity,
     };
     let mut sources = [placeholder; MAX_VIEWS];
-    let mut rest: &[f32] = src_feats;
-    for (((slot, hom), image), &len) in sources
-        .iter_mut()
-        .zip(&homs)
-        .zip(src_images)
-        .zip(&source_lens)
-    {
-        let (f, tail) = rest.split_at(len);
-        rest = tail;
+    for ((slot, hom), src) in sources.iter_mut().zip(&homs).zip(job.sources) {
         *slot = Source {
-            features: f,
-            height: image.height / 2,
-            width: image.width / 2,
+            features: src.features,
+            height: src.height / 2,
+            width: src.width / 2,
             homography: hom,
         };
     }
     let sources = sources.get(..v - 1).ok_or(ShapeError::Overflow)?;
     let inputs = StageInputs {
-        reference: ref_feats,
+        reference: job.reference,
         sources,
         dims: MapDims::new(fc, h, w),
         k_half: reference.intrinsics(),

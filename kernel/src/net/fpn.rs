@@ -10,13 +10,27 @@
 //! ```
 //! Zero padding `k / 2` everywhere. The statistics are an argument so a tile uses the whole
 //! image's ([`ImageStats::of`] on the whole image, once).
+//!
+//! [`fpn_window_features`] runs the same head on a window of a larger image in horizontal
+//! strips, each grown by [`FEATURE_MARGIN_PX`] rows where it borders another strip, so the
+//! scratch is that of one strip while the features are those of the whole window.
 
+use super::tile::Rect;
 use super::weights::{FpnWeights, Layer};
 use crate::arena::{Arena, ArenaPlan};
 use crate::blob::MAX_CHANNELS;
 use crate::error::{Result, ShapeError};
 use crate::ops::check_len;
 use crate::ops::conv2d::{conv2d, Conv2dParams, FusedActivation};
+
+/// Full-resolution pixels of context that make the FPN's features equal a larger image's:
+/// the receptive field reaches 22 full-resolution pixels (3x3, 3x3, 5x5/2, 2 x 3x3 at 1/2,
+/// 5x5/2, 2 x 3x3 at 1/4, 3x3 at 1/2), rounded up to a multiple of 16 so that strips and
+/// windows stay on the stride-4 lattice.
+pub const FEATURE_MARGIN_PX: usize = 32;
+
+/// Strips of [`fpn_window_features`] are a multiple of this many rows.
+pub const STRIP_ALIGN: usize = 16;
 
 /// Epsilon added to the standard deviation (the twin's `IMAGE_STD_EPS`).
 pub const IMAGE_STD_EPS: f32 = 1e-8;
@@ -245,4 +259,152 @@ fn add_nearest_up2(coarse: &[f32], (h, w): (usize, usize), fine: &mut [f32]) {
             }
         }
     }
+}
+
+/// A window of a whole RGB image `(3, height, width)`, borrowed in place.
+#[derive(Debug, Clone, Copy)]
+pub struct ImageWindow<'a> {
+    /// The whole image, channel-major.
+    pub image: &'a [f32],
+    /// Height of the whole image.
+    pub height: usize,
+    /// Width of the whole image.
+    pub width: usize,
+    /// The window, full-resolution pixels of the image (sides multiples of [`STRIP_ALIGN`]).
+    pub rect: Rect,
+}
+
+/// Input rows of the tallest strip [`fpn_window_features`] runs for `strip_rows` output rows
+/// in a window `window_h` rows tall (the strips it walks, margins clamped to the window).
+pub const fn strip_input_rows(strip_rows: usize, window_h: usize) -> usize {
+    if strip_rows == 0 {
+        return 0;
+    }
+    let (mut top, mut most) = (0, 0);
+    while top < window_h {
+        let bottom = min(top.saturating_add(strip_rows), window_h);
+        let lo = top.saturating_sub(FEATURE_MARGIN_PX);
+        let hi = min(bottom.saturating_add(FEATURE_MARGIN_PX), window_h);
+        if hi - lo > most {
+            most = hi - lo;
+        }
+        top = bottom;
+    }
+    most
+}
+
+const fn min(a: usize, b: usize) -> usize {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// `parent` followed by [`fpn_window_features`]'s scratch for FPN base `base` on windows of
+/// up to `height x width`, `strip_rows` output rows per strip: one strip's pixels and
+/// features, then the FPN on the strip.
+pub const fn fpn_window_plan(
+    parent: ArenaPlan,
+    base: usize,
+    strip_rows: usize,
+    height: usize,
+    width: usize,
+) -> ArenaPlan {
+    let rows = strip_input_rows(strip_rows, height);
+    let child = parent
+        .child()
+        .with::<f32>(rows.saturating_mul(width).saturating_mul(3))
+        .with::<f32>(
+            base.saturating_mul(2)
+                .saturating_mul(rows / 2)
+                .saturating_mul(width / 2),
+        );
+    parent.join(fpn_plan(child, base, rows, width))
+}
+
+/// The FPN features `(F, rect.h / 2, rect.w / 2)` of `window` (what [`fpn_features`] gives on
+/// a copy of the window), computed `strip_rows` output rows at a time: each strip is copied
+/// with [`FEATURE_MARGIN_PX`] more rows on each side that has a neighbouring strip, run, and
+/// its inner rows kept. Scratch from `arena`: exactly [`fpn_window_plan`] for the window.
+///
+/// # Errors
+/// `Unsupported` for window sides or `strip_rows` that are not positive multiples of
+/// [`STRIP_ALIGN`], or a `base` outside `1..=MAX_CHANNELS`; `LengthMismatch` for a wrong
+/// image or `out` length; `Overflow` for a window that leaves the image; `ArenaTooSmall`
+/// before any work; the operators' errors otherwise.
+pub fn fpn_window_features(
+    w: &FpnWeights<'_>,
+    window: &ImageWindow<'_>,
+    stats: &ImageStats,
+    strip_rows: usize,
+    arena: &mut Arena<'_>,
+    out: &mut [f32],
+) -> Result<()> {
+    let r = window.rect;
+    for (what, v) in [
+        ("window height", r.h),
+        ("window width", r.w),
+        ("FPN strip rows", strip_rows),
+    ] {
+        if v == 0 || !v.is_multiple_of(STRIP_ALIGN) {
+            return Err(ShapeError::Unsupported { what, got: v }.into());
+        }
+    }
+    let plane = plane_len(window.height, window.width)?;
+    check_len("image", window.image.len(), plane.saturating_mul(3))?;
+    let inside = r.x0.checked_add(r.w).is_some_and(|e| e <= window.width)
+        && r.y0.checked_add(r.h).is_some_and(|e| e <= window.height);
+    if !inside {
+        return Err(ShapeError::Overflow.into());
+    }
+    check_len("features", out.len(), feature_len(w, r.h, r.w))?;
+    let b = w.base;
+    if b == 0 || b > MAX_CHANNELS {
+        return Err(ShapeError::Unsupported {
+            what: "FPN base channels",
+            got: b,
+        }
+        .into());
+    }
+    arena.check(&fpn_window_plan(ArenaPlan::new(), b, strip_rows, r.h, r.w))?;
+    let f = 2 * b;
+    let half_w = r.w / 2;
+    let out_plane = (r.h / 2) * half_w;
+    let mut top = 0;
+    while top < r.h {
+        let bottom = (top + strip_rows).min(r.h);
+        let lo = top.saturating_sub(FEATURE_MARGIN_PX);
+        let hi = (bottom + FEATURE_MARGIN_PX).min(r.h);
+        let rows = hi - lo;
+        let mut s = arena.scope();
+        let strip = s.alloc::<f32>(3 * rows * r.w)?;
+        let mut dst = strip.chunks_exact_mut(r.w);
+        for c in 0..3 {
+            for y in r.y0 + lo..r.y0 + hi {
+                let start = c * plane + y * window.width + r.x0;
+                let src = window
+                    .image
+                    .get(start..start + r.w)
+                    .ok_or(ShapeError::Overflow)?;
+                dst.next().ok_or(ShapeError::Overflow)?.copy_from_slice(src);
+            }
+        }
+        let feats = s.alloc::<f32>(f * (rows / 2) * half_w)?;
+        fpn_features(w, strip, (rows, r.w), stats, &mut s, feats)?;
+        // Keep the strip's own rows (half resolution), channel by channel.
+        let (keep_from, keep_rows) = ((top - lo) / 2, (bottom - top) / 2);
+        let strip_plane = (rows / 2) * half_w;
+        for c in 0..f {
+            let from = c * strip_plane + keep_from * half_w;
+            let to = c * out_plane + (top / 2) * half_w;
+            let n = keep_rows * half_w;
+            let src = feats.get(from..from + n).ok_or(ShapeError::Overflow)?;
+            out.get_mut(to..to + n)
+                .ok_or(ShapeError::Overflow)?
+                .copy_from_slice(src);
+        }
+        top = bottom;
+    }
+    Ok(())
 }

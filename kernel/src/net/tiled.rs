@@ -1,12 +1,12 @@
 //! The network over a whole image, one tile at a time, in one fixed arena (DESIGN.md sec. 4).
 //!
 //! The caller keeps the whole images (they may sit in flash or external RAM) as a [`Scene`].
-//! For one [`TileSpec`], [`run_tile`] copies the tile's reference window and, per source view,
-//! the window its candidates can reach ([`source_windows`]) into the arena, runs
-//! [`forward`](super::forward::forward) on those windows with the cameras cropped to match,
-//! and writes the tile's core into core-sized caller outputs. The arena depends only on the
-//! [`TileLimits`] ([`tile_plan`]), never on the image size, so one static buffer serves a
-//! 768x384 and a 3536x3888 image alike.
+//! For one [`TileSpec`], [`run_tile`] runs the FPN on the tile's reference window and, per
+//! source view, on the window its candidates can reach ([`source_windows`]), reading the
+//! pixels in place strip by strip ([`fpn_strip_rows`]); then the rest of the network on those
+//! features with the cameras cropped to match, and writes the tile's core into core-sized
+//! caller outputs. The arena depends only on the [`TileLimits`] ([`tile_plan`]), never on the
+//! image size, so one static buffer serves a 768x384 and a 3536x3888 image alike.
 //!
 //! Tiled output is not bit-identical to a whole-image run: the U-Net, the FPN and NDR see
 //! zero padding at the reference window's edge where the whole image has pixels (the halo
@@ -16,9 +16,10 @@
 
 use super::drp::RangeScale;
 use super::forward::{
-    forward, forward_plan_after, ForwardJob, ForwardOutputs, ViewImage, MAX_VIEWS, SIZE_DIVISOR,
+    after_fpn_plan, forward_from_features, FeatureJob, ForwardOutputs, SourceFeatures, MAX_VIEWS,
+    SIZE_DIVISOR,
 };
-use super::fpn::ImageStats;
+use super::fpn::{fpn_window_features, fpn_window_plan, ImageStats, ImageWindow, STRIP_ALIGN};
 use super::stages::MonoRange;
 use super::tile::{source_window, Rect, TileSpec, WindowBudget};
 use super::weights::{NetworkWeights, STAGES};
@@ -29,9 +30,8 @@ use crate::geometry::{Camera, DepthRange};
 use crate::ops::check_len;
 
 /// Full-resolution source pixels kept around a footprint so that the FPN features inside it
-/// equal the whole image's: the FPN's receptive field reaches 22 full-resolution pixels
-/// (3x3, 3x3, 5x5/2, 2 x 3x3 at 1/2, 5x5/2, 2 x 3x3 at 1/4, 3x3 at 1/2), rounded up.
-pub const FEATURE_MARGIN_PX: usize = 32;
+/// equal the whole image's (the FPN's receptive field, rounded up).
+pub use super::fpn::FEATURE_MARGIN_PX;
 
 /// Source windows start and end on multiples of this (full-resolution pixels): the network's
 /// [`SIZE_DIVISOR`], which also keeps the FPN's stride-2 levels on the whole image's lattice.
@@ -179,20 +179,51 @@ const fn round_up(v: usize, m: usize) -> usize {
 }
 
 /// The exact arena bytes [`run_tile`] takes for `config`, `views` views and tiles within
-/// `limits`: the copied windows (reference image, sources, mono depth and normals), the
-/// window's outputs, then [`forward`](super::forward::forward) on the largest windows.
-/// Independent of the image size.
+/// `limits`: the window's outputs, the copied mono windows and every view's features, then
+/// the deeper of the FPN (in strips of [`fpn_strip_rows`]) and the rest of the network on the
+/// largest windows. Independent of the image size.
 pub const fn tile_plan(config: &ModelConfig, limits: &TileLimits, views: usize) -> ArenaPlan {
     window_plan(
         config,
         (limits.window_h, limits.window_w),
         views,
         (limits.source.max_h, limits.source.max_w),
+        fpn_strip_rows(config, limits, views),
     )
 }
 
-/// [`tile_plan`] for one tile's actual window sizes.
-const fn window_plan(
+/// Output rows per FPN strip for tiles within `limits`: the most (a multiple of
+/// [`STRIP_ALIGN`], at least one) for which a strip's scratch stays within the peak of the
+/// network after the FPN, so streaming the FPN in strips costs no arena bytes; the whole
+/// window when that fits.
+pub const fn fpn_strip_rows(config: &ModelConfig, limits: &TileLimits, views: usize) -> usize {
+    let (wh, ww) = (limits.window_h, limits.window_w);
+    let (sh, sw) = (limits.source.max_h, limits.source.max_w);
+    let buffers = window_buffers(config, (wh, ww), views, (sh, sw));
+    let rest = after_fpn_plan(buffers, config, wh, ww, views).bytes();
+    let (tallest, widest) = (max(wh, sh), max(ww, sw));
+    let base = config.feature_channels / 2;
+    let mut rows = round_up(tallest, STRIP_ALIGN);
+    while rows > STRIP_ALIGN {
+        if fpn_window_plan(buffers, base, rows, tallest, widest).bytes() <= rest {
+            break;
+        }
+        rows -= STRIP_ALIGN;
+    }
+    rows
+}
+
+const fn max(a: usize, b: usize) -> usize {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+/// The buffers [`run_tile`] keeps for the whole tile: the copied mono windows, the window's
+/// outputs and every view's features.
+const fn window_buffers(
     config: &ModelConfig,
     (wh, ww): (usize, usize),
     views: usize,
@@ -200,19 +231,42 @@ const fn window_plan(
 ) -> ArenaPlan {
     let full = wh.saturating_mul(ww);
     let n = (wh / 2).saturating_mul(ww / 2);
-    let source = sh.saturating_mul(sw).saturating_mul(3);
-    let root = ArenaPlan::new();
-    let child = root
+    let fc = config.feature_channels;
+    let source_n = (sh / 2).saturating_mul(sw / 2);
+    ArenaPlan::new()
         .child()
-        .with::<f32>(full.saturating_mul(3))
-        .with::<f32>(views.saturating_sub(1).saturating_mul(source))
         .with::<f32>(full)
         .with::<f32>(full.saturating_mul(3))
         .with::<f32>(full)
         .with::<f32>(n)
         .with::<f32>(n.saturating_mul(STAGES))
-        .with::<f32>(n.saturating_mul(STAGES));
-    root.join(forward_plan_after(child, config, wh, ww, views, (sh, sw)))
+        .with::<f32>(n.saturating_mul(STAGES))
+        .with::<f32>(fc.saturating_mul(n))
+        .with::<f32>(
+            views
+                .saturating_sub(1)
+                .saturating_mul(fc)
+                .saturating_mul(source_n),
+        )
+}
+
+/// [`tile_plan`] for one tile's actual window sizes and strip rows.
+const fn window_plan(
+    config: &ModelConfig,
+    (wh, ww): (usize, usize),
+    views: usize,
+    (sh, sw): (usize, usize),
+    strip_rows: usize,
+) -> ArenaPlan {
+    let buffers = window_buffers(config, (wh, ww), views, (sh, sw));
+    let fpn = fpn_window_plan(
+        buffers,
+        config.feature_channels / 2,
+        strip_rows,
+        max(wh, sh),
+        max(ww, sw),
+    );
+    ArenaPlan::new().join(after_fpn_plan(fpn, config, wh, ww, views))
 }
 
 /// Where one tile reads: its reference window and each source's window (full-resolution
@@ -460,39 +514,22 @@ pub fn run_tile(
         sw = sw.max(r.w);
     }
     let win = windows.reference;
+    let config = &weights.model.config;
+    let strip_rows = fpn_strip_rows(config, limits, scene.views);
     arena.check(&window_plan(
-        &weights.model.config,
+        config,
         (win.h, win.w),
         scene.views,
         (sh, sw),
+        strip_rows,
     ))?;
 
     let (hh, ww) = (scene.height, scene.width);
     let image_len = hh.saturating_mul(ww).saturating_mul(3);
     let full = win.h.saturating_mul(win.w);
     let n = full / 4;
+    let fc = config.feature_channels;
     let mut s = arena.scope();
-    let ref_img = s.alloc::<f32>(full.saturating_mul(3))?;
-    copy_window(scene.images, (3, ww), hh, &win, ref_img)?;
-    let mut src_lens = [0usize; MAX_VIEWS - 1];
-    let mut src_total = 0usize;
-    for (len, r) in src_lens.iter_mut().zip(&src_rects).take(count) {
-        *len = r.w.saturating_mul(r.h).saturating_mul(3);
-        src_total = src_total.saturating_add(*len);
-    }
-    let src_img = s.alloc::<f32>(src_total)?;
-    {
-        let mut rest: &mut [f32] = src_img;
-        for (i, (r, &len)) in src_rects.iter().zip(&src_lens).take(count).enumerate() {
-            let (dst, tail) = core::mem::take(&mut rest).split_at_mut(len);
-            rest = tail;
-            let view = scene
-                .images
-                .get((i + 1) * image_len..(i + 2) * image_len)
-                .ok_or(ShapeError::Overflow)?;
-            copy_window(view, (3, ww), hh, r, dst)?;
-        }
-    }
     let mono = s.alloc::<f32>(full)?;
     copy_window(scene.mono_depth, (1, ww), hh, &win, mono)?;
     let normal = s.alloc::<f32>(full.saturating_mul(3))?;
@@ -501,6 +538,52 @@ pub fn run_tile(
     let conf = s.alloc::<f32>(n)?;
     let depth = s.alloc::<f32>(n.saturating_mul(STAGES))?;
     let range = s.alloc::<f32>(n.saturating_mul(STAGES))?;
+
+    // Features of every view's window, the FPN streamed in strips straight from the images.
+    let fpn = &weights.model.fpn;
+    let view_image = |i: usize, rect: Rect| -> Result<ImageWindow<'_>> {
+        Ok(ImageWindow {
+            image: scene
+                .images
+                .get(i * image_len..(i + 1) * image_len)
+                .ok_or(ShapeError::Overflow)?,
+            height: hh,
+            width: ww,
+            rect,
+        })
+    };
+    let stats = |i: usize| scene.stats.get(i).ok_or(ShapeError::Overflow);
+    let ref_feats = s.alloc::<f32>(fc.saturating_mul(n))?;
+    fpn_window_features(
+        fpn,
+        &view_image(0, win)?,
+        stats(0)?,
+        strip_rows,
+        &mut s,
+        ref_feats,
+    )?;
+    let mut src_lens = [0usize; MAX_VIEWS - 1];
+    let mut src_total = 0usize;
+    for (len, r) in src_lens.iter_mut().zip(&src_rects).take(count) {
+        *len = fc.saturating_mul(r.w / 2).saturating_mul(r.h / 2);
+        src_total = src_total.saturating_add(*len);
+    }
+    let src_feats = s.alloc::<f32>(src_total)?;
+    {
+        let mut rest: &mut [f32] = src_feats;
+        for (i, (r, &len)) in src_rects.iter().zip(&src_lens).take(count).enumerate() {
+            let (dst, tail) = core::mem::take(&mut rest).split_at_mut(len);
+            rest = tail;
+            fpn_window_features(
+                fpn,
+                &view_image(i + 1, *r)?,
+                stats(i + 1)?,
+                strip_rows,
+                &mut s,
+                dst,
+            )?;
+        }
+    }
 
     let mut cameras = [scene.cameras[0]; MAX_VIEWS];
     cameras[0] = scene.cameras[0].cropped(win.x0 as f32, win.y0 as f32)?;
@@ -511,43 +594,35 @@ pub fn run_tile(
     {
         *slot = cam.cropped(r.x0 as f32, r.y0 as f32)?;
     }
-    let placeholder = ViewImage {
-        pixels: &[],
-        height: 0,
-        width: 0,
-    };
-    let mut images = [placeholder; MAX_VIEWS];
-    images[0] = ViewImage {
-        pixels: ref_img,
-        height: win.h,
-        width: win.w,
-    };
+    let mut sources = [SourceFeatures::EMPTY; MAX_VIEWS - 1];
     {
-        let mut rest: &[f32] = src_img;
-        for ((slot, r), &len) in images[1..]
+        let mut rest: &[f32] = src_feats;
+        for ((slot, r), &len) in sources
             .iter_mut()
             .zip(&src_rects)
             .zip(&src_lens)
             .take(count)
         {
-            let (px, tail) = rest.split_at(len);
+            let (f, tail) = rest.split_at(len);
             rest = tail;
-            *slot = ViewImage {
-                pixels: px,
+            *slot = SourceFeatures {
+                features: f,
                 height: r.h,
                 width: r.w,
             };
         }
     }
-    let job = ForwardJob {
-        images: &images[..scene.views],
+    let job = FeatureJob {
+        reference: ref_feats,
+        height: win.h,
+        width: win.w,
+        sources: &sources[..count],
         cameras: &cameras[..scene.views],
         range: scene.range,
         interval: scene.interval,
         mono_depth: mono,
         mono_range: scene.mono_range,
         mono_normal: normal,
-        stats: scene.stats,
     };
     {
         let (d1, rest) = depth.split_at_mut(n);
@@ -560,7 +635,7 @@ pub fn run_tile(
             depth: [d1, d2, d3],
             range: [r1, r2, r3],
         };
-        forward(weights, &job, &mut s, &mut fo)?;
+        forward_from_features(weights, &job, &mut s, &mut fo)?;
     }
 
     // The core's crop of the window's outputs.
