@@ -14,6 +14,11 @@ the corner-aligned grid):
 
 All in metres. M: GT valid (> 0) and within [d_min, d_max]. With the "w/o DRP" ablation the
 ranges are fixed and L_r is left out.
+
+Our option, not the paper's: `range_quantile` q^k replaces |R - R_gt| by the pinball loss
+2 (q max(R_gt - R, 0) + (1 - q) max(R - R_gt, 0)), which is |R - R_gt| at q = 0.5 (the
+default) and makes R^k the q-quantile of the error instead of its median, so that the
+range holds the ground truth at about a fraction q of the pixels (train/runs/README.md).
 """
 
 from __future__ import annotations
@@ -35,20 +40,26 @@ def _masked_mean(x, m):
     return (x * m).sum() / m.sum().clamp_min(1.0)
 
 
-def range_loss(r, d_cur, gt, mask):
+def range_loss(r, d_cur, gt, mask, quantile=0.5):
+    """L_r of one stage; `quantile` 0.5 is the paper's |R - R_gt| (module docs)."""
+    if not 0.0 < quantile < 1.0:
+        raise ValueError(f"range quantile must be in (0, 1), got {quantile}")
     err = (gt - d_cur).abs()
     inside = err < r
     outside_pen = torch.where(inside, torch.zeros_like(err), (err - r) ** 2)
-    return _masked_mean(outside_pen + (r - err).abs(), mask)
+    pinball = 2.0 * (quantile * (err - r).clamp_min(0.0) + (1.0 - quantile) * (r - err).clamp_min(0.0))
+    return _masked_mean(outside_pen + pinball, mask)
 
 
 def depth_loss(pred, gt, mask):
     return _masked_mean(F.smooth_l1_loss(pred, gt, reduction="none", beta=1.0), mask)
 
 
-def total_loss(out: dict, batch: dict, use_drp: bool = True, ranges_only: bool = False):
+def total_loss(out: dict, batch: dict, use_drp: bool = True, ranges_only: bool = False,
+               range_quantiles=(0.5, 0.5, 0.5)):
     """Returns (total, dict of the terms as floats). `ranges_only`: the total is sum_k L_r^k
-    (fine-tuning the range heads); the depth terms are still reported."""
+    (fine-tuning the range heads); the depth terms are still reported. `range_quantiles`: q^k
+    of each stage's range loss (module docs)."""
     gt = batch["depth_gt"].float()
     d_min, d_max = batch["d_min"].float(), batch["d_max"].float()
     gt_half = ops.subsample2(gt)
@@ -62,7 +73,8 @@ def total_loss(out: dict, batch: dict, use_drp: bool = True, ranges_only: bool =
         if not ranges_only:
             total = total + ld
         if use_drp:
-            lr = range_loss(out["ranges"][k], out["d_cur"][k], gt_half, m_half)
+            lr = range_loss(out["ranges"][k], out["d_cur"][k], gt_half, m_half,
+                            range_quantiles[k])
             terms[f"l_r{k + 1}"] = lr
             total = total + lr
     lref = depth_loss(out["depth_ref"], gt, m_full)

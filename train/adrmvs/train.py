@@ -121,6 +121,10 @@ def build_parser():
     ap.add_argument("--only", choices=["drp"],
                     help="train only these modules (drp: the range heads, loss sum_k L_r^k)")
     ap.add_argument("--grad-clip", type=float, default=10.0)
+    ap.add_argument("--range-quantile", type=float, nargs=3, default=[0.5, 0.5, 0.5],
+                    metavar=("Q1", "Q2", "Q3"),
+                    help="per-stage quantile of the range loss (0.5: the paper's |R - R_gt|; "
+                         "higher: ranges that hold the ground truth more often)")
     return ap
 
 
@@ -182,7 +186,8 @@ def main(argv=None):
             if step >= args.steps:
                 break
             out = model(batch)
-            loss, terms = total_loss(out, batch, use_drp=cfg.use_drp, ranges_only=args.only == "drp")
+            loss, terms = total_loss(out, batch, use_drp=cfg.use_drp, ranges_only=args.only == "drp",
+                                     range_quantiles=args.range_quantile)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gn = torch.nn.utils.clip_grad_norm_(params, args.grad_clip)

@@ -19,6 +19,34 @@ def test_range_loss_hand_case():
     assert abs(float(range_loss(r, d_cur, gt, mask)) - (2 + 0.5) / 2) < 1e-5
 
 
+def test_range_loss_quantile_weights_under_and_over_coverage():
+    d_cur = torch.tensor([[[100.0, 100.0]]])
+    gt = torch.tensor([[[101.0, 100.5]]])
+    r = torch.tensor([[[1.5, 0.25]]])
+    mask = torch.ones_like(gt, dtype=torch.bool)
+    # q = 0.5 is the paper's |R - R_gt|: px0 inside, |1.5 - 1| = 0.5; px1 outside by 0.25
+    # -> 0.0625 + 0.25.
+    paper = (0.5 + 0.0625 + 0.25) / 2
+    assert abs(float(range_loss(r, d_cur, gt, mask)) - paper) < 1e-6
+    assert abs(float(range_loss(r, d_cur, gt, mask, 0.5)) - paper) < 1e-6
+    # q = 0.9: over-coverage costs 2 (1 - q) = 0.2 per metre, under-coverage 2 q = 1.8.
+    want = (0.2 * 0.5 + 0.0625 + 1.8 * 0.25) / 2
+    assert abs(float(range_loss(r, d_cur, gt, mask, 0.9)) - want) < 1e-6
+    # Its minimiser over a constant R is the q-quantile of the errors (no outside term when R
+    # covers them all, so compare R at the quantile with R just around it).
+    errs = torch.linspace(0.0, 1.0, 101).view(1, 1, -1)
+    m = torch.ones_like(errs, dtype=torch.bool)
+    zero = torch.zeros_like(errs)
+    loss_at = lambda v: float(range_loss(torch.full_like(errs, v), zero, errs, m, 0.9))
+    assert loss_at(0.9) < loss_at(0.8) and loss_at(0.9) < loss_at(1.0)
+    for q in (0.0, 1.0):
+        try:
+            range_loss(r, d_cur, gt, mask, q)
+        except ValueError:
+            continue
+        raise AssertionError(f"quantile {q} accepted")
+
+
 def test_depth_loss_is_masked_smooth_l1():
     pred = torch.tensor([[[0.0, 0.5, 3.0, 100.0]]])
     gt = torch.zeros_like(pred)
