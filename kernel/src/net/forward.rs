@@ -86,8 +86,8 @@ pub const fn forward_plan(
 
 /// The exact arena bytes [`forward`] takes for `config`, a `height x width` reference and
 /// `views - 1` sources of at most `source_height x source_width` each: the features of every
-/// view, D_m, N_m at both resolutions and two stage confidences, then the deepest of the FPN
-/// (on the larger of the two sizes), the stage loop and NDR.
+/// view, then the deeper of the FPN (on the larger of the two sizes) and what follows it
+/// (D_m, N_m at both resolutions and two stage confidences, then the stage loop or NDR).
 pub const fn forward_plan_windows(
     config: &ModelConfig,
     height: usize,
