@@ -4,8 +4,9 @@
 //!   sources of the same size (a tile run as a small image), in an arena of exactly
 //!   [`forward_plan`] bytes.
 //! - `run_tile/<config>/core48`: [`run_tile`] on one tile of a synthetic 384x256 (W x H),
-//!   3-view scene under the default limits `TileLimits::square(48, 16, 192, 0.5)` (160x160
-//!   reference window), in an arena of exactly [`tile_plan`] bytes.
+//!   3-view scene under `TileLimits::square(48, 16, 192, 0.5)` (160x160 reference window;
+//!   kept from the first measurements so figures stay comparable, the host's default tiles
+//!   have a 24-pixel halo), in an arena of exactly [`tile_plan`] bytes.
 //!
 //! Weights are the twin's seeded initialisations exported with BatchNorm folded
 //! (`tests/golden/paper-seed0.safetensors`, `models/edge.safetensors`), turned into f32 blobs.
