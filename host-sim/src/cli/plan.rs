@@ -54,6 +54,17 @@ pub struct PlanRow {
     pub peak: bool,
 }
 
+/// `plan` followed by a buffer of `count` f32s, recorded as a row.
+fn add_buffer(rows: &mut Vec<PlanRow>, plan: ArenaPlan, region: String, count: usize) -> ArenaPlan {
+    let next = plan.with::<f32>(count);
+    rows.push(PlanRow {
+        region,
+        bytes: next.end() - plan.end(),
+        peak: false,
+    });
+    next
+}
+
 /// The plan of one tile for `config`, `views` views and `limits`, region by region, and its
 /// total peak bytes.
 pub fn plan_rows(config: &ModelConfig, limits: &TileLimits, views: usize) -> (Vec<PlanRow>, usize) {
@@ -66,15 +77,8 @@ pub fn plan_rows(config: &ModelConfig, limits: &TileLimits, views: usize) -> (Ve
     let fc = config.feature_channels;
     let mut rows = Vec::new();
     let mut plan = ArenaPlan::new();
-    let mut add = |plan: ArenaPlan, region: String, count: usize| {
-        let next = plan.with::<f32>(count);
-        rows.push(PlanRow {
-            region,
-            bytes: next.end() - plan.end(),
-            peak: false,
-        });
-        next
-    };
+    let mut add =
+        |plan: ArenaPlan, region: String, count: usize| add_buffer(&mut rows, plan, region, count);
     plan = add(plan, format!("mono depth window ({wh} x {ww})"), full);
     plan = add(
         plan,
@@ -131,15 +135,8 @@ pub fn plan_rows(config: &ModelConfig, limits: &TileLimits, views: usize) -> (Ve
         fpn_peak,
         features_end,
     );
-    let mut add = |plan: ArenaPlan, region: String, count: usize| {
-        let next = plan.with::<f32>(count);
-        rows.push(PlanRow {
-            region,
-            bytes: next.end() - plan.end(),
-            peak: false,
-        });
-        next
-    };
+    let mut add =
+        |plan: ArenaPlan, region: String, count: usize| add_buffer(&mut rows, plan, region, count);
     plan = add(plan, "prior depth D_m (half res)".into(), n);
     plan = add(plan, "prior normals N_m (full res)".into(), 3 * full);
     plan = add(plan, "prior normals N_m (half res)".into(), 3 * n);

@@ -115,18 +115,13 @@ pub const fn forward_plan_after(
     views: usize,
     (source_height, source_width): (usize, usize),
 ) -> ArenaPlan {
-    let n = (height / 2).saturating_mul(width / 2);
-    let source_n = (source_height / 2).saturating_mul(source_width / 2);
-    let fc = config.feature_channels;
-    let features = parent
-        .child()
-        .with::<f32>(fc.saturating_mul(n))
-        .with::<f32>(
-            views
-                .saturating_sub(1)
-                .saturating_mul(fc)
-                .saturating_mul(source_n),
-        );
+    let features = feature_buffers(
+        parent.child(),
+        config,
+        (height, width),
+        views,
+        (source_height, source_width),
+    );
     let child = fpn_plan(
         features,
         config.feature_channels / 2,
@@ -134,6 +129,26 @@ pub const fn forward_plan_after(
         max(width, source_width),
     );
     parent.join(after_fpn_plan(child, config, height, width, views))
+}
+
+/// `plan` followed by the FPN features of a `height x width` reference and `views - 1`
+/// sources of at most `source_height x source_width`.
+pub(crate) const fn feature_buffers(
+    plan: ArenaPlan,
+    config: &ModelConfig,
+    (height, width): (usize, usize),
+    views: usize,
+    (source_height, source_width): (usize, usize),
+) -> ArenaPlan {
+    let n = (height / 2).saturating_mul(width / 2);
+    let source_n = (source_height / 2).saturating_mul(source_width / 2);
+    let fc = config.feature_channels;
+    plan.with::<f32>(fc.saturating_mul(n)).with::<f32>(
+        views
+            .saturating_sub(1)
+            .saturating_mul(fc)
+            .saturating_mul(source_n),
+    )
 }
 
 /// `parent` followed by [`forward_from_features`]'s scratch: D_m, N_m at both resolutions and
@@ -159,7 +174,8 @@ pub(crate) const fn after_fpn_plan(
     parent.join(ndr_plan(child, config.ndr_channels, height, width))
 }
 
-const fn max(a: usize, b: usize) -> usize {
+/// The larger of two sizes (usable in `const fn`s).
+pub(crate) const fn max(a: usize, b: usize) -> usize {
     if a > b {
         a
     } else {

@@ -89,6 +89,18 @@ impl ImageStats {
     }
 }
 
+/// The FPN's base width, `1..=MAX_CHANNELS`.
+fn checked_base(w: &FpnWeights<'_>) -> Result<usize> {
+    if w.base == 0 || w.base > MAX_CHANNELS {
+        return Err(ShapeError::Unsupported {
+            what: "FPN base channels",
+            got: w.base,
+        }
+        .into());
+    }
+    Ok(w.base)
+}
+
 /// `height * width`, both non-zero.
 fn plane_len(height: usize, width: usize) -> Result<usize> {
     if height == 0 || width == 0 {
@@ -195,14 +207,7 @@ pub fn fpn_features(
     let plane = plane_len(height, width)?;
     check_len("image", image.len(), plane.saturating_mul(3))?;
     check_len("features", out.len(), feature_len(w, height, width))?;
-    let b = w.base;
-    if b == 0 || b > MAX_CHANNELS {
-        return Err(ShapeError::Unsupported {
-            what: "FPN base channels",
-            got: b,
-        }
-        .into());
-    }
+    let b = checked_base(w)?;
     let full = (height, width);
     let half = (height / 2, width / 2);
     let quarter = (height / 4, width / 4);
@@ -359,14 +364,7 @@ pub fn fpn_window_features(
         return Err(ShapeError::Overflow.into());
     }
     check_len("features", out.len(), feature_len(w, r.h, r.w))?;
-    let b = w.base;
-    if b == 0 || b > MAX_CHANNELS {
-        return Err(ShapeError::Unsupported {
-            what: "FPN base channels",
-            got: b,
-        }
-        .into());
-    }
+    let b = checked_base(w)?;
     arena.check(&fpn_window_plan(ArenaPlan::new(), b, strip_rows, r.h, r.w))?;
     let f = 2 * b;
     let half_w = r.w / 2;

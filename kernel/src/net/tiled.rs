@@ -16,8 +16,8 @@
 
 use super::drp::RangeScale;
 use super::forward::{
-    after_fpn_plan, forward_from_features, FeatureJob, ForwardOutputs, SourceFeatures, MAX_VIEWS,
-    SIZE_DIVISOR,
+    after_fpn_plan, feature_buffers, forward_from_features, max, FeatureJob, ForwardOutputs,
+    SourceFeatures, MAX_VIEWS, SIZE_DIVISOR,
 };
 use super::fpn::{fpn_window_features, fpn_window_plan, ImageStats, ImageWindow, STRIP_ALIGN};
 use super::stages::MonoRange;
@@ -213,14 +213,6 @@ pub const fn fpn_strip_rows(config: &ModelConfig, limits: &TileLimits, views: us
     rows
 }
 
-const fn max(a: usize, b: usize) -> usize {
-    if a > b {
-        a
-    } else {
-        b
-    }
-}
-
 /// The buffers [`run_tile`] keeps for the whole tile: the copied mono windows, the window's
 /// outputs and every view's features.
 const fn window_buffers(
@@ -231,23 +223,15 @@ const fn window_buffers(
 ) -> ArenaPlan {
     let full = wh.saturating_mul(ww);
     let n = (wh / 2).saturating_mul(ww / 2);
-    let fc = config.feature_channels;
-    let source_n = (sh / 2).saturating_mul(sw / 2);
-    ArenaPlan::new()
+    let outputs = ArenaPlan::new()
         .child()
         .with::<f32>(full)
         .with::<f32>(full.saturating_mul(3))
         .with::<f32>(full)
         .with::<f32>(n)
         .with::<f32>(n.saturating_mul(STAGES))
-        .with::<f32>(n.saturating_mul(STAGES))
-        .with::<f32>(fc.saturating_mul(n))
-        .with::<f32>(
-            views
-                .saturating_sub(1)
-                .saturating_mul(fc)
-                .saturating_mul(source_n),
-        )
+        .with::<f32>(n.saturating_mul(STAGES));
+    feature_buffers(outputs, config, (wh, ww), views, (sh, sw))
 }
 
 /// [`tile_plan`] for one tile's actual window sizes and strip rows.
