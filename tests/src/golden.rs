@@ -8,6 +8,8 @@ use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, Vec3d};
 use adr_mvs_kernel::net::forward::{ForwardJob, ForwardOutputs, ViewImage};
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
+use adr_mvs_kernel::net::tile::Rect;
+use adr_mvs_kernel::net::tiled::{Scene, TileOutputs};
 use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::{write_blob, TensorSpec};
@@ -356,9 +358,26 @@ impl Job {
             stats: &self.stats,
         }
     }
+
+    /// The whole job as a tiled [`Scene`].
+    pub fn scene(&self) -> Scene<'_> {
+        Scene {
+            images: &self.images,
+            views: self.views,
+            height: self.hh,
+            width: self.ww,
+            cameras: &self.cameras,
+            range: self.range,
+            interval: self.interval,
+            mono_depth: &self.mono,
+            mono_range: self.mono_range,
+            mono_normal: &self.normal,
+            stats: &self.stats,
+        }
+    }
 }
 
-/// Owned outputs of `forward`.
+/// Owned outputs of `forward` (or of `run_tile`, core-sized).
 pub struct Outs {
     /// D_ref `(H, W)`.
     pub d_ref: Vec<f32>,
@@ -382,20 +401,42 @@ impl Outs {
         }
     }
 
+    /// NaN-filled outputs of one tile with this core (half-resolution pixels).
+    pub fn for_core(core: &Rect) -> Self {
+        Self::new(2 * core.h, 2 * core.w)
+    }
+
     /// The outputs as [`ForwardOutputs`].
     pub fn view(&mut self) -> ForwardOutputs<'_> {
+        let (depth_ref, confidence, depth, range) = self.parts();
+        ForwardOutputs {
+            depth_ref,
+            confidence,
+            depth,
+            range,
+        }
+    }
+
+    /// The outputs as [`TileOutputs`].
+    pub fn tile_view(&mut self) -> TileOutputs<'_> {
+        let (depth_ref, confidence, depth, range) = self.parts();
+        TileOutputs {
+            depth_ref,
+            confidence,
+            depth,
+            range,
+        }
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn parts(&mut self) -> (&mut [f32], &mut [f32], [&mut [f32]; 3], [&mut [f32]; 3]) {
         let [d1, d2, d3] = &mut self.depth[..] else {
             unreachable!()
         };
         let [r1, r2, r3] = &mut self.range[..] else {
             unreachable!()
         };
-        ForwardOutputs {
-            depth_ref: &mut self.d_ref,
-            confidence: &mut self.conf,
-            depth: [d1, d2, d3],
-            range: [r1, r2, r3],
-        }
+        (&mut self.d_ref, &mut self.conf, [d1, d2, d3], [r1, r2, r3])
     }
 }
 

@@ -13,17 +13,13 @@ use adr_mvs_kernel::arena::Arena;
 use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
 use adr_mvs_kernel::error::{BlobError, CameraError, Error, ModelError, ShapeError, TensorPart};
 use adr_mvs_kernel::error::{Result, TileError};
-use adr_mvs_kernel::geometry::{Camera, DepthRange, Intrinsics, Mat3, Mat3d, Vec3d};
-use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage};
-use adr_mvs_kernel::net::fpn::ImageStats;
-use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
+use adr_mvs_kernel::geometry::{Camera, DepthRange, Intrinsics, Mat3, Mat3d};
+use adr_mvs_kernel::net::forward::{forward, forward_plan, ViewImage};
 use adr_mvs_kernel::net::tile::{Rect, TileSpec};
-use adr_mvs_kernel::net::tiled::{
-    run_tile, tile_plan, Scene, TileLimits, TileOutputs, TileWindows,
-};
+use adr_mvs_kernel::net::tiled::{run_tile, tile_plan, TileLimits, TileWindows};
 use adr_mvs_kernel::net::{ModelWeights, NetworkWeights};
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_tests::golden::{make_blob, weight_specs, GoldenFile};
+use adr_mvs_tests::golden::{make_blob, weight_specs, GoldenFile, Job, Outs};
 use adr_mvs_tests::AlignedBuf;
 use std::path::PathBuf;
 
@@ -77,139 +73,12 @@ fn edge_tensors_blob(config: &ModelConfig) -> AlignedBuf {
 }
 
 /// Every input of the `whole` case, owned, editable.
-struct Inputs {
-    images: Vec<f32>,
-    views: usize,
-    cameras: Vec<Camera>,
-    range: DepthRange,
-    interval: f32,
-    mono: Vec<f32>,
-    mono_range: MonoRange,
-    normal: Vec<f32>,
-    stats: Vec<ImageStats>,
-}
+type Inputs = Job;
 
-impl Inputs {
-    fn golden() -> Self {
-        let g = GoldenFile::load(&format!("{STEM}-whole.safetensors"));
-        let (images, shape) = g.f32("input.images");
-        assert_eq!(shape, [VIEWS, 3, HH, WW]);
-        let stats = images
-            .chunks_exact(3 * FULL)
-            .map(|img| ImageStats::of(img, HH, WW).unwrap())
-            .collect();
-        let k = g.v("input.intrinsics");
-        let t = g.f64("input.extrinsics");
-        let cameras = (0..VIEWS)
-            .map(|v| {
-                let k: Mat3 =
-                    std::array::from_fn(|r| std::array::from_fn(|c| k[v * 9 + r * 3 + c]));
-                let t = &t[v * 16..v * 16 + 16];
-                let rot: Mat3d = std::array::from_fn(|r| std::array::from_fn(|c| t[r * 4 + c]));
-                let trans: Vec3d = std::array::from_fn(|r| t[r * 4 + 3]);
-                Camera::from_matrices(&k, rot, trans).unwrap()
-            })
-            .collect();
-        let mr = g.v("input.mono_range");
-        Inputs {
-            images,
-            views: VIEWS,
-            cameras,
-            range: DepthRange::new(g.scalar("input.d_min"), g.scalar("input.d_max")).unwrap(),
-            interval: g.scalar("input.interval"),
-            mono: g.v("input.mono_depth"),
-            mono_range: MonoRange {
-                r_min: mr[0],
-                r_max: mr[1],
-                kind: MonoKind::Inverse,
-            },
-            normal: g.v("input.mono_normal"),
-            stats,
-        }
-    }
-
-    /// One `ViewImage` per `3 HH WW` run of `images` (the last may be short or missing).
-    fn view_images(&self) -> Vec<ViewImage<'_>> {
-        let len = 3 * FULL;
-        (0..self.views)
-            .map(|v| ViewImage {
-                pixels: &self.images
-                    [(v * len).min(self.images.len())..((v + 1) * len).min(self.images.len())],
-                height: HH,
-                width: WW,
-            })
-            .collect()
-    }
-
-    fn job<'a>(&'a self, images: &'a [ViewImage<'a>]) -> ForwardJob<'a> {
-        ForwardJob {
-            images,
-            cameras: &self.cameras,
-            range: self.range,
-            interval: self.interval,
-            mono_depth: &self.mono,
-            mono_range: self.mono_range,
-            mono_normal: &self.normal,
-            stats: &self.stats,
-        }
-    }
-
-    fn scene(&self) -> Scene<'_> {
-        Scene {
-            images: &self.images,
-            views: self.views,
-            height: HH,
-            width: WW,
-            cameras: &self.cameras,
-            range: self.range,
-            interval: self.interval,
-            mono_depth: &self.mono,
-            mono_range: self.mono_range,
-            mono_normal: &self.normal,
-            stats: &self.stats,
-        }
-    }
-}
-
-/// Owned outputs: D_ref of `full` elements, the rest `half` each (NaN-filled).
-struct Outs {
-    d_ref: Vec<f32>,
-    conf: Vec<f32>,
-    depth: [Vec<f32>; 3],
-    range: [Vec<f32>; 3],
-}
-
-impl Outs {
-    fn new(full: usize, half: usize) -> Self {
-        Outs {
-            d_ref: vec![f32::NAN; full],
-            conf: vec![f32::NAN; half],
-            depth: std::array::from_fn(|_| vec![f32::NAN; half]),
-            range: std::array::from_fn(|_| vec![f32::NAN; half]),
-        }
-    }
-
-    fn forward(&mut self) -> ForwardOutputs<'_> {
-        let [d1, d2, d3] = &mut self.depth;
-        let [r1, r2, r3] = &mut self.range;
-        ForwardOutputs {
-            depth_ref: &mut self.d_ref,
-            confidence: &mut self.conf,
-            depth: [d1, d2, d3],
-            range: [r1, r2, r3],
-        }
-    }
-
-    fn tile(&mut self) -> TileOutputs<'_> {
-        let [d1, d2, d3] = &mut self.depth;
-        let [r1, r2, r3] = &mut self.range;
-        TileOutputs {
-            depth_ref: &mut self.d_ref,
-            confidence: &mut self.conf,
-            depth: [d1, d2, d3],
-            range: [r1, r2, r3],
-        }
-    }
+fn golden_inputs() -> Inputs {
+    let job = Job::from_golden(&GoldenFile::load(&format!("{STEM}-whole.safetensors")));
+    assert_eq!((job.views, job.hh, job.ww), (VIEWS, HH, WW));
+    job
 }
 
 /// What one call returned and the arena's high-water mark after it.
@@ -240,16 +109,16 @@ fn forward_with(
     let paper = paper_blob();
     let blob = Blob::parse(blob.unwrap_or(&paper).bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
-    let mut inputs = Inputs::golden();
+    let mut inputs = golden_inputs();
     edit(&mut inputs);
     let mut views = inputs.view_images();
     edit_views(&mut views);
-    let mut outs = Outs::new(FULL, HALF);
+    let mut outs = Outs::new(HH, WW);
     edit_outs(&mut outs);
     let plan = forward_plan(&ModelConfig::PAPER, HH, WW, VIEWS).bytes();
     let mut mem = AlignedBuf::new(&vec![0u8; bytes.unwrap_or(plan)]);
     let mut arena = Arena::new(mem.bytes_mut());
-    let result = forward(&w, &inputs.job(&views), &mut arena, &mut outs.forward());
+    let result = forward(&w, &inputs.job(&views), &mut arena, &mut outs.view());
     Outcome {
         result,
         high_water: arena.high_water(),
@@ -288,14 +157,14 @@ fn tile_with(
     let paper = paper_blob();
     let blob = Blob::parse(paper.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
-    let mut inputs = Inputs::golden();
+    let mut inputs = golden_inputs();
     edit(&mut inputs);
     let mut tile = default_tile();
     edit_tile(&mut tile);
     let mut limits = default_limits();
     let plan = tile_plan(&ModelConfig::PAPER, &limits, VIEWS).bytes();
     edit_limits(&mut limits);
-    let mut outs = Outs::new(4 * CORE_N, CORE_N);
+    let mut outs = Outs::for_core(&CORE);
     edit_outs(&mut outs);
     let mut mem = AlignedBuf::new(&vec![0u8; bytes.unwrap_or(plan)]);
     let mut arena = Arena::new(mem.bytes_mut());
@@ -305,7 +174,7 @@ fn tile_with(
         &tile,
         &limits,
         &mut arena,
-        &mut outs.tile(),
+        &mut outs.tile_view(),
     );
     Outcome {
         result,

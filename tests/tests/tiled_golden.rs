@@ -16,8 +16,7 @@ use adr_mvs_kernel::net::fpn::{
 };
 use adr_mvs_kernel::net::tile::{source_window, Rect, TileGrid, TileSpec, WindowBudget};
 use adr_mvs_kernel::net::tiled::{
-    run_tile, source_windows, tile_plan, Scene, TileLimits, TileOutputs, FEATURE_MARGIN_PX,
-    SOURCE_ALIGN,
+    run_tile, source_windows, tile_plan, TileLimits, FEATURE_MARGIN_PX, SOURCE_ALIGN,
 };
 use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::weights::DType;
@@ -33,57 +32,6 @@ fn paper_blob() -> AlignedBuf {
         DType::F32,
         DType::F32,
     )
-}
-
-fn scene(job: &Job) -> Scene<'_> {
-    Scene {
-        images: &job.images,
-        views: job.views,
-        height: job.hh,
-        width: job.ww,
-        cameras: &job.cameras,
-        range: job.range,
-        interval: job.interval,
-        mono_depth: &job.mono,
-        mono_range: job.mono_range,
-        mono_normal: &job.normal,
-        stats: &job.stats,
-    }
-}
-
-/// Core-sized outputs of one tile.
-struct TileOut {
-    d_ref: Vec<f32>,
-    conf: Vec<f32>,
-    depth: Vec<Vec<f32>>,
-    range: Vec<Vec<f32>>,
-}
-
-impl TileOut {
-    fn new(core: &Rect) -> Self {
-        let n = core.w * core.h;
-        TileOut {
-            d_ref: vec![f32::NAN; 4 * n],
-            conf: vec![f32::NAN; n],
-            depth: vec![vec![f32::NAN; n]; 3],
-            range: vec![vec![f32::NAN; n]; 3],
-        }
-    }
-
-    fn view(&mut self) -> TileOutputs<'_> {
-        let [d1, d2, d3] = &mut self.depth[..] else {
-            unreachable!()
-        };
-        let [r1, r2, r3] = &mut self.range[..] else {
-            unreachable!()
-        };
-        TileOutputs {
-            depth_ref: &mut self.d_ref,
-            confidence: &mut self.conf,
-            depth: [d1, d2, d3],
-            range: [r1, r2, r3],
-        }
-    }
 }
 
 fn whole_forward(w: &NetworkWeights<'_>, job: &Job) -> Outs {
@@ -151,14 +99,14 @@ fn one_tile_over_the_whole_image_is_the_whole_forward() {
         let plan = tile_plan(&w.model.config, &limits, job.views);
         let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
         let mut arena = Arena::new(mem.bytes_mut());
-        let mut out = TileOut::new(&core);
+        let mut out = Outs::for_core(&core);
         let windows = run_tile(
             &w,
-            &scene(&job),
+            &job.scene(),
             &tile,
             &limits,
             &mut arena,
-            &mut out.view(),
+            &mut out.tile_view(),
         )
         .unwrap();
         assert!(arena.high_water() <= plan.bytes());
@@ -198,11 +146,11 @@ fn tiles_whose_halo_covers_the_image_stitch_to_the_whole_result() {
     let plan = tile_plan(&w.model.config, &limits, job.views);
     let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
     let mut covered = vec![0u32; gw * gh];
-    let sc = scene(&job);
+    let sc = job.scene();
     for tile in grid.iter() {
         let mut arena = Arena::new(mem.bytes_mut());
-        let mut out = TileOut::new(&tile.core);
-        run_tile(&w, &sc, &tile, &limits, &mut arena, &mut out.view()).unwrap();
+        let mut out = Outs::for_core(&tile.core);
+        run_tile(&w, &sc, &tile, &limits, &mut arena, &mut out.tile_view()).unwrap();
         let c = &tile.core;
         for y in c.y0..c.y0 + c.h {
             for x in c.x0..c.x0 + c.w {
@@ -224,7 +172,7 @@ fn tiles_whose_halo_covers_the_image_stitch_to_the_whole_result() {
 fn source_windows_are_aligned_inside_and_contain_the_footprint() {
     let g = GoldenFile::load(&format!("{STEM}-corner.safetensors"));
     let job = Job::from_golden(&g);
-    let sc = scene(&job);
+    let sc = job.scene();
     let limits = TileLimits::square(8, 0, 4096, 0.5);
     let (lo, hi) = (job.range.d_min(), job.range.d_max());
     let span = hi - lo;
