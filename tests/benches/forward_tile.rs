@@ -25,16 +25,14 @@
 use adr_mvs_kernel::arena::Arena;
 use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
 use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, Vec3d};
-use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage};
+use adr_mvs_kernel::net::forward::{forward, forward_plan};
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
 use adr_mvs_kernel::net::tile::{Rect, TileSpec};
-use adr_mvs_kernel::net::tiled::{
-    run_tile, source_windows, tile_plan, Scene, TileLimits, TileOutputs,
-};
+use adr_mvs_kernel::net::tiled::{run_tile, source_windows, tile_plan, TileLimits};
 use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_tests::golden::{make_blob, weight_specs, GoldenFile};
+use adr_mvs_tests::golden::{make_blob, weight_specs, GoldenFile, Job, Outs};
 use adr_mvs_tests::{AlignedBuf, Rng};
 use criterion::{criterion_group, Criterion};
 use std::hint::black_box;
@@ -70,21 +68,6 @@ fn blob_of(config: &ModelConfig, path: &Path) -> AlignedBuf {
     make_blob(config, &specs, DType::F32, DType::F32)
 }
 
-/// Every input of a job, owned.
-struct Inputs {
-    images: Vec<f32>,
-    views: usize,
-    height: usize,
-    width: usize,
-    cameras: Vec<Camera>,
-    range: DepthRange,
-    interval: f32,
-    mono: Vec<f32>,
-    mono_range: MonoRange,
-    normal: Vec<f32>,
-    stats: Vec<ImageStats>,
-}
-
 /// `K`, `R`, `t` to a camera (the golden files' layouts: row-major 3x3, 4x4 world->camera).
 fn camera(k: &[f32], ext: &[f64]) -> Camera {
     let k: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| k[r * 3 + c]));
@@ -100,181 +83,67 @@ fn stats_of(images: &[f32], height: usize, width: usize) -> Vec<ImageStats> {
         .collect()
 }
 
-impl Inputs {
-    /// `plane_sample(1, views, height, width, seed)` of train/adrmvs/synthetic.py (same
-    /// geometry; the pixels come from this crate's generator, not torch's).
-    fn plane(views: usize, height: usize, width: usize, seed: u64) -> Self {
-        let altitude = 550.0f32;
-        let f = width as f32 * 1.5;
-        let (cx, cy) = ((width as f32 - 1.0) / 2.0, (height as f32 - 1.0) / 2.0);
-        let k = [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0];
-        let base = 0.25 * f64::from(altitude) * width as f64 / f64::from(f);
-        let cameras = (0..views)
-            .map(|i| {
-                // Nadir: R maps world (x, y, z) to (x, -y, -z); centre (i base, 0, altitude).
-                let c = [i as f64 * base, 0.0, f64::from(altitude)];
-                let ext = [
-                    1.0, 0.0, 0.0, -c[0], 0.0, -1.0, 0.0, c[1], 0.0, 0.0, -1.0, c[2], 0.0, 0.0,
-                    0.0, 1.0,
-                ];
-                camera(&k, &ext)
-            })
-            .collect();
-        let mut rng = Rng::new(seed);
-        let images = rng.vec(views * 3 * height * width, 0.0, 1.0);
-        let mut mono = Vec::with_capacity(height * width);
-        for _y in 0..height {
-            for x in 0..width {
-                let rx = (x as f32 - cx) / f;
-                let depth = altitude / (1.0 + 0.05 * rx);
-                mono.push(1.0 / depth + 1e-5 * rng.range(-1.0, 1.0));
-            }
-        }
-        let r_min = mono.iter().copied().fold(f32::INFINITY, f32::min);
-        let r_max = mono.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let s = (1.0f32 + 0.05 * 0.05).sqrt();
-        let mut normal = Vec::with_capacity(3 * height * width);
-        for v in [0.05 / s, 0.0, -1.0 / s] {
-            normal.extend(std::iter::repeat_n(v, height * width));
-        }
-        let stats = stats_of(&images, height, width);
-        Inputs {
-            images,
-            views,
-            height,
-            width,
-            cameras,
-            range: DepthRange::new(altitude - 40.0, altitude + 40.0).unwrap(),
-            interval: 0.1,
-            mono,
-            mono_range: MonoRange {
-                r_min,
-                r_max,
-                kind: MonoKind::Inverse,
-            },
-            normal,
-            stats,
+/// `plane_sample(1, views, height, width, seed)` of train/adrmvs/synthetic.py (same geometry;
+/// the pixels come from this crate's generator, not torch's).
+fn plane_inputs(views: usize, height: usize, width: usize, seed: u64) -> Job {
+    let altitude = 550.0f32;
+    let f = width as f32 * 1.5;
+    let (cx, cy) = ((width as f32 - 1.0) / 2.0, (height as f32 - 1.0) / 2.0);
+    let k = [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0];
+    let base = 0.25 * f64::from(altitude) * width as f64 / f64::from(f);
+    let cameras = (0..views)
+        .map(|i| {
+            // Nadir: R maps world (x, y, z) to (x, -y, -z); centre (i base, 0, altitude).
+            let c = [i as f64 * base, 0.0, f64::from(altitude)];
+            let ext = [
+                1.0, 0.0, 0.0, -c[0], 0.0, -1.0, 0.0, c[1], 0.0, 0.0, -1.0, c[2], 0.0, 0.0, 0.0,
+                1.0,
+            ];
+            camera(&k, &ext)
+        })
+        .collect();
+    let mut rng = Rng::new(seed);
+    let images = rng.vec(views * 3 * height * width, 0.0, 1.0);
+    let mut mono = Vec::with_capacity(height * width);
+    for _y in 0..height {
+        for x in 0..width {
+            let rx = (x as f32 - cx) / f;
+            let depth = altitude / (1.0 + 0.05 * rx);
+            mono.push(1.0 / depth + 1e-5 * rng.range(-1.0, 1.0));
         }
     }
-
-    /// The `input.*` tensors of a golden-format file (absolute path).
-    fn load(path: &str) -> Self {
-        let g = GoldenFile::load(path);
-        let (images, shape) = g.f32("input.images");
-        let (views, height, width) = (shape[0], shape[2], shape[3]);
-        let k = g.v("input.intrinsics");
-        let ext = g.f64("input.extrinsics");
-        let cameras = (0..views)
-            .map(|v| camera(&k[v * 9..v * 9 + 9], &ext[v * 16..v * 16 + 16]))
-            .collect();
-        let mr = g.v("input.mono_range");
-        let stats = stats_of(&images, height, width);
-        Inputs {
-            images,
-            views,
-            height,
-            width,
-            cameras,
-            range: DepthRange::new(g.scalar("input.d_min"), g.scalar("input.d_max")).unwrap(),
-            interval: g.scalar("input.interval"),
-            mono: g.v("input.mono_depth"),
-            mono_range: MonoRange {
-                r_min: mr[0],
-                r_max: mr[1],
-                kind: MonoKind::Inverse,
-            },
-            normal: g.v("input.mono_normal"),
-            stats,
-        }
+    let r_min = mono.iter().copied().fold(f32::INFINITY, f32::min);
+    let r_max = mono.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let s = (1.0f32 + 0.05 * 0.05).sqrt();
+    let mut normal = Vec::with_capacity(3 * height * width);
+    for v in [0.05 / s, 0.0, -1.0 / s] {
+        normal.extend(std::iter::repeat_n(v, height * width));
     }
-
-    fn view_images(&self) -> Vec<ViewImage<'_>> {
-        self.images
-            .chunks_exact(3 * self.height * self.width)
-            .map(|pixels| ViewImage {
-                pixels,
-                height: self.height,
-                width: self.width,
-            })
-            .collect()
-    }
-
-    fn job<'a>(&'a self, images: &'a [ViewImage<'a>]) -> ForwardJob<'a> {
-        ForwardJob {
-            images,
-            cameras: &self.cameras,
-            range: self.range,
-            interval: self.interval,
-            mono_depth: &self.mono,
-            mono_range: self.mono_range,
-            mono_normal: &self.normal,
-            stats: &self.stats,
-        }
-    }
-
-    fn scene(&self) -> Scene<'_> {
-        Scene {
-            images: &self.images,
-            views: self.views,
-            height: self.height,
-            width: self.width,
-            cameras: &self.cameras,
-            range: self.range,
-            interval: self.interval,
-            mono_depth: &self.mono,
-            mono_range: self.mono_range,
-            mono_normal: &self.normal,
-            stats: &self.stats,
-        }
-    }
-}
-
-/// Output buffers: D_ref of `full` pixels, the rest of `half` each.
-struct Outs {
-    d_ref: Vec<f32>,
-    conf: Vec<f32>,
-    depth: [Vec<f32>; 3],
-    range: [Vec<f32>; 3],
-}
-
-impl Outs {
-    fn new(full: usize, half: usize) -> Self {
-        Outs {
-            d_ref: vec![0.0; full],
-            conf: vec![0.0; half],
-            depth: std::array::from_fn(|_| vec![0.0; half]),
-            range: std::array::from_fn(|_| vec![0.0; half]),
-        }
-    }
-
-    fn forward(&mut self) -> ForwardOutputs<'_> {
-        let [d1, d2, d3] = &mut self.depth;
-        let [r1, r2, r3] = &mut self.range;
-        ForwardOutputs {
-            depth_ref: &mut self.d_ref,
-            confidence: &mut self.conf,
-            depth: [d1, d2, d3],
-            range: [r1, r2, r3],
-        }
-    }
-
-    fn tile(&mut self) -> TileOutputs<'_> {
-        let [d1, d2, d3] = &mut self.depth;
-        let [r1, r2, r3] = &mut self.range;
-        TileOutputs {
-            depth_ref: &mut self.d_ref,
-            confidence: &mut self.conf,
-            depth: [d1, d2, d3],
-            range: [r1, r2, r3],
-        }
+    let stats = stats_of(&images, height, width);
+    Job {
+        images,
+        views,
+        hh: height,
+        ww: width,
+        cameras,
+        range: DepthRange::new(altitude - 40.0, altitude + 40.0).unwrap(),
+        interval: 0.1,
+        mono,
+        mono_range: MonoRange {
+            r_min,
+            r_max,
+            kind: MonoKind::Inverse,
+        },
+        normal,
+        stats,
     }
 }
 
 /// One `forward` on `inputs`, in an arena of exactly the plan.
-fn run_forward(w: &NetworkWeights<'_>, inputs: &Inputs, mem: &mut [u8], outs: &mut Outs) {
+fn run_forward(w: &NetworkWeights<'_>, inputs: &Job, mem: &mut [u8], outs: &mut Outs) {
     let images = inputs.view_images();
     let mut arena = Arena::new(mem);
-    forward(w, &inputs.job(&images), &mut arena, &mut outs.forward()).unwrap();
+    forward(w, &inputs.job(&images), &mut arena, &mut outs.view()).unwrap();
 }
 
 fn bench_forward(c: &mut Criterion) {
@@ -284,14 +153,14 @@ fn bench_forward(c: &mut Criterion) {
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(5));
     let (hh, ww, views) = (128, 128, 3);
-    let inputs = Inputs::plane(views, hh, ww, 7);
+    let inputs = plane_inputs(views, hh, ww, 7);
     for (name, config, path) in configs() {
         let buf = blob_of(&config, &path);
         let blob = Blob::parse(buf.bytes()).unwrap();
         let w = NetworkWeights::bind(&blob).unwrap();
         let plan = forward_plan(&config, hh, ww, views).bytes();
         let mut mem = AlignedBuf::new(&vec![0u8; plan]);
-        let mut outs = Outs::new(hh * ww, hh * ww / 4);
+        let mut outs = Outs::new(hh, ww);
         group.bench_function(format!("{name}/{ww}x{hh}x{views}"), |b| {
             b.iter(|| {
                 run_forward(&w, &inputs, mem.bytes_mut(), &mut outs);
@@ -309,7 +178,7 @@ fn bench_run_tile(c: &mut Criterion) {
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(5));
     let (hh, ww, views) = (256, 384, 3);
-    let inputs = Inputs::plane(views, hh, ww, 11);
+    let inputs = plane_inputs(views, hh, ww, 11);
     let limits = TileLimits::square(48, 16, 192, 0.5);
     // Right of centre: the sources (baseline along +x) see the whole footprint unclipped.
     let core = Rect {
@@ -329,12 +198,20 @@ fn bench_run_tile(c: &mut Criterion) {
         let w = NetworkWeights::bind(&blob).unwrap();
         let plan = tile_plan(&config, &limits, views).bytes();
         let mut mem = AlignedBuf::new(&vec![0u8; plan]);
-        let mut outs = Outs::new(4 * core.w * core.h, core.w * core.h);
+        let mut outs = Outs::for_core(&core);
         group.bench_function(format!("{name}/core48"), |b| {
             b.iter(|| {
                 let mut arena = Arena::new(mem.bytes_mut());
                 let scene = inputs.scene();
-                run_tile(&w, &scene, &tile, &limits, &mut arena, &mut outs.tile()).unwrap();
+                run_tile(
+                    &w,
+                    &scene,
+                    &tile,
+                    &limits,
+                    &mut arena,
+                    &mut outs.tile_view(),
+                )
+                .unwrap();
                 black_box(outs.d_ref[0])
             })
         });
@@ -351,11 +228,12 @@ fn compare(blob_path: &str, inputs_path: &str) {
     let buf = AlignedBuf::new(&bytes);
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
-    let inputs = Inputs::load(inputs_path);
-    let (hh, ww) = (inputs.height, inputs.width);
+    // An absolute path replaces the golden folder in `GoldenFile::load`'s join.
+    let inputs = Job::from_golden(&GoldenFile::load(inputs_path));
+    let (hh, ww) = (inputs.hh, inputs.ww);
     let plan = forward_plan(&w.model.config, hh, ww, inputs.views).bytes();
     let mut mem = AlignedBuf::new(&vec![0u8; plan]);
-    let mut outs = Outs::new(hh * ww, hh * ww / 4);
+    let mut outs = Outs::new(hh, ww);
     run_forward(&w, &inputs, mem.bytes_mut(), &mut outs);
     let mut times = Vec::with_capacity(repeat);
     for _ in 0..repeat {
