@@ -264,6 +264,16 @@ impl StageLevel0 {
     }
 }
 
+/// The seeded `paper` weights of the golden sets (`paper-seed0.safetensors`) as an f32 blob.
+pub fn paper_f32_blob() -> AlignedBuf {
+    make_blob(
+        &ModelConfig::PAPER,
+        &weight_specs("paper-seed0.safetensors"),
+        DType::F32,
+        DType::F32,
+    )
+}
+
 /// Owned inputs of one golden case for `forward`.
 pub struct Job {
     /// RGB images `(V, 3, H, W)`.

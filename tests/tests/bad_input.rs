@@ -19,7 +19,7 @@ use adr_mvs_kernel::net::tile::{Rect, TileSpec};
 use adr_mvs_kernel::net::tiled::{run_tile, tile_plan, TileLimits, TileWindows};
 use adr_mvs_kernel::net::{ModelWeights, NetworkWeights};
 use adr_mvs_kernel::weights::DType;
-use adr_mvs_tests::golden::{make_blob, weight_specs, GoldenFile, Job, Outs};
+use adr_mvs_tests::golden::{make_blob, paper_f32_blob, weight_specs, GoldenFile, Job, Outs};
 use adr_mvs_tests::AlignedBuf;
 use std::path::PathBuf;
 
@@ -51,15 +51,6 @@ const EDGE: ModelConfig = ModelConfig {
 
 const IDENTITY: Mat3d = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 const K: Mat3 = [[100.0, 0.0, 16.0], [0.0, 100.0, 16.0], [0.0, 0.0, 1.0]];
-
-fn paper_blob() -> AlignedBuf {
-    make_blob(
-        &ModelConfig::PAPER,
-        &weight_specs(&format!("{STEM}.safetensors")),
-        DType::F32,
-        DType::F32,
-    )
-}
 
 /// The edge export's tensors (seeded init, `models/edge.safetensors`) under `config`.
 fn edge_tensors_blob(config: &ModelConfig) -> AlignedBuf {
@@ -106,7 +97,7 @@ fn forward_with(
     edit_outs: impl FnOnce(&mut Outs),
     bytes: Option<usize>,
 ) -> Outcome<()> {
-    let paper = paper_blob();
+    let paper = paper_f32_blob();
     let blob = Blob::parse(blob.unwrap_or(&paper).bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     let mut inputs = golden_inputs();
@@ -154,7 +145,7 @@ fn tile_with(
     edit_outs: impl FnOnce(&mut Outs),
     bytes: Option<usize>,
 ) -> Outcome<TileWindows> {
-    let paper = paper_blob();
+    let paper = paper_f32_blob();
     let blob = Blob::parse(paper.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     let mut inputs = golden_inputs();
@@ -621,7 +612,7 @@ fn a_config_block_that_disagrees_with_its_tensors_is_refused() {
 
 #[test]
 fn a_truncated_blob_is_refused() {
-    let buf = paper_blob();
+    let buf = paper_f32_blob();
     let bytes = buf.bytes();
     let len = bytes.len();
     let short = AlignedBuf::new(&bytes[..len - 1]);

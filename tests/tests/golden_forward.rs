@@ -29,7 +29,8 @@ use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::{
-    errors, golden_sets, make_blob, weight_specs, GoldenFile, Job, Outs, Report, Spec, StageLevel0,
+    errors, golden_sets, make_blob, paper_f32_blob, weight_specs, GoldenFile, Job, Outs, Report,
+    Spec, StageLevel0,
 };
 use adr_mvs_tests::AlignedBuf;
 
@@ -143,8 +144,7 @@ fn unet_logits_match_the_twin_in_every_case() {
 
 #[test]
 fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
-    let specs = weight_specs(&format!("{STEM}.safetensors"));
-    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     let (h, wd, d, fc) = (12, 16, 8, 16);

@@ -30,7 +30,7 @@ use adr_mvs_kernel::net::ModelWeights;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::{
-    d_cur_name, d_cur_offset_name, make_blob, weight_specs, GoldenFile, Report,
+    d_cur_name, d_cur_offset_name, make_blob, paper_f32_blob, weight_specs, GoldenFile, Report,
 };
 use adr_mvs_tests::AlignedBuf;
 
@@ -164,8 +164,7 @@ fn binding_finds_every_tensor_and_rejects_the_wrong_config() {
 
 #[test]
 fn fpn_features_match_the_twin() {
-    let specs = weight_specs(&format!("{STEM}.safetensors"));
-    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
@@ -205,8 +204,7 @@ fn fpn_features_match_the_twin() {
 
 #[test]
 fn depth_range_predictor_matches_the_twin() {
-    let specs = weight_specs(&format!("{STEM}.safetensors"));
-    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
@@ -329,8 +327,7 @@ fn depth_range_predictor_matches_the_twin() {
 
 #[test]
 fn candidates_similarity_view_weights_and_cost_match_the_twin() {
-    let specs = weight_specs(&format!("{STEM}.safetensors"));
-    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
@@ -428,8 +425,7 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
 /// candidates, warp + correlation, stage-1 view weights (reused), fusion.
 #[test]
 fn chained_stage_costs_match_the_twin() {
-    let specs = weight_specs(&format!("{STEM}.safetensors"));
-    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
@@ -559,8 +555,7 @@ fn chained_stage_costs_match_the_twin() {
 /// Wrong sizes and lengths come back as typed errors (never a panic), before any work.
 #[test]
 fn bad_inputs_are_typed_errors() {
-    let specs = weight_specs(&format!("{STEM}.safetensors"));
-    let buf = make_blob(&ModelConfig::PAPER, &specs, DType::F32, DType::F32);
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);

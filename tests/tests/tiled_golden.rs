@@ -6,7 +6,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use adr_mvs_kernel::arena::{Arena, ArenaPlan};
-use adr_mvs_kernel::blob::{Blob, ModelConfig};
+use adr_mvs_kernel::blob::Blob;
 use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::geometry::DepthRange;
 use adr_mvs_kernel::net::forward::{forward, forward_plan};
@@ -19,20 +19,10 @@ use adr_mvs_kernel::net::tiled::{
     run_tile, source_windows, tile_plan, TileLimits, FEATURE_MARGIN_PX, SOURCE_ALIGN,
 };
 use adr_mvs_kernel::net::NetworkWeights;
-use adr_mvs_kernel::weights::DType;
-use adr_mvs_tests::golden::{make_blob, weight_specs, GoldenFile, Job, Outs};
+use adr_mvs_tests::golden::{paper_f32_blob, GoldenFile, Job, Outs};
 use adr_mvs_tests::AlignedBuf;
 
 const STEM: &str = "paper-seed0";
-
-fn paper_blob() -> AlignedBuf {
-    make_blob(
-        &ModelConfig::PAPER,
-        &weight_specs(&format!("{STEM}.safetensors")),
-        DType::F32,
-        DType::F32,
-    )
-}
 
 fn whole_forward(w: &NetworkWeights<'_>, job: &Job) -> Outs {
     let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
@@ -72,7 +62,7 @@ fn crop(src: &[f32], w: usize, rect: &Rect, scale: usize) -> Vec<f32> {
 
 #[test]
 fn one_tile_over_the_whole_image_is_the_whole_forward() {
-    let buf = paper_blob();
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     for case in ["whole", "corner", "far"] {
@@ -124,7 +114,7 @@ fn one_tile_over_the_whole_image_is_the_whole_forward() {
 
 #[test]
 fn tiles_whose_halo_covers_the_image_stitch_to_the_whole_result() {
-    let buf = paper_blob();
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     let g = GoldenFile::load(&format!("{STEM}-whole.safetensors"));
@@ -240,7 +230,7 @@ fn test_image(h: usize, w: usize, seed: u32) -> Vec<f32> {
 
 #[test]
 fn the_fpn_in_strips_equals_the_fpn_of_the_copied_window() {
-    let buf = paper_blob();
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     let fpn = &w.model.fpn;
@@ -312,7 +302,7 @@ fn the_fpn_in_strips_equals_the_fpn_of_the_copied_window() {
 
 #[test]
 fn the_fpn_in_strips_rejects_bad_strips_windows_and_short_arenas() {
-    let buf = paper_blob();
+    let buf = paper_f32_blob();
     let blob = Blob::parse(buf.bytes()).unwrap();
     let w = NetworkWeights::bind(&blob).unwrap();
     let fpn = &w.model.fpn;
