@@ -266,13 +266,18 @@ pub fn forward(
         .into());
     }
     let mut sources = [SourceFeatures::EMPTY; MAX_VIEWS - 1];
+    let mut source_lens = [0usize; MAX_VIEWS - 1];
     let mut source_total = 0usize;
-    for (slot, image) in sources.iter_mut().zip(&job.images[1..]) {
-        let len = fc
+    for ((slot, len), image) in sources
+        .iter_mut()
+        .zip(&mut source_lens)
+        .zip(&job.images[1..])
+    {
+        *len = fc
             .checked_mul(image.height / 2)
             .and_then(|p| p.checked_mul(image.width / 2))
             .ok_or(ShapeError::Overflow)?;
-        source_total = source_total.checked_add(len).ok_or(ShapeError::Overflow)?;
+        source_total = source_total.checked_add(*len).ok_or(ShapeError::Overflow)?;
         *slot = SourceFeatures {
             features: &[],
             height: image.height,
@@ -296,8 +301,7 @@ pub fn forward(
         ref_feats,
     )?;
     let mut rest: &mut [f32] = src_feats;
-    for (image, stats) in src_images.iter().zip(&job.stats[1..]) {
-        let len = fc * (image.height / 2) * (image.width / 2);
+    for ((image, stats), &len) in src_images.iter().zip(&job.stats[1..]).zip(&source_lens) {
         let (f, tail) = core::mem::take(&mut rest).split_at_mut(len);
         rest = tail;
         fpn_features(
@@ -310,8 +314,8 @@ pub fn forward(
         )?;
     }
     let mut rest: &[f32] = src_feats;
-    for slot in sources.iter_mut().take(v - 1) {
-        let (f, tail) = rest.split_at(fc * (slot.height / 2) * (slot.width / 2));
+    for (slot, &len) in sources.iter_mut().zip(&source_lens).take(v - 1) {
+        let (f, tail) = rest.split_at(len);
         rest = tail;
         slot.features = f;
     }
