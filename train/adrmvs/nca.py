@@ -144,10 +144,8 @@ class NCAGather(nn.Module):
         gx = ops._norm_coord(px, w).unsqueeze(1).expand(b, d, K2, ho, wo)
         gy = ops._norm_coord(py, h).unsqueeze(1).expand(b, d, K2, ho, wo)
         gt = ops._norm_coord(tau, d)
-        grid = torch.stack((gx, gy, gt), dim=-1).reshape(b, 1, 1, -1, 3)
-        g = torch.nn.functional.grid_sample(x, grid, mode="bilinear", padding_mode="zeros",
-                                            align_corners=True)
-        g = g.reshape(b, c, d, K2, ho, wo)
+        grid = torch.stack((gx, gy, gt), dim=-1).reshape(b, -1, 3)
+        g = ops.grid_sample_3d_threaded(x, grid).reshape(b, c, d, K2, ho, wo)
         if self.mode == "nca":
             f_c = lv.feat[:, :, ::s, ::s][:, :, :ho, :wo].unsqueeze(2)  # (B, F, 1, h', w')
             f_k = ops.bilinear_sample(lv.feat, px, py)  # (B, F, 9, h', w')

@@ -127,6 +127,27 @@ def trilinear_sample(
     return out.reshape(b, c, *shape)
 
 
+def grid_sample_3d_threaded(vol: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """`grid_sample` (trilinear, zeros padding, `align_corners=True`) of `vol` `(B, C, D, H, W)`
+    at the normalised points `grid` `(B, N, 3)`; returns `(B, C, N)`, the same values.
+
+    PyTorch's CPU 3-D sampler parallelises over the batch only, so with one sample per step
+    it ran on one thread and took about 70 % of a training step. The points are split into
+    one chunk per thread, each a batch item over the same volume (expanded: a view for one
+    sample)."""
+    b, c = vol.shape[:2]
+    n = grid.shape[1]
+    parts = max(1, min(torch.get_num_threads(), n))
+    if parts == 1 or n % parts:
+        out = F.grid_sample(vol, grid.reshape(b, 1, 1, n, 3), mode="bilinear",
+                            padding_mode="zeros", align_corners=True)
+        return out.reshape(b, c, n)
+    v = vol.unsqueeze(1).expand(b, parts, *vol.shape[1:]).reshape(b * parts, *vol.shape[1:])
+    out = F.grid_sample(v, grid.reshape(b * parts, 1, 1, n // parts, 3), mode="bilinear",
+                        padding_mode="zeros", align_corners=True)
+    return out.reshape(b, parts, c, n // parts).transpose(1, 2).reshape(b, c, n)
+
+
 def interp_linear(v: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     """1-D linear interpolation of `v` `(n,)` at fractional positions `t` with zero outside
     (kernel `interp`): taps outside `0..n` contribute 0; non-finite `t` gives 0."""

@@ -81,6 +81,30 @@ def test_bilinear_and_trilinear_sampling_match_manual_taps():
     assert torch.allclose(got, ops.interp_linear(vol[0, 0, :, 1, 2], t[0]), atol=1e-6)
 
 
+@pytest.mark.parametrize("threads,b,n", [(1, 1, 12), (2, 1, 12), (3, 2, 12), (4, 1, 10)])
+def test_threaded_3d_grid_sample_equals_grid_sample(threads, b, n):
+    """Values and every gradient of the chunked sampler equal plain grid_sample, for thread
+    counts that divide the point count and one that does not (the unchunked fallback)."""
+    g = torch.Generator().manual_seed(3)
+    vol = torch.randn(b, 2, 5, 4, 6, generator=g, dtype=torch.float64, requires_grad=True)
+    grid = (torch.rand(b, n, 3, generator=g, dtype=torch.float64) * 2.4 - 1.2).requires_grad_()
+    old = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        got = ops.grid_sample_3d_threaded(vol, grid)
+    finally:
+        torch.set_num_threads(old)
+    want = torch.nn.functional.grid_sample(vol, grid.view(b, 1, 1, n, 3), mode="bilinear",
+                                           padding_mode="zeros", align_corners=True)
+    want = want.view(b, 2, n)
+    assert torch.allclose(got, want, atol=1e-12)
+    up = torch.randn(b, 2, n, generator=g, dtype=torch.float64)
+    g_got = torch.autograd.grad((got * up).sum(), (vol, grid))
+    g_want = torch.autograd.grad((want * up).sum(), (vol, grid))
+    for a, e in zip(g_got, g_want):
+        assert torch.allclose(a, e, atol=1e-12)
+
+
 def plane_depth(h, w, k, n, c):
     """Depth of the plane n . X = c seen through K (n camera-frame)."""
     ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float64),
