@@ -114,7 +114,7 @@ def main(argv=None) -> None:
     torch.save(ck, tmp)
     os.replace(tmp, args.out)
     print(json.dumps({"out": args.out, **ck["calibration"],
-                      "uncalibrated": seen[(1.0, 1.0, 1.0)]}))
+                      "uncalibrated": seen.get((1.0, 1.0, 1.0))}))
 
 
 if __name__ == "__main__":
