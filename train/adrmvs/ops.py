@@ -122,9 +122,7 @@ def trilinear_sample(
     fill = torch.full_like(px, -1e4)
     px, py, pt = (torch.where(bad, fill, v) for v in (px, py, pt))
     grid = torch.stack((_norm_coord(px, w), _norm_coord(py, h), _norm_coord(pt, d)), dim=-1)
-    grid = grid.reshape(b, 1, 1, -1, 3)
-    out = F.grid_sample(vol, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-    return out.reshape(b, c, *shape)
+    return grid_sample_3d_threaded(vol, grid.reshape(b, -1, 3)).reshape(b, c, *shape)
 
 
 def grid_sample_3d_threaded(vol: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
@@ -134,14 +132,12 @@ def grid_sample_3d_threaded(vol: torch.Tensor, grid: torch.Tensor) -> torch.Tens
     PyTorch's CPU 3-D sampler parallelises over the batch only, so with one sample per step
     it ran on one thread and took about 70 % of a training step. The points are split into
     one chunk per thread, each a batch item over the same volume (expanded: a view for one
-    sample)."""
+    sample); a point count the threads do not divide runs as one chunk."""
     b, c = vol.shape[:2]
     n = grid.shape[1]
     parts = max(1, min(torch.get_num_threads(), n))
-    if parts == 1 or n % parts:
-        out = F.grid_sample(vol, grid.reshape(b, 1, 1, n, 3), mode="bilinear",
-                            padding_mode="zeros", align_corners=True)
-        return out.reshape(b, c, n)
+    if n % parts:
+        parts = 1
     v = vol.unsqueeze(1).expand(b, parts, *vol.shape[1:]).reshape(b * parts, *vol.shape[1:])
     out = F.grid_sample(v, grid.reshape(b * parts, 1, 1, n // parts, 3), mode="bilinear",
                         padding_mode="zeros", align_corners=True)
