@@ -196,6 +196,25 @@ pub fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
     ((num / den.max(1e-300)).sqrt(), max_abs)
 }
 
+/// The tolerances of every kernel-against-twin comparison, stated once here
+/// (`tests/golden/README.md` tables them with the figures behind them).
+pub mod tol {
+    /// Relative L2 error of every compared tensor (features, ranges, costs, logits, ...).
+    pub const REL_L2: f64 = 1e-4;
+    /// Max abs error, in metres, of every depth-like tensor (prior depth, stage depths and
+    /// candidates, D_ref) besides [`REL_L2`]: relative L2 on ~578 m depths alone would
+    /// allow 5.8 cm RMS.
+    pub const DEPTH_M: f64 = 1e-3;
+    /// Relative L2 of a stage's confidence (a sum of four probabilities around the argmax):
+    /// with peaked probabilities it moves more than the logits it comes from (seeded set:
+    /// up to 2.1e-4).
+    pub const CONFIDENCE_REL_L2: f64 = 5e-4;
+    /// Max abs error of a stage's confidence, a probability (seeded set: up to 6.4e-4).
+    pub const CONFIDENCE_ABS: f64 = 2e-3;
+    /// Relative L2 where both sides evaluate the same f32 formula (candidates, homographies).
+    pub const SAME_FORMULA_REL_L2: f64 = 1e-6;
+}
+
 /// The golden name of stage `k`'s current depth (the prior for stage 1).
 pub fn d_cur_name(k: usize) -> String {
     if k == 1 {
@@ -496,16 +515,113 @@ impl Report {
     }
 }
 
-/// The stems of every golden set in `tests/golden` (`<stem>-whole.safetensors` present),
-/// `first` first, so a trained model's set is checked as soon as `make_goldens` wrote it.
-pub fn golden_stems(first: &str) -> Vec<String> {
-    let mut stems: Vec<String> = std::fs::read_dir(golden_dir())
-        .expect("tests/golden exists")
-        .filter_map(|e| {
-            let name = e.ok()?.file_name().into_string().ok()?;
-            name.strip_suffix("-whole.safetensors").map(str::to_string)
+/// The golden sets every golden test must find: the seeded `paper` set and the committed
+/// trained model's (`models/edge.safetensors`).
+pub const REQUIRED_STEMS: [&str; 2] = [SEEDED_STEM, TRAINED_STEM];
+/// The seeded `paper` set (`make_goldens` without `--weights`).
+pub const SEEDED_STEM: &str = "paper-seed0";
+/// The committed trained model's set.
+pub const TRAINED_STEM: &str = "edge";
+/// The cases of every set (`make_goldens.CASES`).
+pub const CASES: [&str; 3] = ["whole", "corner", "far"];
+
+/// One file of a golden set as `manifest.json` records it.
+#[derive(Debug, Clone)]
+pub struct ManifestFile {
+    /// The case (`whole`, `corner`, `far`) or `weights`.
+    pub case: String,
+    /// The file's name inside `tests/golden/`.
+    pub file: String,
+    /// Its recorded sha256, lower-case hex.
+    pub sha256: String,
+}
+
+/// One golden set of `manifest.json`: its stem (the weights file's), weights and cases.
+#[derive(Debug, Clone)]
+pub struct ManifestSet {
+    /// The stem: weights `<stem>.safetensors`, cases `<stem>-<case>.safetensors`.
+    pub stem: String,
+    /// The weights file, then every case file.
+    pub files: Vec<ManifestFile>,
+}
+
+/// Every set of `tests/golden/manifest.json`, sorted by stem. Panics naming the field on a
+/// malformed manifest.
+pub fn manifest() -> Vec<ManifestSet> {
+    let path = golden_dir().join("manifest.json");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let json: serde_json::Value =
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let sets = json
+        .as_object()
+        .expect("manifest.json: an object keyed by stem");
+    let text_of = |v: &serde_json::Value, what: &str, stem: &str| -> String {
+        v.get(what)
+            .and_then(serde_json::Value::as_str)
+            .unwrap_or_else(|| panic!("manifest.json: {stem}: no string {what}"))
+            .to_string()
+    };
+    let mut out: Vec<ManifestSet> = sets
+        .iter()
+        .map(|(stem, set)| {
+            let mut files = vec![ManifestFile {
+                case: "weights".to_string(),
+                file: text_of(set, "weights", stem),
+                sha256: text_of(set, "weights_sha256", stem),
+            }];
+            let cases = set
+                .get("cases")
+                .and_then(serde_json::Value::as_array)
+                .unwrap_or_else(|| panic!("manifest.json: {stem}: no cases"));
+            files.extend(cases.iter().map(|c| ManifestFile {
+                case: text_of(c, "case", stem),
+                file: text_of(c, "file", stem),
+                sha256: text_of(c, "sha256", stem),
+            }));
+            ManifestSet {
+                stem: stem.clone(),
+                files,
+            }
         })
         .collect();
+    out.sort_by(|a, b| a.stem.cmp(&b.stem));
+    out
+}
+
+/// The sha256 of `bytes` as lower-case hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// The stems of every golden set the manifest lists, `first` first. Panics if a required set
+/// ([`REQUIRED_STEMS`]) is missing from the manifest or any listed file is missing from
+/// `tests/golden` (the hashes are checked by `tests/golden_manifest.rs`), so a golden test
+/// never passes on fewer sets than were committed.
+pub fn golden_stems(first: &str) -> Vec<String> {
+    let sets = manifest();
+    for required in REQUIRED_STEMS {
+        assert!(
+            sets.iter().any(|s| s.stem == required),
+            "the golden set {required} is missing from tests/golden/manifest.json"
+        );
+    }
+    for set in &sets {
+        for f in &set.files {
+            let path = golden_dir().join(&f.file);
+            assert!(
+                path.is_file(),
+                "{}: {} of set {} is missing",
+                path.display(),
+                f.case,
+                set.stem
+            );
+        }
+    }
+    let mut stems: Vec<String> = sets.into_iter().map(|s| s.stem).collect();
     stems.sort_by_key(|s| (s != first, s.clone()));
     assert_eq!(
         stems.first().map(String::as_str),

@@ -28,6 +28,7 @@ use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
+use adr_mvs_tests::golden::tol;
 use adr_mvs_tests::golden::{
     errors, golden_sets, make_blob, paper_f32_blob, weight_specs, GoldenFile, Job, Outs, Report,
     Spec, StageLevel0,
@@ -37,7 +38,8 @@ use adr_mvs_tests::AlignedBuf;
 const CASES: [&str; 3] = ["whole", "corner", "far"];
 const STEM: &str = "paper-seed0";
 const STAGES: usize = 3;
-const REL_L2: f64 = 1e-4;
+const REL_L2: f64 = tol::REL_L2;
+const DEPTH_ABS: f64 = tol::DEPTH_M;
 
 #[test]
 fn network_binding_finds_the_unets_and_ndr_and_names_a_bad_tensor() {
@@ -216,14 +218,6 @@ fn logits_tol(_stem: &str) -> f64 {
     REL_L2
 }
 
-/// The chained-confidence tolerance for a golden set.
-fn confidence_tol(_stem: &str) -> f64 {
-    REL_L2
-}
-
-/// Depth budget: 1 cm.
-const DEPTH_ABS: f64 = 0.01;
-
 #[test]
 fn stages_chained_from_the_images_match_the_twin_in_every_case() {
     let sets = golden_sets();
@@ -353,11 +347,12 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
                 REL_L2,
                 DEPTH_ABS,
             );
-            report.check(
+            report.check_abs(
                 format!("{stem} {case} {p}.confidence"),
                 out.confidence[k],
                 &g.v(&format!("{p}.confidence")),
-                confidence_tol(stem),
+                tol::CONFIDENCE_REL_L2,
+                tol::CONFIDENCE_ABS,
             );
         }
         // NDR on our own stage-3 depth and on the twin's (isolated).
@@ -464,11 +459,12 @@ fn forward_matches_the_twin_end_to_end() {
                 DEPTH_ABS,
             );
         }
-        report.check(
+        report.check_abs(
             format!("{stem} {case} fwd stage3.confidence"),
             &outs.conf,
             &g.v("stage3.confidence"),
-            confidence_tol(stem),
+            tol::CONFIDENCE_REL_L2,
+            tol::CONFIDENCE_ABS,
         );
         report.check_abs(
             format!("{stem} {case} fwd depth_ref"),

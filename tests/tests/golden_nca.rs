@@ -14,12 +14,12 @@ use adr_mvs_kernel::ops::nca::{
     nca, nca_geometry, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
 };
 use adr_mvs_kernel::weights::Weights;
-use adr_mvs_tests::golden::{errors, golden_stems, GoldenFile, StageLevel0};
+use adr_mvs_tests::golden::{errors, golden_stems, tol, GoldenFile, StageLevel0};
 
 const SEEDED_PREFIX: &str = "paper-seed0";
 const STAGES: usize = 3;
-const LAYER_REL_L2: f64 = 1e-4;
-const GEOMETRY_REL_L2: f64 = 1e-4;
+const LAYER_REL_L2: f64 = tol::REL_L2;
+const GEOMETRY_REL_L2: f64 = tol::REL_L2;
 
 /// Even-pixel subsample `(C, h, w) -> (C, h/2, w/2)` (the twin's `subsample2`).
 fn subsample2(x: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {

@@ -30,17 +30,19 @@ use adr_mvs_kernel::net::ModelWeights;
 use adr_mvs_kernel::ops::sample::MapDims;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::{
-    d_cur_name, d_cur_offset_name, make_blob, paper_f32_blob, weight_specs, GoldenFile, Report,
+    d_cur_name, d_cur_offset_name, golden_sets, make_blob, paper_f32_blob, tol, weight_specs,
+    GoldenFile, Report, CASES, SEEDED_STEM,
 };
 use adr_mvs_tests::AlignedBuf;
 
-const CASES: [&str; 3] = ["whole", "corner", "far"];
-const STEM: &str = "paper-seed0";
+const STEM: &str = SEEDED_STEM;
 const STAGES: usize = 3;
-/// The task's budget for every compared tensor.
-const REL_L2: f64 = 1e-4;
+/// The budget for every compared tensor (`golden::tol`).
+const REL_L2: f64 = tol::REL_L2;
+/// Depth-like tensors (candidates) also within this many metres.
+const DEPTH_M: f64 = tol::DEPTH_M;
 /// Candidates are the same f32 formula on both sides.
-const CANDIDATE_REL_L2: f64 = 1e-6;
+const CANDIDATE_REL_L2: f64 = tol::SAME_FORMULA_REL_L2;
 const ARENA_BYTES: usize = 16 << 20;
 
 fn edge_config() -> ModelConfig {
@@ -54,10 +56,11 @@ fn edge_config() -> ModelConfig {
     }
 }
 
-fn cases() -> Vec<GoldenFile> {
+/// Every case of the golden set `stem`.
+fn cases(stem: &str) -> Vec<GoldenFile> {
     CASES
         .iter()
-        .map(|c| GoldenFile::load(&format!("{STEM}-{c}.safetensors")))
+        .map(|c| GoldenFile::load(&format!("{stem}-{c}.safetensors")))
         .collect()
 }
 
@@ -164,39 +167,41 @@ fn binding_finds_every_tensor_and_rejects_the_wrong_config() {
 
 #[test]
 fn fpn_features_match_the_twin() {
-    let buf = paper_f32_blob();
-    let blob = Blob::parse(buf.bytes()).unwrap();
-    let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
-    for g in cases() {
-        let (images, is) = g.f32("input.images");
-        let (want, fs) = g.f32("features");
-        let (views, hh, ww) = (is[0], is[2], is[3]);
-        let plane = 3 * hh * ww;
-        let fplane = fs[1] * fs[2] * fs[3];
-        assert_eq!(feature_len(&w.fpn, hh, ww), fplane);
-        for v in 0..views {
-            let img = &images[v * plane..(v + 1) * plane];
-            let stats = ImageStats::of(img, hh, ww).unwrap();
-            let mut arena = Arena::new(mem.bytes_mut());
-            let mut got = vec![0.0f32; fplane];
-            fpn_features(&w.fpn, img, (hh, ww), &stats, &mut arena, &mut got).unwrap();
-            let plan = fpn_plan(ArenaPlan::new(), w.fpn.base, hh, ww);
-            assert_eq!(arena.high_water(), plan.bytes(), "fpn_plan is exact");
-            if v == 0 {
-                println!(
-                    "     {} FPN scratch {} bytes (= fpn_plan)",
-                    g.name(),
-                    plan.bytes()
+    let sets = golden_sets();
+    for (stem, _, buf) in &sets {
+        let blob = Blob::parse(buf.bytes()).unwrap();
+        let w = ModelWeights::bind(&blob).unwrap();
+        for g in cases(stem) {
+            let (images, is) = g.f32("input.images");
+            let (want, fs) = g.f32("features");
+            let (views, hh, ww) = (is[0], is[2], is[3]);
+            let plane = 3 * hh * ww;
+            let fplane = fs[1] * fs[2] * fs[3];
+            assert_eq!(feature_len(&w.fpn, hh, ww), fplane);
+            for v in 0..views {
+                let img = &images[v * plane..(v + 1) * plane];
+                let stats = ImageStats::of(img, hh, ww).unwrap();
+                let mut arena = Arena::new(mem.bytes_mut());
+                let mut got = vec![0.0f32; fplane];
+                fpn_features(&w.fpn, img, (hh, ww), &stats, &mut arena, &mut got).unwrap();
+                let plan = fpn_plan(ArenaPlan::new(), w.fpn.base, hh, ww);
+                assert_eq!(arena.high_water(), plan.bytes(), "fpn_plan is exact");
+                if v == 0 {
+                    println!(
+                        "     {} FPN scratch {} bytes (= fpn_plan)",
+                        g.name(),
+                        plan.bytes()
+                    );
+                }
+                report.check(
+                    format!("{} features[{v}]", g.name()),
+                    &got,
+                    &want[v * fplane..(v + 1) * fplane],
+                    REL_L2,
                 );
             }
-            report.check(
-                format!("{} features[{v}]", g.name()),
-                &got,
-                &want[v * fplane..(v + 1) * fplane],
-                REL_L2,
-            );
         }
     }
     report.finish();
@@ -204,121 +209,123 @@ fn fpn_features_match_the_twin() {
 
 #[test]
 fn depth_range_predictor_matches_the_twin() {
-    let buf = paper_f32_blob();
-    let blob = Blob::parse(buf.bytes()).unwrap();
-    let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
-    for g in cases() {
-        let case = g.name().to_string();
-        let (prior_normal, ps) = g.f32("prior.normal");
-        let (h, wd) = (ps[1], ps[2]);
-        let n = h * wd;
-        let k_half = *g.half_camera(0).intrinsics();
-        let scale = RangeScale::new(
-            g.scalar("input.d_min"),
-            g.scalar("input.d_max"),
-            g.scalar("input.interval"),
-        )
-        .unwrap();
-        for k in 1..=STAGES {
-            let drp = &w.drp[k - 1];
-            let c = drp.channels;
-            let p = format!("stage{k}.drp");
-            let mut arena = Arena::new(mem.bytes_mut());
+    let sets = golden_sets();
+    for (stem, _, buf) in &sets {
+        let blob = Blob::parse(buf.bytes()).unwrap();
+        let w = ModelWeights::bind(&blob).unwrap();
+        for g in cases(stem) {
+            let case = g.name().to_string();
+            let (prior_normal, ps) = g.f32("prior.normal");
+            let (h, wd) = (ps[1], ps[2]);
+            let n = h * wd;
+            let k_half = *g.half_camera(0).intrinsics();
+            let scale = RangeScale::new(
+                g.scalar("input.d_min"),
+                g.scalar("input.d_max"),
+                g.scalar("input.interval"),
+            )
+            .unwrap();
+            for k in 1..=STAGES {
+                let drp = &w.drp[k - 1];
+                let c = drp.channels;
+                let p = format!("stage{k}.drp");
+                let mut arena = Arena::new(mem.bytes_mut());
 
-            let mut f_d = vec![0.0; c * n];
-            let twin_nd = g.v(&format!("stage{k}.normal_d"));
-            mfe_features(&drp.mfe, c, &twin_nd, (h, wd), &mut arena, &mut f_d).unwrap();
-            report.check(
-                format!("{case} {p}.f_d"),
-                &f_d,
-                &g.v(&format!("{p}.f_d")),
-                REL_L2,
-            );
-            let mut f_m = vec![0.0; c * n];
-            mfe_features(&drp.mfe, c, &prior_normal, (h, wd), &mut arena, &mut f_m).unwrap();
-            report.check(
-                format!("{case} {p}.f_m"),
-                &f_m,
-                &g.v(&format!("{p}.f_m")),
-                REL_L2,
-            );
+                let mut f_d = vec![0.0; c * n];
+                let twin_nd = g.v(&format!("stage{k}.normal_d"));
+                mfe_features(&drp.mfe, c, &twin_nd, (h, wd), &mut arena, &mut f_d).unwrap();
+                report.check(
+                    format!("{case} {p}.f_d"),
+                    &f_d,
+                    &g.v(&format!("{p}.f_d")),
+                    REL_L2,
+                );
+                let mut f_m = vec![0.0; c * n];
+                mfe_features(&drp.mfe, c, &prior_normal, (h, wd), &mut arena, &mut f_m).unwrap();
+                report.check(
+                    format!("{case} {p}.f_m"),
+                    &f_m,
+                    &g.v(&format!("{p}.f_m")),
+                    REL_L2,
+                );
 
-            let (twin_fd, twin_fm) = (g.v(&format!("{p}.f_d")), g.v(&format!("{p}.f_m")));
-            let mut raws = Vec::new();
-            for (i, (q, kv)) in [(&twin_fm, &twin_fd), (&twin_fd, &twin_fm)]
-                .into_iter()
-                .enumerate()
-            {
-                let name = format!("{p}.dpm{}", i + 1);
-                let mut f_dif = vec![0.0; c * n];
-                let mut raw = vec![0.0; n];
-                dpm_raw(
-                    &drp.dpm[i],
-                    c,
-                    q,
-                    kv,
-                    n,
+                let (twin_fd, twin_fm) = (g.v(&format!("{p}.f_d")), g.v(&format!("{p}.f_m")));
+                let mut raws = Vec::new();
+                for (i, (q, kv)) in [(&twin_fm, &twin_fd), (&twin_fd, &twin_fm)]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let name = format!("{p}.dpm{}", i + 1);
+                    let mut f_dif = vec![0.0; c * n];
+                    let mut raw = vec![0.0; n];
+                    dpm_raw(
+                        &drp.dpm[i],
+                        c,
+                        q,
+                        kv,
+                        n,
+                        &mut arena,
+                        Some(&mut f_dif),
+                        &mut raw,
+                    )
+                    .unwrap();
+                    report.check(
+                        format!("{case} {name}.f_dif"),
+                        &f_dif,
+                        &g.v(&format!("{name}.f_dif")),
+                        REL_L2,
+                    );
+                    report.check(
+                        format!("{case} {name}.raw"),
+                        &raw,
+                        &g.v(&format!("{name}.raw")),
+                        REL_L2,
+                    );
+                    raws.push(g.v(&format!("{name}.raw")));
+                }
+                let want_range = g.v(&format!("stage{k}.range"));
+                let mut range = vec![0.0; n];
+                combine_ranges(&raws[0], &raws[1], &scale, &mut range).unwrap();
+                report.check(
+                    format!("{case} stage{k}.range (from twin raws)"),
+                    &range,
+                    &want_range,
+                    REL_L2,
+                );
+
+                let d_cur = g.v(&d_cur_name(k));
+                let mut arena = Arena::new(mem.bytes_mut());
+                depth_range(
+                    drp,
+                    &d_cur,
+                    &prior_normal,
+                    (h, wd),
+                    &k_half,
+                    &scale,
                     &mut arena,
-                    Some(&mut f_dif),
-                    &mut raw,
+                    &mut range,
                 )
                 .unwrap();
                 report.check(
-                    format!("{case} {name}.f_dif"),
-                    &f_dif,
-                    &g.v(&format!("{name}.f_dif")),
+                    format!("{case} stage{k}.range (whole DRP from {})", d_cur_name(k)),
+                    &range,
+                    &want_range,
                     REL_L2,
                 );
-                report.check(
-                    format!("{case} {name}.raw"),
-                    &raw,
-                    &g.v(&format!("{name}.raw")),
-                    REL_L2,
+                let plan = depth_range_plan(ArenaPlan::new(), drp.channels, n);
+                assert_eq!(
+                    arena.high_water(),
+                    plan.bytes(),
+                    "depth_range_plan is exact"
                 );
-                raws.push(g.v(&format!("{name}.raw")));
-            }
-            let want_range = g.v(&format!("stage{k}.range"));
-            let mut range = vec![0.0; n];
-            combine_ranges(&raws[0], &raws[1], &scale, &mut range).unwrap();
-            report.check(
-                format!("{case} stage{k}.range (from twin raws)"),
-                &range,
-                &want_range,
-                REL_L2,
-            );
-
-            let d_cur = g.v(&d_cur_name(k));
-            let mut arena = Arena::new(mem.bytes_mut());
-            depth_range(
-                drp,
-                &d_cur,
-                &prior_normal,
-                (h, wd),
-                &k_half,
-                &scale,
-                &mut arena,
-                &mut range,
-            )
-            .unwrap();
-            report.check(
-                format!("{case} stage{k}.range (whole DRP from {})", d_cur_name(k)),
-                &range,
-                &want_range,
-                REL_L2,
-            );
-            let plan = depth_range_plan(ArenaPlan::new(), drp.channels, n);
-            assert_eq!(
-                arena.high_water(),
-                plan.bytes(),
-                "depth_range_plan is exact"
-            );
-            if k == 1 {
-                println!(
-                    "     {case} DRP scratch {} bytes (= depth_range_plan)",
-                    plan.bytes()
-                );
+                if k == 1 {
+                    println!(
+                        "     {case} DRP scratch {} bytes (= depth_range_plan)",
+                        plan.bytes()
+                    );
+                }
             }
         }
     }
@@ -327,94 +334,97 @@ fn depth_range_predictor_matches_the_twin() {
 
 #[test]
 fn candidates_similarity_view_weights_and_cost_match_the_twin() {
-    let buf = paper_f32_blob();
-    let blob = Blob::parse(buf.bytes()).unwrap();
-    let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
-    for g in cases() {
-        let case = g.name().to_string();
-        let (feats, fs) = g.f32("features");
-        let (views, ch, h, wd) = (fs[0], fs[1], fs[2], fs[3]);
-        let (n, plane) = (h * wd, ch * h * wd);
-        let sources = views - 1;
-        let reference = g.half_camera(0);
-        let homs: Vec<PairHomography> = (1..views)
-            .map(|i| PairHomography::new(&reference, &g.half_camera(i)).unwrap())
-            .collect();
-        let dims = MapDims::new(ch, h, wd);
-        let twin_weights = g.v("view_weights");
-        let mut scratch = vec![0.0f32; ch];
-        for k in 1..=STAGES {
-            let (want_cand, cs) = g.f32(&format!("stage{k}.candidates"));
-            let d = cs[0];
-            // Offsets from d_min as the network builds them; the golden holds offset + d_min.
-            let d_min = g.scalar("input.d_min");
-            let mut cand = vec![0.0; d * n];
-            range_candidates(
-                &g.v(&d_cur_offset_name(k)),
-                &g.v(&format!("stage{k}.range")),
-                d,
-                &mut cand,
-            )
-            .unwrap();
-            let absolute: Vec<f32> = cand.iter().map(|c| c + d_min).collect();
-            report.check(
-                format!("{case} stage{k}.candidates"),
-                &absolute,
-                &want_cand,
-                CANDIDATE_REL_L2,
-            );
-
-            let want_sim = g.v(&format!("stage{k}.similarity"));
-            let mut sims = vec![0.0f32; sources * d * n];
-            for (i, (hom, out)) in homs.iter().zip(sims.chunks_exact_mut(d * n)).enumerate() {
-                let src = &feats[(i + 1) * plane..(i + 2) * plane];
-                similarity(
-                    &feats[..plane],
-                    dims,
-                    src,
-                    dims,
-                    hom,
-                    Candidates::absolute(&want_cand),
+    let sets = golden_sets();
+    for (stem, _, buf) in &sets {
+        let blob = Blob::parse(buf.bytes()).unwrap();
+        let w = ModelWeights::bind(&blob).unwrap();
+        for g in cases(stem) {
+            let case = g.name().to_string();
+            let (feats, fs) = g.f32("features");
+            let (views, ch, h, wd) = (fs[0], fs[1], fs[2], fs[3]);
+            let (n, plane) = (h * wd, ch * h * wd);
+            let sources = views - 1;
+            let reference = g.half_camera(0);
+            let homs: Vec<PairHomography> = (1..views)
+                .map(|i| PairHomography::new(&reference, &g.half_camera(i)).unwrap())
+                .collect();
+            let dims = MapDims::new(ch, h, wd);
+            let twin_weights = g.v("view_weights");
+            let mut scratch = vec![0.0f32; ch];
+            for k in 1..=STAGES {
+                let (want_cand, cs) = g.f32(&format!("stage{k}.candidates"));
+                let d = cs[0];
+                // Offsets from d_min as the network builds them; the golden holds offset + d_min.
+                let d_min = g.scalar("input.d_min");
+                let mut cand = vec![0.0; d * n];
+                range_candidates(
+                    &g.v(&d_cur_offset_name(k)),
+                    &g.v(&format!("stage{k}.range")),
                     d,
-                    &mut scratch,
-                    out,
+                    &mut cand,
                 )
                 .unwrap();
-            }
-            report.check(
-                format!("{case} stage{k}.similarity"),
-                &sims,
-                &want_sim,
-                REL_L2,
-            );
+                let absolute: Vec<f32> = cand.iter().map(|c| c + d_min).collect();
+                report.check_abs(
+                    format!("{case} stage{k}.candidates"),
+                    &absolute,
+                    &want_cand,
+                    CANDIDATE_REL_L2,
+                    DEPTH_M,
+                );
 
-            if k == 1 {
-                let mut weights = vec![0.0f32; sources * n];
-                for (s, out) in want_sim
-                    .chunks_exact(d * n)
-                    .zip(weights.chunks_exact_mut(n))
-                {
-                    let mut arena = Arena::new(mem.bytes_mut());
-                    view_weight(&w.view_weight, s, d, n, &mut arena, out).unwrap();
+                let want_sim = g.v(&format!("stage{k}.similarity"));
+                let mut sims = vec![0.0f32; sources * d * n];
+                for (i, (hom, out)) in homs.iter().zip(sims.chunks_exact_mut(d * n)).enumerate() {
+                    let src = &feats[(i + 1) * plane..(i + 2) * plane];
+                    similarity(
+                        &feats[..plane],
+                        dims,
+                        src,
+                        dims,
+                        hom,
+                        Candidates::absolute(&want_cand),
+                        d,
+                        &mut scratch,
+                        out,
+                    )
+                    .unwrap();
                 }
                 report.check(
-                    format!("{case} view_weights"),
-                    &weights,
-                    &twin_weights,
+                    format!("{case} stage{k}.similarity"),
+                    &sims,
+                    &want_sim,
+                    REL_L2,
+                );
+
+                if k == 1 {
+                    let mut weights = vec![0.0f32; sources * n];
+                    for (s, out) in want_sim
+                        .chunks_exact(d * n)
+                        .zip(weights.chunks_exact_mut(n))
+                    {
+                        let mut arena = Arena::new(mem.bytes_mut());
+                        view_weight(&w.view_weight, s, d, n, &mut arena, out).unwrap();
+                    }
+                    report.check(
+                        format!("{case} view_weights"),
+                        &weights,
+                        &twin_weights,
+                        REL_L2,
+                    );
+                }
+
+                let mut cost = vec![0.0f32; d * n];
+                fuse_cost(&want_sim, &twin_weights, sources, d, n, &mut cost).unwrap();
+                report.check(
+                    format!("{case} stage{k}.cost"),
+                    &cost,
+                    &g.v(&format!("stage{k}.cost")),
                     REL_L2,
                 );
             }
-
-            let mut cost = vec![0.0f32; d * n];
-            fuse_cost(&want_sim, &twin_weights, sources, d, n, &mut cost).unwrap();
-            report.check(
-                format!("{case} stage{k}.cost"),
-                &cost,
-                &g.v(&format!("stage{k}.cost")),
-                REL_L2,
-            );
         }
     }
     report.finish();
@@ -425,128 +435,131 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
 /// candidates, warp + correlation, stage-1 view weights (reused), fusion.
 #[test]
 fn chained_stage_costs_match_the_twin() {
-    let buf = paper_f32_blob();
-    let blob = Blob::parse(buf.bytes()).unwrap();
-    let w = ModelWeights::bind(&blob).unwrap();
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
     let mut report = Report::default();
-    for g in cases() {
-        let case = g.name().to_string();
-        let (images, is) = g.f32("input.images");
-        let (views, hh, ww) = (is[0], is[2], is[3]);
-        let (h, wd) = (hh / 2, ww / 2);
-        let n = h * wd;
-        let fplane = feature_len(&w.fpn, hh, ww);
-        let ch = fplane / n;
-        let mut feats = vec![0.0f32; views * fplane];
-        for (v, out) in feats.chunks_exact_mut(fplane).enumerate() {
-            let img = &images[v * 3 * hh * ww..(v + 1) * 3 * hh * ww];
-            let stats = ImageStats::of(img, hh, ww).unwrap();
-            fpn_features(
-                &w.fpn,
-                img,
-                (hh, ww),
-                &stats,
-                &mut Arena::new(mem.bytes_mut()),
-                out,
+    let sets = golden_sets();
+    for (stem, _, buf) in &sets {
+        let blob = Blob::parse(buf.bytes()).unwrap();
+        let w = ModelWeights::bind(&blob).unwrap();
+        for g in cases(stem) {
+            let case = g.name().to_string();
+            let (images, is) = g.f32("input.images");
+            let (views, hh, ww) = (is[0], is[2], is[3]);
+            let (h, wd) = (hh / 2, ww / 2);
+            let n = h * wd;
+            let fplane = feature_len(&w.fpn, hh, ww);
+            let ch = fplane / n;
+            let mut feats = vec![0.0f32; views * fplane];
+            for (v, out) in feats.chunks_exact_mut(fplane).enumerate() {
+                let img = &images[v * 3 * hh * ww..(v + 1) * 3 * hh * ww];
+                let stats = ImageStats::of(img, hh, ww).unwrap();
+                fpn_features(
+                    &w.fpn,
+                    img,
+                    (hh, ww),
+                    &stats,
+                    &mut Arena::new(mem.bytes_mut()),
+                    out,
+                )
+                .unwrap();
+            }
+            let reference = g.half_camera(0);
+            let homs: Vec<PairHomography> = (1..views)
+                .map(|i| PairHomography::new(&reference, &g.half_camera(i)).unwrap())
+                .collect();
+            let sources: Vec<Source<'_>> = homs
+                .iter()
+                .enumerate()
+                .map(|(i, hom)| Source {
+                    features: &feats[(i + 1) * fplane..(i + 2) * fplane],
+                    height: h,
+                    width: wd,
+                    homography: hom,
+                })
+                .collect();
+            let scale = RangeScale::new(
+                g.scalar("input.d_min"),
+                g.scalar("input.d_max"),
+                g.scalar("input.interval"),
             )
             .unwrap();
-        }
-        let reference = g.half_camera(0);
-        let homs: Vec<PairHomography> = (1..views)
-            .map(|i| PairHomography::new(&reference, &g.half_camera(i)).unwrap())
-            .collect();
-        let sources: Vec<Source<'_>> = homs
-            .iter()
-            .enumerate()
-            .map(|(i, hom)| Source {
-                features: &feats[(i + 1) * fplane..(i + 2) * fplane],
-                height: h,
-                width: wd,
-                homography: hom,
-            })
-            .collect();
-        let scale = RangeScale::new(
-            g.scalar("input.d_min"),
-            g.scalar("input.d_max"),
-            g.scalar("input.interval"),
-        )
-        .unwrap();
-        let prior_normal = g.v("prior.normal");
-        let mut weights = vec![0.0f32; (views - 1) * n];
-        for k in 1..=STAGES {
-            let d = w.config.candidates[k - 1];
-            let d_cur = g.v(&d_cur_name(k));
-            let d_cur_offset = g.v(&d_cur_offset_name(k));
-            let mut range = vec![0.0; n];
-            let mut arena = Arena::new(mem.bytes_mut());
-            depth_range(
-                &w.drp[k - 1],
-                &d_cur,
-                &prior_normal,
-                (h, wd),
-                reference.intrinsics(),
-                &scale,
-                &mut arena,
-                &mut range,
-            )
-            .unwrap();
-            let mut cand = vec![0.0; d * n];
-            range_candidates(&d_cur_offset, &range, d, &mut cand).unwrap();
-            let d_min = scale.d_min;
-            let absolute: Vec<f32> = cand.iter().map(|c| c + d_min).collect();
-            report.check(
-                format!("{case} stage{k}.candidates (chained)"),
-                &absolute,
-                &g.v(&format!("stage{k}.candidates")),
-                REL_L2,
-            );
-            let mut cost = vec![0.0; d * n];
-            let vw = if k == 1 {
-                ViewWeights::Compute(&mut weights)
-            } else {
-                ViewWeights::Reuse(&weights)
-            };
-            stage_cost(
-                &w.view_weight,
-                &feats[..fplane],
-                &sources,
-                MapDims::new(ch, h, wd),
-                Candidates {
-                    offsets: &cand,
-                    base: d_min,
-                },
-                d,
-                vw,
-                &mut arena,
-                &mut cost,
-            )
-            .unwrap();
-            if k == 1 {
+            let prior_normal = g.v("prior.normal");
+            let mut weights = vec![0.0f32; (views - 1) * n];
+            for k in 1..=STAGES {
+                let d = w.config.candidates[k - 1];
+                let d_cur = g.v(&d_cur_name(k));
+                let d_cur_offset = g.v(&d_cur_offset_name(k));
+                let mut range = vec![0.0; n];
+                let mut arena = Arena::new(mem.bytes_mut());
+                depth_range(
+                    &w.drp[k - 1],
+                    &d_cur,
+                    &prior_normal,
+                    (h, wd),
+                    reference.intrinsics(),
+                    &scale,
+                    &mut arena,
+                    &mut range,
+                )
+                .unwrap();
+                let mut cand = vec![0.0; d * n];
+                range_candidates(&d_cur_offset, &range, d, &mut cand).unwrap();
+                let d_min = scale.d_min;
+                let absolute: Vec<f32> = cand.iter().map(|c| c + d_min).collect();
+                report.check_abs(
+                    format!("{case} stage{k}.candidates (chained)"),
+                    &absolute,
+                    &g.v(&format!("stage{k}.candidates")),
+                    REL_L2,
+                    DEPTH_M,
+                );
+                let mut cost = vec![0.0; d * n];
+                let vw = if k == 1 {
+                    ViewWeights::Compute(&mut weights)
+                } else {
+                    ViewWeights::Reuse(&weights)
+                };
+                stage_cost(
+                    &w.view_weight,
+                    &feats[..fplane],
+                    &sources,
+                    MapDims::new(ch, h, wd),
+                    Candidates {
+                        offsets: &cand,
+                        base: d_min,
+                    },
+                    d,
+                    vw,
+                    &mut arena,
+                    &mut cost,
+                )
+                .unwrap();
+                if k == 1 {
+                    report.check(
+                        format!("{case} view_weights (chained)"),
+                        &weights,
+                        &g.v("view_weights"),
+                        REL_L2,
+                    );
+                }
                 report.check(
-                    format!("{case} view_weights (chained)"),
-                    &weights,
-                    &g.v("view_weights"),
+                    format!("{case} stage{k}.cost (chained)"),
+                    &cost,
+                    &g.v(&format!("stage{k}.cost")),
                     REL_L2,
                 );
+                let cost_plan = stage_cost_plan(ArenaPlan::new(), views - 1, ch, d, n, k == 1);
+                let drp_plan = depth_range_plan(ArenaPlan::new(), w.drp[k - 1].channels, n);
+                assert_eq!(
+                    arena.high_water(),
+                    cost_plan.bytes().max(drp_plan.bytes()),
+                    "stage_cost_plan / depth_range_plan are exact"
+                );
+                println!(
+                    "     {case} stage{k} cost scratch {} bytes (= stage_cost_plan)",
+                    cost_plan.bytes()
+                );
             }
-            report.check(
-                format!("{case} stage{k}.cost (chained)"),
-                &cost,
-                &g.v(&format!("stage{k}.cost")),
-                REL_L2,
-            );
-            let cost_plan = stage_cost_plan(ArenaPlan::new(), views - 1, ch, d, n, k == 1);
-            let drp_plan = depth_range_plan(ArenaPlan::new(), w.drp[k - 1].channels, n);
-            assert_eq!(
-                arena.high_water(),
-                cost_plan.bytes().max(drp_plan.bytes()),
-                "stage_cost_plan / depth_range_plan are exact"
-            );
-            println!(
-                "     {case} stage{k} cost scratch {} bytes (= stage_cost_plan)",
-                cost_plan.bytes()
-            );
         }
     }
     report.finish();

@@ -19,7 +19,7 @@ use adr_mvs_kernel::ops::sample::{sample_bilinear, MapDims};
 use adr_mvs_kernel::ops::softmax::{
     confidence, depth_regression, softmax_depth, softmax_regression, Confidence, Hypotheses,
 };
-use adr_mvs_tests::golden::{d_cur_name, golden_stems, GoldenFile, Report};
+use adr_mvs_tests::golden::{d_cur_name, golden_stems, tol, GoldenFile, Report};
 
 /// The golden cases of every weights file (manifest.json).
 const CASES: [&str; 3] = ["whole", "corner", "far"];
@@ -27,14 +27,13 @@ const CASES: [&str; 3] = ["whole", "corner", "far"];
 const SEEDED_PREFIX: &str = "paper-seed0";
 const STAGES: usize = 3;
 
-/// Tolerances (tests/golden/README.md).
-const PROB_REL_L2: f64 = 1e-4;
-const DEPTH_MAX_ABS_M: f64 = 0.01;
-const NORMAL_REL_L2: f64 = 1e-4;
-const SIMILARITY_REL_L2: f64 = 1e-4;
-const HOMOGRAPHY_REL_L2: f64 = 1e-6;
-/// The same f32 formula on both sides; only a different operation order could round apart.
-const CANDIDATE_REL_L2: f64 = 1e-6;
+/// Tolerances (`golden::tol`, tabled in tests/golden/README.md).
+const PROB_REL_L2: f64 = tol::REL_L2;
+const DEPTH_MAX_ABS_M: f64 = tol::DEPTH_M;
+const NORMAL_REL_L2: f64 = tol::REL_L2;
+const SIMILARITY_REL_L2: f64 = tol::REL_L2;
+const HOMOGRAPHY_REL_L2: f64 = tol::SAME_FORMULA_REL_L2;
+const CANDIDATE_REL_L2: f64 = tol::SAME_FORMULA_REL_L2;
 
 /// Every golden file: each case of every golden set, the seeded set first.
 fn all_goldens() -> Vec<GoldenFile> {
@@ -125,7 +124,7 @@ fn softmax_and_regression_match_the_twin() {
                 &uniform,
                 &cand,
                 CANDIDATE_REL_L2,
-                f64::INFINITY,
+                DEPTH_MAX_ABS_M,
             );
             let mut fused = vec![0.0; n];
             let mut conf = vec![0.0; n];

@@ -24,7 +24,7 @@ datasets into a temporary folder, and the cases (CASES) are cut from them:
 `whole` stores every named intermediate; `corner` and `far` leave out the U-Net's internal
 layer outputs (`stage{k}.reg.conv<n>`, the bulk of the bytes) but keep everything else,
 including their NCA offsets and omegas. A `manifest.json` lists each case with its source,
-sizes and the tolerances the Rust tests use, one entry per weights-file stem (so the
+sizes and sha256, one entry per weights-file stem (so the
 trained model's set sits beside the seeded one). Generation is deterministic: the same command
 gives the same bytes (single-threaded torch; fixed seeds; sorted metadata).
 """
@@ -48,6 +48,7 @@ from .config import config_by_name
 from .data import WhuDataset
 from .export import export_tensors, load_export, metadata
 from .golden import golden_tensors, save_sorted
+from .nca import NCAGather
 from .network import ADRMVS
 
 #: Synth seed of every case's scene.
@@ -57,13 +58,6 @@ SYNTH_SEED = 99
 FAR_SHIFT = 30.0
 #: Names left out of the `lite` cases: the U-Net's internal layer outputs.
 LITE_DROP = re.compile(r"^stage\d\.reg\.conv\d+$")
-#: Tolerances the Rust golden tests apply (documented in the manifest).
-TOLERANCES = {
-    "prob_rel_l2": 1e-4,
-    "depth_max_abs_m": 0.01,
-    "normal_d_rel_l2": 1e-4,
-    "similarity_rel_l2": 1e-4,
-}
 
 #: name -> (synth width, synth height, crop (h, w) or None, corner, range shift, lite)
 CASES = {
@@ -87,10 +81,40 @@ def randomise_batchnorm(model: nn.Module, seed: int) -> None:
                 m.running_var.copy_(0.5 + 1.5 * torch.rand(c, generator=g))
 
 
+#: Standard deviation of the seeded NCA offset convolutions' weights and biases. The offset
+#: conv sees unit normals (mostly close to (0, 0, 1)), so its output is about the sum of nine
+#: z-weights plus the bias, N(0, 10 * 0.6^2): on the seeded cases about 7 % of all offsets sit
+#: in tanh's saturation (|o| > 0.995 MAX_OFFSET_PX) and the rest spread inside the bound
+#: (zero-initialised, they would all be 0).
+OFFSET_STD = 0.6
+#: Gain on the seeded U-Nets' last layer (`reg.prob.conv`), so the softmax over depth is peaked
+#: and each stage's regression moves the depth by a sizeable part of its range (at the default
+#: init the probabilities stay within a few per cent of 1 / D and the stage barely moves). At
+#: 100 the seeded cases' largest probability per pixel averages 0.18-0.34 (up to 0.99) and the
+#: three stages move the depth by about 70, 15 and 3 cm on average (up to 2.3 m, 47 cm and
+#: 12 cm).
+PROB_GAIN = 100.0
+
+
+def randomise_offsets_and_logits(model: nn.Module, seed: int) -> None:
+    """Give every NCA offset conv random weights (`OFFSET_STD`) and sharpen every U-Net's
+    logits (`PROB_GAIN`), drawn from `seed`, so the seeded goldens exercise the offset path
+    (offsets at and inside their bound, clamping at the map edge) and peaked probabilities."""
+    g = torch.Generator().manual_seed(seed + 2)
+    with torch.no_grad():
+        for name, m in model.named_modules():
+            if isinstance(m, NCAGather) and m.mode == "nca":
+                m.offset.weight.copy_(OFFSET_STD * torch.randn(m.offset.weight.shape, generator=g))
+                m.offset.bias.copy_(OFFSET_STD * torch.randn(m.offset.bias.shape, generator=g))
+            if name.endswith("reg.prob.conv"):
+                m.weight.mul_(PROB_GAIN)
+
+
 def seeded_paper(seed: int) -> ADRMVS:
     torch.manual_seed(seed)
     model = ADRMVS(config_by_name("paper"))
     randomise_batchnorm(model, seed)
+    randomise_offsets_and_logits(model, seed)
     return model.eval()
 
 
@@ -166,7 +190,7 @@ def main(argv=None):
 
     manifest = {"weights": os.path.basename(weights), "weights_sha256": sha256(weights),
                 "config": cfg.blob_fields(), "synth_seed": SYNTH_SEED,
-                "tolerances": TOLERANCES, "cases": []}
+                "cases": []}
     cli = shlex.split(a.cli)
     with tempfile.TemporaryDirectory() as tmp:
         rendered = {}
