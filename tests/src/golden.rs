@@ -522,8 +522,13 @@ pub const REQUIRED_STEMS: [&str; 2] = [SEEDED_STEM, TRAINED_STEM];
 pub const SEEDED_STEM: &str = "paper-seed0";
 /// The committed trained model's set.
 pub const TRAINED_STEM: &str = "edge";
-/// The cases of every set (`make_goldens.CASES`).
+/// The cases of every set that hold the network's intermediates (`make_goldens.CASES`).
 pub const CASES: [&str; 3] = ["whole", "corner", "far"];
+/// The case of every set that holds only inputs and outputs, of an image larger than a
+/// default tile window (for the tiled-vs-twin checks).
+pub const TILES_CASE: &str = "tiles";
+/// Every case of every set.
+pub const ALL_CASES: [&str; 4] = ["whole", "corner", "far", TILES_CASE];
 
 /// One file of a golden set as `manifest.json` records it.
 #[derive(Debug, Clone)]

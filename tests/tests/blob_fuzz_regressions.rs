@@ -32,6 +32,13 @@ fn replay_fuzz_regressions() {
         }
     }
     eprintln!("replayed {n} fuzz regression inputs");
+    // The folder holds at least one committed input: zero means the files were lost or the
+    // filter above skips them, and the test would pass with nothing checked.
+    assert!(
+        n > 0,
+        "no fuzz regression inputs found in {} (only README.md?)",
+        dir.display()
+    );
 }
 
 /// The committed fuzz seed is the sample blob, byte for byte, and parses. Set

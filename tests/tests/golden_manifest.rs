@@ -6,7 +6,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use adr_mvs_tests::golden::{
-    golden_dir, manifest, sha256_hex, CASES, REQUIRED_STEMS, TRAINED_STEM,
+    golden_dir, manifest, sha256_hex, ALL_CASES, REQUIRED_STEMS, TRAINED_STEM,
 };
 
 #[test]
@@ -29,7 +29,7 @@ fn every_listed_file_is_present_with_its_recorded_sha256() {
     }
     // Each set: its weights and one file per case.
     assert!(
-        checked >= REQUIRED_STEMS.len() * (1 + CASES.len()),
+        checked >= REQUIRED_STEMS.len() * (1 + ALL_CASES.len()),
         "{checked} files checked"
     );
 }
@@ -43,7 +43,7 @@ fn every_required_set_is_listed_with_every_case() {
             .find(|s| s.stem == stem)
             .unwrap_or_else(|| panic!("manifest.json lists no set {stem}"));
         assert_eq!(set.files[0].file, format!("{stem}.safetensors"));
-        for case in CASES {
+        for case in ALL_CASES {
             let f = set
                 .files
                 .iter()

@@ -20,12 +20,14 @@ datasets into a temporary folder, and the cases (CASES) are cut from them:
 | whole   | synth 32 x 32, seed 99         | whole image             | the camera file's      |
 | corner  | synth 128 x 64, seed 99        | 32 x 32, bottom right   | the camera file's      |
 | far     | synth 32 x 32, seed 99         | whole image             | shifted up by FAR_SHIFT m, GT below d_min |
+| tiles   | synth 256 x 128, seed 99       | whole image             | the camera file's      |
 
 `whole` stores every named intermediate; `corner` and `far` leave out the U-Net's internal
 layer outputs (`stage{k}.reg.conv<n>`, the bulk of the bytes) but keep everything else,
-including their NCA offsets and omegas. A `manifest.json` lists each case with its source,
-sizes and sha256, one entry per weights-file stem (so the
-trained model's set sits beside the seeded one). Generation is deterministic: the same command
+including their NCA offsets and omegas; `tiles` keeps only the inputs and the outputs (stage
+depths, ranges, confidences, D_ref) of an image larger than a default tile window, for the
+tiled-vs-twin checks. A `manifest.json` lists each case with its source, sizes and sha256,
+one entry per weights-file stem (so the trained model's set sits beside the seeded one). Generation is deterministic: the same command
 gives the same bytes (single-threaded torch; fixed seeds; sorted metadata).
 """
 
@@ -59,11 +61,17 @@ FAR_SHIFT = 30.0
 #: Names left out of the `lite` cases: the U-Net's internal layer outputs.
 LITE_DROP = re.compile(r"^stage\d\.reg\.conv\d+$")
 
-#: name -> (synth width, synth height, crop (h, w) or None, corner, range shift, lite)
+#: What the `outputs` case keeps: its inputs and the network's outputs.
+OUTPUTS_KEEP = re.compile(r"^(input\..*|depth_ref|stage\d\.(depth|range|confidence))$")
+
+#: name -> synth width and height, crop (h, w) or None, range shift, and what is kept:
+#: "all" intermediates, "lite" (all but the U-Net's internal layers) or "outputs" (inputs and
+#: outputs only: `tiles`, larger than a default tile window, for the tiled-vs-twin checks).
 CASES = {
-    "whole": dict(width=32, height=32, crop=None, shift=0.0, lite=False),
-    "corner": dict(width=128, height=64, crop=(32, 32), shift=0.0, lite=True),
-    "far": dict(width=32, height=32, crop=None, shift=FAR_SHIFT, lite=True),
+    "whole": dict(width=32, height=32, crop=None, shift=0.0, keep="all"),
+    "corner": dict(width=128, height=64, crop=(32, 32), shift=0.0, keep="lite"),
+    "far": dict(width=32, height=32, crop=None, shift=FAR_SHIFT, keep="lite"),
+    "tiles": dict(width=256, height=128, crop=None, shift=0.0, keep="outputs"),
 }
 
 
@@ -150,10 +158,12 @@ def sample_from_golden(t: dict) -> dict:
     return s
 
 
-def case_tensors(model, sample: dict, lite: bool) -> dict:
+def case_tensors(model, sample: dict, keep: str) -> dict:
     t = golden_tensors(model, sample)
-    if lite:
+    if keep == "lite":
         t = {k: v for k, v in t.items() if not LITE_DROP.match(k)}
+    elif keep == "outputs":
+        t = {k: v for k, v in t.items() if OUTPUTS_KEEP.match(k)}
     return t
 
 
@@ -209,7 +219,7 @@ def main(argv=None):
                 sample["d_min"] = sample["d_min"] + c["shift"]
                 sample["d_max"] = sample["d_max"] + c["shift"]
             gt = sample.pop("depth_gt")
-            t = case_tensors(model, sample, c["lite"])
+            t = case_tensors(model, sample, c["keep"])
             path = os.path.join(a.out, f"{prefix}-{name}.safetensors")
             cmd = {**md, "case": name, "crop_y0": str(y0), "crop_x0": str(x0)}
             save_sorted(t, path, cmd)
@@ -225,7 +235,7 @@ def main(argv=None):
                 "range_shift_m": c["shift"],
                 "gt_depth_range": [float(valid.min()), float(valid.max())] if valid.numel()
                 else None,
-                "all_intermediates": not c["lite"], "tensors": len(t),
+                "all_intermediates": c["keep"] == "all", "kept": c["keep"], "tensors": len(t),
                 "bytes": os.path.getsize(path), "sha256": sha256(path)})
     # One entry per weights file, so a trained model's set sits beside the seeded one.
     path = os.path.join(a.out, "manifest.json")

@@ -66,7 +66,7 @@ def test_whole_case_regenerates(stem):
         man = json.load(f)[stem]
     want = load_file(os.path.join(GOLDEN, f"{stem}-whole.safetensors"))
     model, _ = load_export(os.path.join(GOLDEN, man["weights"]))
-    got = case_tensors(model, sample_from_golden(want), CASES["whole"]["lite"])
+    got = case_tensors(model, sample_from_golden(want), CASES["whole"]["keep"])
     assert sorted(got) == sorted(want)
     for k in sorted(want):
         assert got[k].shape == want[k].shape, k
