@@ -6,6 +6,12 @@ set -euo pipefail
 cd "$(dirname "$0")"
 
 TIMEOUT_S="${TIMEOUT_S:-60}"
+# Fewest passed checks a good run may report: every line `Report::check`/`within` records in a
+# passing run of `checks::CHECKS` (firmware/src/checks.rs): camera validation 7, homography 3
+# (source views), depth to normal 4 (maps), weight dot products 3 (dtypes), operator chain 3 x
+# 10 (blob parse, 7 stages, arena run, corrupted copy), arena sizing 3 = 50. A tally below it
+# means checks were dropped or stopped early; raise it when a check is added.
+MIN_PASSED=50
 ELF=target/thumbv7em-none-eabihf/release/adr-mvs-firmware
 
 if ! command -v qemu-system-arm >/dev/null 2>&1; then
@@ -38,8 +44,14 @@ if [ "$status" -ne 0 ]; then
     echo "run.sh: firmware exited with status $status" >&2
     exit "$status"
 fi
-# A clean exit must also have printed the tally with no failures.
-if ! grep -Eq '^[0-9]+ passed, 0 failed$' "$log"; then
+# A clean exit must also have printed the tally with no failures and at least MIN_PASSED passes.
+tally="$(grep -E '^[0-9]+ passed, 0 failed$' "$log" | tail -n 1 || true)"
+if [ -z "$tally" ]; then
     echo "run.sh: no '<N> passed, 0 failed' line" >&2
+    exit 1
+fi
+passed="${tally%% *}"
+if [ "$passed" -lt "$MIN_PASSED" ]; then
+    echo "run.sh: only $passed checks passed, want at least $MIN_PASSED" >&2
     exit 1
 fi

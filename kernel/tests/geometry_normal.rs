@@ -208,13 +208,37 @@ fn planes_recover_normal() {
     }
 }
 
-/// The same algorithm without the shear, in f32, to show why the kernel shears (reported only).
+/// Upper bounds (degrees) on the naive f32 algorithm's worst interior error, per orientation in
+/// [`orientations`]' order: the figure measured with
+/// `cargo test -p adr-mvs-kernel --test geometry_normal naive_f32_for_comparison -- --nocapture`
+/// (x86-64, rustc 1.95) times 1.25, rounded up to two digits. Measured: 1.80, 1.58, 1.27,
+/// 0.899, 0.595 degrees.
+const NAIVE_F32_MAX_DEG: [(&str, f64); 5] = [
+    ("fronto-parallel", 2.3),
+    ("30 deg about x", 2.0),
+    ("45 deg about y", 1.6),
+    ("60 deg oblique", 1.2),
+    ("75 deg steep", 0.75),
+];
+
+/// The same algorithm without the shear, in f32, to show why the kernel shears: on the aerial
+/// half-resolution planes of [`planes_recover_normal`] the naive f32 fit misses the true normal
+/// by 0.6 to 1.8 degrees (bounded above by [`NAIVE_F32_MAX_DEG`]), beyond the kernel's 0.05
+/// degree tolerance, while the kernel on the same depth maps is at least 100x closer (measured
+/// 2,100x or more: the kernel at most 7.5e-4 degrees).
 #[test]
 fn naive_f32_for_comparison() {
     let k = Intrinsics::new(1375.0, 1375.0, 30.5, 19.0).unwrap();
     let (h, w) = (37, 61);
-    for (name, n) in orientations() {
+    let orientations = orientations();
+    assert_eq!(orientations.len(), NAIVE_F32_MAX_DEG.len());
+    for ((name, n), (bound_name, bound)) in orientations.into_iter().zip(NAIVE_F32_MAX_DEG) {
+        assert_eq!(name, bound_name, "NAIVE_F32_MAX_DEG is out of step");
         let depth = plane_depth(h, w, &k, n, 550.0 * n[2].max(0.2));
+        let kernel = run(&depth, h, w, &k, NormalOrientation::AwayFromCamera);
+        // max that turns a NaN angle into a failure instead of dropping it.
+        let worse = |m: f64, a: f64| if a.is_nan() { f64::INFINITY } else { m.max(a) };
+        let mut kernel_worst = 0.0f64;
         let mut worst = 0.0f64;
         for y in 4..h - 4 {
             for x in 4..w - 4 {
@@ -248,10 +272,25 @@ fn naive_f32_for_comparison() {
                     [cof(1, 2, 0, 1), -cof(0, 2, 0, 1), cof(0, 1, 0, 1)],
                 ];
                 let v = [0, 1, 2].map(|i| inv[i][0] * s[0] + inv[i][1] * s[1] + inv[i][2] * s[2]);
-                worst = worst.max(angle_deg(v, n));
+                worst = worse(worst, angle_deg(v, n));
+                kernel_worst = worse(kernel_worst, angle_deg(kernel[y * w + x], n));
             }
         }
-        eprintln!("naive f32 (no shear), aerial {name}: interior vs true {worst:.2e} deg");
+        eprintln!(
+            "naive f32 (no shear), aerial {name}: interior vs true {worst:.2e} deg (kernel {kernel_worst:.2e} deg)"
+        );
+        assert!(
+            worst <= bound,
+            "{name}: naive f32 error {worst} deg exceeds {bound} deg"
+        );
+        assert!(
+            worst > 0.05,
+            "{name}: naive f32 error {worst} deg is within the kernel's tolerance; is the shear still needed?"
+        );
+        assert!(
+            kernel_worst * 100.0 <= worst,
+            "{name}: kernel {kernel_worst} deg is not 100x below naive f32 {worst} deg"
+        );
     }
 }
 

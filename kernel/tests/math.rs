@@ -2,7 +2,9 @@
 //! chosen from (micromath, libm, a classic polynomial).
 //!
 //! `cargo test -p adr-mvs-kernel --test math -- --nocapture accuracy_table` prints the table
-//! that `docs/numerics.md` quotes. The other tests assert the chosen functions' bounds.
+//! that `docs/numerics.md` quotes and asserts that every row stays under its bound in
+//! [`TABLE_BOUNDS`] / [`REGRESSION_BOUNDS`] and that the kernel's choice is the most accurate
+//! of its group. The other tests assert the chosen functions' bounds.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
@@ -287,14 +289,70 @@ fn table() -> Vec<Row> {
     rows
 }
 
+/// Upper bounds on every row of [`table`], in its order: (function, implementation, range,
+/// max abs err, max rel err, max ulp). Each is the figure measured with
+/// `cargo test -p adr-mvs-kernel --test math accuracy_table -- --nocapture` (x86-64, rustc
+/// 1.95) times 1.25, rounded up to two digits, so a change in any implementation (kernel or
+/// candidate) or in the sweep that makes a row worse fails here. The measured figures are the
+/// printed table's (e.g. libm expf on [-87, 0]: 4.75e-8 abs, 7.42e-8 rel, 0.88 ulp).
+#[rustfmt::skip]
+const TABLE_BOUNDS: [(&str, &str, &str, f64, f64, f64); 22] = [
+    ("exp", "micromath", "[-87, 0]", 1.5e-3, 3.0e-3, 2.6e4),
+    ("exp", "libm expf (math::exp)", "[-87, 0]", 6.0e-8, 9.3e-8, 1.2e0),
+    ("exp", "micromath", "[-20, 20]", 2.6e5, 3.0e-3, 2.6e4),
+    ("exp", "libm expf (math::exp)", "[-20, 20]", 3.3e1, 9.5e-8, 1.2e0),
+    ("ln", "micromath", "[1e-6, 1e6]", 1.5e-1, 7.0e0, 1.1e8),
+    ("ln", "libm logf (math::ln)", "[1e-6, 1e6]", 6.3e-7, 1.0e-7, 1.1e0),
+    ("sqrt", "micromath", "[1e-8, 1e8]", 4.4e2, 7.6e-2, 9.0e5),
+    ("sqrt", "libm sqrtf (math::sqrt)", "[1e-8, 1e8]", 6.2e-4, 7.5e-8, 6.3e-1),
+    ("rsqrt", "micromath invsqrt", "[1e-8, 1e8]", 4.2e2, 4.3e-2, 7.1e5),
+    ("rsqrt", "1 / libm sqrtf (math::rsqrt)", "[1e-8, 1e8]", 1.1e-3, 1.2e-7, 1.9e0),
+    ("tanh", "1 - 2/(micromath exp(2x) + 1)", "[-10, 10]", 1.4e-3, 4.0e-3, 4.5e4),
+    ("tanh", "libm tanhf (math::tanh)", "[-10, 10]", 1.0e-7, 2.0e-7, 2.6e0),
+    ("erf", "A&S 7.1.26 + micromath exp", "[-6, 6]", 7.2e-4, 1.6e-2, 1.7e5),
+    ("erf", "A&S 7.1.26 + libm exp", "[-6, 6]", 6.8e-7, 1.6e-2, 1.7e5),
+    ("erf", "libm erff (math::erf)", "[-6, 6]", 6.3e-8, 9.0e-8, 1.1e0),
+    ("sigmoid", "1/(1 + micromath exp(-x))", "[-30, 30]", 6.7e-4, 1.0e-3, 1.6e4),
+    ("sigmoid", "two-sided, libm exp (math::sigmoid)", "[-30, 30]", 1.2e-7, 2.2e-7, 2.9e0),
+    ("softplus", "micromath ln(1 + exp x), thr 20", "[-30, 30]", 1.1e-3, 1.3e3, 1.1e10),
+    ("softplus", "libm log1p(exp x), thr 20 (math::softplus)", "[-30, 30]", 6.9e-7, 1.5e-7, 2.0e0),
+    ("gelu", "0.5x(1+erf), A&S + micromath", "[-10, 10]", 4.2e-4, 1.3e0, 2.1e7),
+    ("gelu", "0.5x(1+erf), libm erff (PyTorch form)", "[-10, 10]", 5.6e-7, 1.3e0, 2.1e7),
+    ("gelu", "0.5x erfc(-x/sqrt2), libm (math::gelu)", "[-10, 10]", 4.8e-7, 6.5e-6, 1.1e2),
+];
+
+/// Seeded pixels of the softmax + regression table.
+const REGRESSION_PIXELS: usize = 30_000;
+
+/// Upper bounds on every row of the softmax + regression table, in [`depth_errors`]'s order:
+/// (path, max abs prob err or `None` where P is not stored, max abs depth err in metres).
+/// Measured as [`TABLE_BOUNDS`] (30,000 pixels, seed 7), times 1.25 rounded up to two digits:
+/// micromath naive 5.34e-4 / 3.39e-2 m, libm naive 2.10e-6 / 1.28e-3 m, kernel two-step
+/// 8.62e-8 / 8.60e-5 m, kernel fused 8.28e-5 m.
+const REGRESSION_BOUNDS: [(&str, Option<f64>, f64); 4] = [
+    ("micromath exp, naive f32 sums", Some(6.7e-4), 4.3e-2),
+    ("libm exp, naive f32 sums", Some(2.7e-6), 1.7e-3),
+    (
+        "kernel: softmax_depth + depth_regression",
+        Some(1.1e-7),
+        1.1e-4,
+    ),
+    ("kernel: softmax_regression (fused)", None, 1.1e-4),
+];
+
+/// Prints the accuracy table and the softmax + regression table, and asserts both: every row
+/// under its bound in [`TABLE_BOUNDS`] / [`REGRESSION_BOUNDS`], the kernel's `math::` choice
+/// the most accurate of its group on all three measures, and the kernel's depth paths at least
+/// 10x more accurate than the naive f32 sums with the same libm exp (measured 15x).
 #[test]
 fn accuracy_table() {
+    let rows = table();
     println!();
     println!(
         "| function | implementation | range | max abs err (at x) | max rel err (at x) | max ulp |"
     );
     println!("|---|---|---|---|---|---|");
-    for r in table() {
+    for r in &rows {
         let s = r.stats;
         println!(
             "| {} | {} | {} | {:.2e} ({}) | {:.2e} ({}) | {:.1} |",
@@ -309,7 +367,74 @@ fn accuracy_table() {
         );
     }
     println!();
-    print_regression_table();
+    let depth = depth_errors(REGRESSION_PIXELS, 7);
+    print_regression_table(REGRESSION_PIXELS, &depth);
+
+    assert_eq!(rows.len(), TABLE_BOUNDS.len());
+    for (r, &(function, implementation, range, abs, rel, ulp)) in rows.iter().zip(&TABLE_BOUNDS) {
+        assert_eq!(
+            (r.function, r.implementation, r.range),
+            (function, implementation, range),
+            "TABLE_BOUNDS is out of step with table()"
+        );
+        let name = format!("{function} {implementation} {range}");
+        check(&name, r.stats, abs, rel);
+        assert!(
+            r.stats.max_ulp <= ulp,
+            "{name}: max ulp {} exceeds {ulp}",
+            r.stats.max_ulp
+        );
+    }
+    let chosen: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.implementation.contains("(math::"))
+        .collect();
+    assert_eq!(chosen.len(), 10, "one kernel choice per (function, range)");
+    for k in chosen {
+        let others = rows.iter().filter(|o| {
+            o.function == k.function && o.range == k.range && o.implementation != k.implementation
+        });
+        for o in others {
+            let (a, b) = (k.stats, o.stats);
+            assert!(
+                a.max_abs <= b.max_abs && a.max_rel <= b.max_rel && a.max_ulp <= b.max_ulp,
+                "{} {}: the kernel's {} is less accurate than {} ({a:?} vs {b:?})",
+                k.function,
+                k.range,
+                k.implementation,
+                o.implementation
+            );
+        }
+    }
+
+    assert_eq!(depth.len(), REGRESSION_BOUNDS.len());
+    for ((name, s), &(want, prob, metres)) in depth.iter().zip(&REGRESSION_BOUNDS) {
+        assert_eq!(
+            *name, want,
+            "REGRESSION_BOUNDS is out of step with depth_errors()"
+        );
+        match prob {
+            Some(bound) => assert!(
+                s.max_prob_err <= bound,
+                "{name}: prob err {} exceeds {bound}",
+                s.max_prob_err
+            ),
+            None => assert!(s.max_prob_err.is_nan(), "{name}: P is not stored"),
+        }
+        assert!(
+            s.max_depth_err <= metres,
+            "{name}: depth err {} m exceeds {metres} m",
+            s.max_depth_err
+        );
+    }
+    let naive_libm = depth[1].1.max_depth_err;
+    for (name, s) in &depth[2..] {
+        assert!(
+            s.max_depth_err * 10.0 <= naive_libm,
+            "{name}: depth err {} m is not 10x below the naive f32 sums' {naive_libm} m",
+            s.max_depth_err
+        );
+    }
 }
 
 // ---- softmax + regression in depth terms ---------------------------------------------------
@@ -453,8 +578,7 @@ fn depth_errors(n: usize, seed: u64) -> Vec<(&'static str, DepthStats)> {
     rows
 }
 
-fn print_regression_table() {
-    let n = 30_000;
+fn print_regression_table(n: usize, rows: &[(&'static str, DepthStats)]) {
     println!(
         "Softmax + regression, D = {D} hypotheses uniform over [{D_MIN}, {}] m, {n} seeded pixels \
          (peaked, flat, bimodal logits):",
@@ -463,7 +587,7 @@ fn print_regression_table() {
     println!();
     println!("| path | max abs prob err | max abs depth err (m) |");
     println!("|---|---|---|");
-    for (name, s) in depth_errors(n, 7) {
+    for (name, s) in rows {
         let pe = if s.max_prob_err.is_nan() {
             "(P not stored)".to_string()
         } else {

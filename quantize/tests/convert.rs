@@ -622,11 +622,20 @@ fn cli_errors_are_one_line_with_non_zero_exit() {
     assert_eq!(code, 2);
 }
 
-/// Any real export committed on the branch (models/*.safetensors, tests/golden/*.safetensors)
-/// or named by `ADR_MVS_EXPORT` (colon-separated paths) must convert to every dtype, keep
-/// every tensor and pass `check`; skipped when there is none.
+/// The weight exports committed on the branch, relative to the workspace root: the trained
+/// edge model and the seeded paper model the golden vectors come from. Each must be found by
+/// the scan below (so neither can vanish or lose its metadata unnoticed).
+const COMMITTED_EXPORTS: [&str; 2] = [
+    "models/edge.safetensors",
+    "tests/golden/paper-seed0.safetensors",
+];
+
+/// Every real export (models/*.safetensors and tests/golden/*.safetensors that are weight
+/// exports, plus any named by `ADR_MVS_EXPORT`, colon-separated paths) converts to every dtype,
+/// keeps every tensor and passes `check`. The committed exports must be among them, so the
+/// count checked is never zero.
 #[test]
-fn real_exports_if_present() {
+fn committed_exports_convert_to_every_dtype_and_pass_check() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut files: Vec<PathBuf> = std::env::var("ADR_MVS_EXPORT")
         .map(|v| {
@@ -637,32 +646,45 @@ fn real_exports_if_present() {
         })
         .unwrap_or_default();
     for dir in ["models", "tests/golden"] {
-        let Ok(entries) = std::fs::read_dir(root.join(dir)) else {
-            continue;
-        };
-        files.extend(
-            entries
-                .flatten()
-                .map(|e| e.path())
-                .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
-                .filter(|p| is_float_export(p)),
+        let entries = std::fs::read_dir(root.join(dir))
+            .unwrap_or_else(|e| panic!("{dir}: {e} (the committed exports live there)"));
+        let mut found: Vec<PathBuf> = entries
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+            .filter(|p| is_float_export(p))
+            .collect();
+        found.sort();
+        files.extend(found);
+    }
+    for want in COMMITTED_EXPORTS {
+        let want = root.join(want);
+        assert!(
+            files.contains(&want),
+            "{} is not among the weight exports found: {files:?}",
+            want.display()
         );
     }
-    let found = files.len();
-    for p in files {
-        let model = read_export(&std::fs::read(&p).unwrap())
+    let mut checked = 0;
+    for p in &files {
+        let model = read_export(&std::fs::read(p).unwrap())
             .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert!(!model.tensors.is_empty(), "{}: no tensors", p.display());
         for dtype in [DType::F32, DType::F16, DType::I8] {
             let bytes = blob_of(&model, dtype);
             let blob = Blob::parse(bytes.as_bytes()).unwrap();
             assert_eq!(blob.len(), model.tensors.len());
             let report = check(&model, &blob);
             assert!(report.passed(), "{}: {}", p.display(), report.render());
+            assert_eq!(report.rows.len(), model.tensors.len(), "{}", p.display());
         }
+        checked += 1;
     }
-    if found == 0 {
-        eprintln!("no real export (models/, tests/golden/, ADR_MVS_EXPORT): skipped");
-    }
+    eprintln!("checked {checked} real exports: {files:?}");
+    assert!(
+        checked >= COMMITTED_EXPORTS.len(),
+        "checked {checked} exports, want at least {}",
+        COMMITTED_EXPORTS.len()
+    );
 }
 
 /// True if the file is the twin's weight export: its metadata says so and it holds no
