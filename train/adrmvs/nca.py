@@ -108,8 +108,8 @@ class NCAGather(nn.Module):
         s = self.stride
         ho, wo = h // s, w // s
         dev = x.device
-        yc = (torch.arange(ho, device=dev, dtype=torch.float32) * s).view(1, 1, ho, 1)
-        xc = (torch.arange(wo, device=dev, dtype=torch.float32) * s).view(1, 1, 1, wo)
+        yc = (torch.arange(ho, device=dev, dtype=x.dtype) * s).view(1, 1, ho, 1)
+        xc = (torch.arange(wo, device=dev, dtype=x.dtype) * s).view(1, 1, 1, wo)
         kk = torch.arange(K2, device=dev)
         ky = (kk // NCA_K - NCA_K // 2).float().view(1, K2, 1, 1)
         kx = (kk % NCA_K - NCA_K // 2).float().view(1, K2, 1, 1)

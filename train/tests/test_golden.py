@@ -91,3 +91,24 @@ def test_manifest_matches_files(stem):
             assert list(f.get_slice("input.images").get_shape()) == [3, 3, *c["size"]]
     far = next(c for c in man["cases"] if c["case"] == "far")
     assert far["gt_depth_range"][1] < far["d_min"], "far case: GT must lie below d_min"
+
+
+def test_seeded_set_exercises_every_path():
+    """The seeded goldens are worth testing against: NCA offsets reach their bound somewhere
+    and spread inside it elsewhere, probabilities are peaked, and every stage moves the depth
+    by many centimetres (a stage that returned its input would fail the 1 mm depth checks)."""
+    from adrmvs.config import MAX_OFFSET_PX
+
+    for case in ("whole", "corner", "far"):
+        t = load_file(os.path.join(GOLDEN, f"paper-seed0-{case}.safetensors"))
+        offsets = torch.cat([v.flatten() for k, v in t.items() if k.endswith(".offsets")])
+        assert offsets.abs().max() > 0.99 * MAX_OFFSET_PX, case
+        inside = (offsets.abs() > 0.1) & (offsets.abs() < 0.9 * MAX_OFFSET_PX)
+        assert inside.float().mean() > 0.3, f"{case}: offsets mostly at 0 or at the bound"
+        for k in (1, 2, 3):
+            peak = t[f"stage{k}.prob"].max(0).values
+            d = t[f"stage{k}.prob"].shape[0]
+            assert peak.max() > 0.8 and peak.mean() > 2.0 / d, f"{case} stage{k}: flat"
+            prev = t["prior.depth"] if k == 1 else t[f"stage{k - 1}.depth"]
+            moved = (t[f"stage{k}.depth"] - prev).abs()
+            assert moved.mean() > 0.01 and moved.max() > 0.05, f"{case} stage{k}: {moved.mean()}"

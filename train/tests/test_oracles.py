@@ -574,11 +574,9 @@ def test_nca_layer_matches_float64_definition(mode, stride, up, bn):
     bilinear normal / start / step at p_k, exact ray, rho = (n_k . r_c) / (n_k . r_k) on
     absolute depths, tau = (rho d_l - s_k) / t_k, trilinear cost sample with zeros outside in
     depth, omega = (1 + cos(F_c, F_k)) / 2, channel c * 9 + k; also the named offsets and
-    omega. NCA runs in float64 (the layer's offset-form arithmetic equals the literal one
-    there). GCA runs in float32 against the float64 oracle: the GCA gather builds its sample
-    positions in float32 (no offsets to promote them), so a float64 GCA layer stops in
-    grid_sample on the dtype mismatch."""
-    dtype, tol = (torch.float64, TOL) if mode == "nca" else (torch.float32, 2e-6)
+    omega. Both modes run in float64 (the layer's offset-form arithmetic equals the literal
+    one there; the gather builds its sample positions in the input's dtype)."""
+    dtype, tol = torch.float64, TOL
     b, cin, cout, d, h, w = 2, 2, 2, 4, 6, 6
     layer = _randomize(NCAConv(cin, cout, stride, mode, up=up, bn=bn), seed=61 + stride,
                        scale=0.5).to(dtype)
