@@ -17,7 +17,8 @@ cd "$(dirname "$0")/.."
 # name | file | perl substitution (applied once, must match)
 MUTATIONS=(
     "nca-rho-sign|kernel/src/ops/nca.rs|s/\(hyp \+ nb\.rho_minus_one \* \(hyp/(hyp - nb.rho_minus_one * (hyp/"
-    "softmax-logits-0.95|kernel/src/ops/softmax.rs|s/let e = math::exp\(logits\[l \* n \+ j\] - m\);/let e = math::exp(0.95 * (logits[l * n + j] - m));/"
+    "fused-softmax-logits-0.95|kernel/src/ops/softmax.rs|s/let e = math::exp\(logits\[l \* n \+ j\] - m\);(\n\s+sum\.add\(e\);\n\s+num\.add)/let e = math::exp(0.95 * (logits[l * n + j] - m));\1/"
+    "softmax-depth-logits-0.95|kernel/src/ops/softmax.rs|s/let e = math::exp\(logits\[l \* n \+ j\] - m\);/let e = math::exp(0.95 * (logits[l * n + j] - m));/"
     "halo-minus-one|kernel/src/net/tile.rs|s/let mut start = lo\.saturating_sub\(halo\);\n    let mut end = hi\.saturating_add\(halo\);/let halo = halo.saturating_sub(1);\n    let mut start = lo.saturating_sub(halo);\n    let mut end = hi.saturating_add(halo);/"
 )
 
