@@ -19,7 +19,8 @@ WEIGHTS = os.path.join(GOLDEN, "paper-seed0.safetensors")
 #: can differ.
 REL_L2 = 1e-5
 
-pytestmark = pytest.mark.skipif(not os.path.isfile(WEIGHTS), reason="tests/golden not present")
+#: The sets the manifest must list: the seeded one and the committed trained model's.
+REQUIRED_STEMS = ("paper-seed0", "edge")
 
 
 def rel_l2(got: torch.Tensor, want: torch.Tensor) -> float:
@@ -53,11 +54,13 @@ def test_batchnorm_folding_is_not_the_identity():
 
 
 def _stems():
-    path = os.path.join(GOLDEN, "manifest.json")
-    if not os.path.isfile(path):
-        return ["paper-seed0"]
-    with open(path) as f:
+    # No fallback: a missing manifest fails collection instead of testing fewer sets.
+    with open(os.path.join(GOLDEN, "manifest.json")) as f:
         return sorted(json.load(f))
+
+
+def test_manifest_lists_every_required_set():
+    assert set(REQUIRED_STEMS) <= set(_stems())
 
 
 @pytest.mark.parametrize("stem", _stems())
