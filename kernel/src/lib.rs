@@ -11,10 +11,15 @@
 //! - [`ops`]: reference operators the network is built from.
 //! - [`geometry`]: cameras, projection, homographies, depth-to-normal.
 //! - [`math`]: no_std elementary functions with measured accuracy.
+//! - [`simd`]: instruction-set variants of the hot loops and the choice between them.
 //! - [`error`]: the error types.
 #![cfg_attr(not(test), no_std)]
 #![deny(missing_docs)]
-#![forbid(unsafe_code)]
+// `unsafe` lives in `simd::x86` alone (entering AVX2 code after the CPU check).
+#![deny(unsafe_code)]
+
+#[cfg(feature = "std")]
+extern crate std;
 
 // Declared first so its macros are in scope in every module below.
 #[macro_use]
@@ -27,6 +32,7 @@ pub mod geometry;
 pub mod math;
 pub mod net;
 pub mod ops;
+pub mod simd;
 pub mod weights;
 
 pub use error::{Error, Result};

@@ -10,8 +10,10 @@ mod support;
 
 use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::ops::nca::{
-    nca, nca_geometry, nca_onto_skip, nca_scratch_len, Aggregation, NcaLevel, NcaParams, NcaWeights,
+    nca, nca_geometry, nca_onto_skip, nca_scratch_len, nca_with, Aggregation, NcaLevel, NcaParams,
+    NcaWeights,
 };
+use adr_mvs_kernel::simd::Isa;
 use adr_mvs_kernel::weights::Weights;
 use common::{assert_close, Rng};
 use support::{Dt, WeightSet, ALL_DTYPES};
@@ -133,6 +135,82 @@ impl Case {
         .unwrap();
         out
     }
+}
+
+impl Case {
+    /// [`Case::run`] on the variant `isa`, with `fill` in the scratch.
+    fn run_with(&self, isa: Isa, dt: Dt, fill: f32) -> Vec<f32> {
+        let mut out = vec![f32::NAN; self.p.output_len().unwrap()];
+        let mut scratch = vec![fill; nca_scratch_len(&self.p).unwrap() + 3];
+        nca_with(
+            isa,
+            &self.p,
+            &self.x,
+            &self.level(),
+            &self.weights(dt),
+            self.skip.as_deref(),
+            &mut out,
+            &mut scratch,
+        )
+        .unwrap();
+        out
+    }
+}
+
+/// Every instruction-set variant this machine runs against the scalar reference at awkward
+/// sizes (channels not a multiple of the 4-channel block, candidates not a multiple of the
+/// 8-lane chunk, odd maps), both strides, the up layer, GCA, every weight dtype, scratch full
+/// of NaN or of large numbers. The portable variant adds in the reference's order; AVX2 fuses
+/// multiply and add, so both are held to 1e-5 relative to the output's scale.
+#[test]
+fn every_variant_matches_the_scalar_reference() {
+    let mut rng = Rng::new(0x51AD);
+    let variants: Vec<Isa> = Isa::available().collect();
+    assert!(variants.contains(&Isa::Scalar) && variants.contains(&Isa::Portable));
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // Built with the `std` feature (the workspace's tests are), detection finds it.
+        assert!(variants.contains(&Isa::Avx2Fma), "AVX2 + FMA not detected");
+    }
+    let shapes = [
+        // (cin, cout, d, h, w, stride, up, mode)
+        (1, 4, 48, 6, 10, 1, false, Aggregation::Nca),
+        (3, 5, 13, 7, 5, 1, false, Aggregation::Nca),
+        (2, 3, 8, 8, 6, 2, false, Aggregation::Nca),
+        (5, 1, 17, 4, 6, 1, false, Aggregation::Nca),
+        (2, 3, 9, 3, 4, 1, true, Aggregation::Nca),
+        (4, 2, 32, 5, 5, 1, false, Aggregation::Gca),
+        (2, 2, 1, 3, 3, 1, false, Aggregation::Nca),
+        (1, 1, 2, 1, 1, 1, false, Aggregation::Gca),
+    ];
+    let mut compared = 0;
+    for (cin, cout, d, h, w, stride, up, mode) in shapes {
+        let c = Case::new(&mut rng, cin, cout, d, h, w, stride, up, mode, 0.8);
+        for dt in ALL_DTYPES {
+            let want = c.run_with(Isa::Scalar, dt, f32::NAN);
+            let scale = want.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+            for &isa in &variants[1..] {
+                for fill in [f32::NAN, 1e30] {
+                    let got = c.run_with(isa, dt, fill);
+                    let what =
+                        format!("{} {cin}->{cout} D{d} {h}x{w} s{stride} {dt:?}", isa.name());
+                    let worst = got
+                        .iter()
+                        .zip(&want)
+                        .map(|(g, r)| {
+                            assert!(g.is_finite(), "{what}: non-finite output");
+                            (g - r).abs() / scale
+                        })
+                        .fold(0.0f32, f32::max);
+                    assert!(
+                        worst <= 1e-5,
+                        "{what}: max error {worst:e} of scale {scale}"
+                    );
+                    compared += 1;
+                }
+            }
+        }
+    }
+    assert!(compared >= shapes.len() * ALL_DTYPES.len() * 2);
 }
 
 /// Bilinear sample of one `h x w` plane at `(x, y)`, zeros outside (grid_sample, aligned).
@@ -450,12 +528,14 @@ fn typed_errors() {
     let mut rng = Rng::new(0x4ca7);
     let c = Case::new(&mut rng, 2, 3, 4, 4, 6, 2, false, Aggregation::Nca, 1.0);
     let need = nca_scratch_len(&c.p).unwrap();
-    // column 9 C D, weights per tap 3 x C_out x 9 C, one row 9 C x 3, samples C D, depth
-    // taps 4 D and one output row D.
-    assert_eq!(
-        need,
-        2 * 9 * 4 + 3 * (2 * 9 * 3) + 2 * 9 * 3 + 2 * 4 + 4 * 4 + 4
-    );
+    // The larger of the two paths. Reference: column 9 C D, weights per tap 3 x C_out x 9 C,
+    // one row 9 C x 3, samples C D, depth taps 4 D and one output row D. Fast: weights in
+    // blocks of 4 output channels 4 x 9 C x 3, one row, nine neighbours' samples 9 C D, the
+    // column 9 C (round_up(D, 8) + 2), one block's accumulators 4 x round_up(D, 8), depth
+    // taps 4 D.
+    let reference = 2 * 9 * 4 + 3 * (2 * 9 * 3) + 2 * 9 * 3 + 2 * 4 + 4 * 4 + 4;
+    let fast = 4 * (2 * 9 * 3) + 2 * 9 * 3 + 9 * 2 * 4 + 2 * 9 * 10 + 4 * 8 + 4 * 4;
+    assert_eq!(need, reference.max(fast));
     let lv = c.level();
     let wts = c.weights(Dt::F32);
     let mut out = vec![0.0; c.p.output_len().unwrap()];

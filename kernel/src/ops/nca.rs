@@ -42,9 +42,12 @@
 //! Non-finite offsets are clamped like any other value (`max`/`min` map NaN to the lower
 //! bound), so positions are always inside the map.
 
+mod fast;
+
 use super::{check_len, checked_product};
 use crate::error::{Error, Result, ShapeError};
 use crate::math;
+use crate::simd::Isa;
 use crate::weights::Weights;
 
 /// Neighbours per output pixel (3x3).
@@ -229,11 +232,23 @@ pub fn nca_scratch_len(params: &NcaParams) -> Result<usize> {
 }
 
 /// [`nca_scratch_len`] as a saturating `const fn` of the layer's input channels, conv
-/// channels (`C_out`, or `4 C_out` for the up layers) and depth: the gathered column
-/// `9 C_in D`, the layer's weights re-laid out per depth tap `3 x conv x 9 C_in`, one
-/// weight row `9 C_in x 3` to dequantise through, one neighbour's samples `C_in x D`, its
-/// depth taps `4 D` and one output row `D`.
+/// channels (`C_out`, or `4 C_out` for the up layers) and depth: the larger of the scalar
+/// reference's and the fast path's needs, so one plan serves whichever variant
+/// [`Isa::best`] picks at run time.
 pub const fn nca_scratch_elems(in_channels: usize, conv_channels: usize, depth: usize) -> usize {
+    let reference = reference_scratch_elems(in_channels, conv_channels, depth);
+    let fast = fast::fast_scratch_elems(in_channels, conv_channels, depth);
+    if reference > fast {
+        reference
+    } else {
+        fast
+    }
+}
+
+/// The scalar reference's scratch: the gathered column `9 C_in D`, the layer's weights
+/// re-laid out per depth tap `3 x conv x 9 C_in`, one weight row `9 C_in x 3` to dequantise
+/// through, one neighbour's samples `C_in x D`, its depth taps `4 D` and one output row `D`.
+const fn reference_scratch_elems(in_channels: usize, conv_channels: usize, depth: usize) -> usize {
     let gathered = in_channels.saturating_mul(NEIGHBOURS);
     let row = gathered.saturating_mul(DEPTH_TAPS);
     gathered
@@ -521,13 +536,32 @@ pub fn nca(
     out: &mut [f32],
     scratch: &mut [f32],
 ) -> Result<()> {
+    nca_with(Isa::best(), params, x, level, weights, skip, out, scratch)
+}
+
+/// [`nca`] on a chosen instruction-set variant (tests and benchmarks; [`nca`] takes
+/// [`Isa::best`]). `Isa::Scalar` is the reference loop.
+///
+/// # Errors
+/// As [`nca`]; `Unsupported` for a variant this CPU cannot run.
+#[allow(clippy::too_many_arguments)]
+pub fn nca_with(
+    isa: Isa,
+    params: &NcaParams,
+    x: &[f32],
+    level: &NcaLevel<'_>,
+    weights: &NcaWeights<'_>,
+    skip: Option<&[f32]>,
+    out: &mut [f32],
+    scratch: &mut [f32],
+) -> Result<()> {
     let skip = match (params.up, skip) {
         (true, Some(s)) => SkipAdd::From(s),
         (true, None) => SkipAdd::Missing,
         (false, Some(s)) => SkipAdd::Unexpected(s.len()),
         (false, None) => SkipAdd::No,
     };
-    nca_layer(params, x, level, weights, skip, out, scratch)
+    nca_layer(isa, params, x, level, weights, skip, out, scratch)
 }
 
 /// An up layer whose `out` already holds the skip volume: the ReLU'd up convolution is added
@@ -546,6 +580,7 @@ pub fn nca_onto_skip(
     scratch: &mut [f32],
 ) -> Result<()> {
     nca_layer(
+        Isa::best(),
         params,
         x,
         level,
@@ -572,7 +607,9 @@ enum SkipAdd<'s> {
 }
 
 /// [`nca`] and [`nca_onto_skip`].
+#[allow(clippy::too_many_arguments)]
 fn nca_layer(
+    isa: Isa,
     params: &NcaParams,
     x: &[f32],
     level: &NcaLevel<'_>,
@@ -610,6 +647,19 @@ fn nca_layer(
             need,
             have: scratch.len(),
         }));
+    }
+    let isa = isa.checked()?;
+    if isa != Isa::Scalar {
+        return fast::run(
+            &plan,
+            x,
+            weights,
+            skip,
+            out,
+            scratch,
+            isa,
+            (gathered, conv_channels),
+        );
     }
     let (column, rest) = scratch.split_at_mut(gathered * p.depth);
     let (taps, rest) = rest.split_at_mut(conv_channels * row_len);
