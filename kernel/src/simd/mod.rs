@@ -6,9 +6,9 @@
 //! variants are tested against (`kernel/tests/simd_variants.rs`).
 //!
 //! Choice: [`Isa::best`] picks once per process. With the `std` feature (the host tools) it
-//! asks the CPU at run time (AVX2 and FMA, else the portable path); without it (bare metal)
-//! it takes what the target was compiled for (`-C target-feature=+avx2,+fma`, or the portable
-//! path). Callers that want a given variant (tests, benchmarks) pass an [`Isa`]; an
+//! asks the CPU at run time (AVX2 and FMA, else the portable path) and honours
+//! [`ISA_ENV`] (`ADR_MVS_ISA=scalar|portable|avx2`); without it (bare metal) it takes what
+//! the target was compiled for (`-C target-feature=+avx2,+fma`, or the portable path). Callers that want a given variant (tests, benchmarks) pass an [`Isa`]; an
 //! unavailable one is refused with a typed error, never run.
 
 #[cfg(target_arch = "x86_64")]
@@ -61,15 +61,26 @@ impl Isa {
         match BEST.load(Ordering::Relaxed) {
             1 => Isa::Portable,
             2 => Isa::Avx2Fma,
+            3 => Isa::Scalar,
             _ => {
-                let best = if Isa::Avx2Fma.is_available() {
-                    Isa::Avx2Fma
-                } else {
-                    Isa::Portable
+                let best = match requested() {
+                    Some(isa) if isa.is_available() => isa,
+                    _ if Isa::Avx2Fma.is_available() => Isa::Avx2Fma,
+                    _ => Isa::Portable,
                 };
                 BEST.store(best.code(), Ordering::Relaxed);
                 best
             }
+        }
+    }
+
+    /// The variant called `name` ([`Isa::name`], or `avx2`).
+    pub fn from_name(name: &str) -> Option<Isa> {
+        match name {
+            "scalar" => Some(Isa::Scalar),
+            "portable" => Some(Isa::Portable),
+            "avx2+fma" | "avx2" => Some(Isa::Avx2Fma),
+            _ => None,
         }
     }
 
@@ -96,6 +107,20 @@ impl Isa {
 
 /// [`Isa::best`]'s cache: 0 until decided, then [`Isa::code`].
 static BEST: AtomicU8 = AtomicU8::new(0);
+
+/// The environment variable that makes [`Isa::best`] take a given variant (if this CPU has
+/// it), e.g. `ADR_MVS_ISA=scalar` to run the whole network on the reference loops.
+pub const ISA_ENV: &str = "ADR_MVS_ISA";
+
+#[cfg(feature = "std")]
+fn requested() -> Option<Isa> {
+    std::env::var(ISA_ENV).ok().and_then(|v| Isa::from_name(&v))
+}
+
+#[cfg(not(feature = "std"))]
+fn requested() -> Option<Isa> {
+    None
+}
 
 #[cfg(all(target_arch = "x86_64", feature = "std"))]
 fn avx2_fma_available() -> bool {
