@@ -11,7 +11,7 @@ mod support;
 use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::ops::nca::{
     nca, nca_geometry, nca_onto_skip, nca_scratch_len, nca_with, Aggregation, NcaLevel, NcaParams,
-    NcaWeights,
+    NcaVariant, NcaWeights, VolumeLayout,
 };
 use adr_mvs_kernel::simd::Isa;
 use adr_mvs_kernel::weights::Weights;
@@ -138,29 +138,95 @@ impl Case {
 }
 
 impl Case {
-    /// [`Case::run`] on the variant `isa`, with `fill` in the scratch.
-    fn run_with(&self, isa: Isa, dt: Dt, fill: f32) -> Vec<f32> {
-        let mut out = vec![f32::NAN; self.p.output_len().unwrap()];
-        let mut scratch = vec![fill; nca_scratch_len(&self.p).unwrap() + 3];
-        nca_with(
+    /// [`Case::run`] on the variant `isa` with the volumes in `layouts` (input, output; the
+    /// case's volumes are channel-first and are converted there and back), with `fill` in
+    /// the scratch.
+    fn run_with(
+        &self,
+        isa: Isa,
+        layouts: (VolumeLayout, VolumeLayout),
+        dt: Dt,
+        fill: f32,
+    ) -> Vec<f32> {
+        let p = &self.p;
+        let (_, _, oh, ow) = p.output_dims();
+        let in_dims = (p.in_channels, p.depth, p.height, p.width);
+        let out_dims = (p.out_channels, p.depth, oh, ow);
+        let x = to_layout(&self.x, in_dims, layouts.0);
+        let skip = self
+            .skip
+            .as_ref()
+            .map(|s| to_layout(s, out_dims, layouts.1));
+        let mut out = vec![f32::NAN; p.output_len().unwrap()];
+        let mut scratch = vec![fill; nca_scratch_len(p).unwrap() + 3];
+        let variant = NcaVariant {
             isa,
-            &self.p,
-            &self.x,
+            input: layouts.0,
+            output: layouts.1,
+        };
+        nca_with(
+            variant,
+            p,
+            &x,
             &self.level(),
             &self.weights(dt),
-            self.skip.as_deref(),
+            skip.as_deref(),
             &mut out,
             &mut scratch,
         )
         .unwrap();
-        out
+        from_layout(&out, out_dims, layouts.1)
+    }
+}
+
+/// A channel-first `(C, D, h, w)` volume in `layout`.
+fn to_layout(
+    v: &[f32],
+    (c, d, h, w): (usize, usize, usize, usize),
+    layout: VolumeLayout,
+) -> Vec<f32> {
+    match layout {
+        VolumeLayout::ChannelFirst => v.to_vec(),
+        VolumeLayout::PixelMajor => {
+            let mut out = vec![0.0; v.len()];
+            for ci in 0..c {
+                for l in 0..d {
+                    for px in 0..h * w {
+                        out[(px * c + ci) * d + l] = v[(ci * d + l) * h * w + px];
+                    }
+                }
+            }
+            out
+        }
+    }
+}
+
+/// A volume in `layout` as channel-first `(C, D, h, w)`.
+fn from_layout(
+    v: &[f32],
+    (c, d, h, w): (usize, usize, usize, usize),
+    layout: VolumeLayout,
+) -> Vec<f32> {
+    match layout {
+        VolumeLayout::ChannelFirst => v.to_vec(),
+        VolumeLayout::PixelMajor => {
+            let mut out = vec![0.0; v.len()];
+            for ci in 0..c {
+                for l in 0..d {
+                    for px in 0..h * w {
+                        out[(ci * d + l) * h * w + px] = v[(px * c + ci) * d + l];
+                    }
+                }
+            }
+            out
+        }
     }
 }
 
 /// Every instruction-set variant this machine runs against the scalar reference at awkward
 /// sizes (channels not a multiple of the 4-channel block, candidates not a multiple of the
-/// 8-lane chunk, odd maps), both strides, the up layer, GCA, every weight dtype, scratch full
-/// of NaN or of large numbers. The portable variant adds in the reference's order; AVX2 fuses
+/// 8-lane chunk, odd maps), both strides, the up layer, GCA, every weight dtype, every pair of
+/// volume layouts, scratch full of NaN or of large numbers. The portable variant adds in the reference's order; AVX2 fuses
 /// multiply and add, so both are held to 1e-5 relative to the output's scale.
 #[test]
 fn every_variant_matches_the_scalar_reference() {
@@ -182,17 +248,27 @@ fn every_variant_matches_the_scalar_reference() {
         (2, 2, 1, 3, 3, 1, false, Aggregation::Nca),
         (1, 1, 2, 1, 1, 1, false, Aggregation::Gca),
     ];
+    let cf = VolumeLayout::ChannelFirst;
+    let pm = VolumeLayout::PixelMajor;
+    let runs = [
+        (f32::NAN, (cf, cf)),
+        (1e30, (pm, pm)),
+        (f32::NAN, (cf, pm)),
+        (1e30, (pm, cf)),
+    ];
     let mut compared = 0;
     for (cin, cout, d, h, w, stride, up, mode) in shapes {
         let c = Case::new(&mut rng, cin, cout, d, h, w, stride, up, mode, 0.8);
         for dt in ALL_DTYPES {
-            let want = c.run_with(Isa::Scalar, dt, f32::NAN);
+            let want = c.run_with(Isa::Scalar, (cf, cf), dt, f32::NAN);
             let scale = want.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
             for &isa in &variants[1..] {
-                for fill in [f32::NAN, 1e30] {
-                    let got = c.run_with(isa, dt, fill);
-                    let what =
-                        format!("{} {cin}->{cout} D{d} {h}x{w} s{stride} {dt:?}", isa.name());
+                for (fill, layouts) in runs {
+                    let got = c.run_with(isa, layouts, dt, fill);
+                    let what = format!(
+                        "{} {layouts:?} {cin}->{cout} D{d} {h}x{w} s{stride} {dt:?}",
+                        isa.name()
+                    );
                     let worst = got
                         .iter()
                         .zip(&want)
@@ -210,7 +286,7 @@ fn every_variant_matches_the_scalar_reference() {
             }
         }
     }
-    assert!(compared >= shapes.len() * ALL_DTYPES.len() * 2);
+    assert!(compared >= shapes.len() * ALL_DTYPES.len() * runs.len());
 }
 
 /// Bilinear sample of one `h x w` plane at `(x, y)`, zeros outside (grid_sample, aligned).

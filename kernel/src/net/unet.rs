@@ -19,8 +19,10 @@ use crate::arena::{Arena, ArenaPlan};
 use crate::error::{Error, Result, ShapeError};
 use crate::ops::check_len;
 use crate::ops::nca::{
-    nca, nca_onto_skip, nca_scratch_elems, nca_scratch_len, Aggregation, NcaLevel, NcaParams,
+    nca_onto_skip_with, nca_scratch_elems, nca_scratch_len, nca_with, Aggregation, NcaLevel,
+    NcaParams, NcaVariant, VolumeLayout,
 };
+use crate::simd::Isa;
 
 /// Levels of the pyramid (the input level and three below it).
 pub const UNET_LEVELS: usize = 4;
@@ -262,13 +264,34 @@ pub fn unet(
         let level = levels.get(l).ok_or(ShapeError::Overflow)?;
         Ok((p, level, w))
     };
+    // The cost comes in and the logits go out channel-first; on the fast paths the volumes
+    // in between are pixel-major (each pixel's C x D values contiguous for the gather).
+    let isa = Isa::best();
+    let inner = if isa == Isa::Scalar {
+        VolumeLayout::ChannelFirst
+    } else {
+        VolumeLayout::PixelMajor
+    };
+    let variant = |i: usize| NcaVariant {
+        isa,
+        input: if i == 0 {
+            VolumeLayout::ChannelFirst
+        } else {
+            inner
+        },
+        output: if i + 1 == UNET_LAYERS {
+            VolumeLayout::ChannelFirst
+        } else {
+            inner
+        },
+    };
     let run = |i: usize, x: &[f32], out: &mut [f32], sc: &mut [f32]| {
         let (p, level, w) = layer(i)?;
         let (out_len, sc_len) = (p.output_len()?, nca_scratch_len(&p)?);
         let out = out.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
         let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
         let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
-        nca(&p, x, level, w, None, out, sc)
+        nca_with(variant(i), &p, x, level, w, None, out, sc)
     };
     // An up layer adds onto its skip volume in place.
     let run_up = |i: usize, x: &[f32], skip: &mut [f32], sc: &mut [f32]| {
@@ -277,7 +300,7 @@ pub fn unet(
         let skip = skip.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
         let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
         let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
-        nca_onto_skip(&p, x, level, w, skip, sc)
+        nca_onto_skip_with(variant(i), &p, x, level, w, skip, sc)
     };
     run(0, cost_logits, c0, scratch)?;
     run(1, c0, work, scratch)?;

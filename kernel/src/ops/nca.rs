@@ -76,6 +76,43 @@ pub enum Aggregation {
     Gca,
 }
 
+/// How a layer's cost volume lies in its slice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum VolumeLayout {
+    /// `(C, D, h, w)`: one plane per channel and candidate (the twin's layout, and the cost
+    /// and logits of a stage).
+    ChannelFirst,
+    /// `(h, w, C, D)`: each pixel's `C x D` values contiguous, so one bilinear tap of the
+    /// gather is one run of vectors (the U-Net's inner volumes on the fast paths).
+    PixelMajor,
+}
+
+/// Which implementation runs a layer and the layouts of its input and output (the skip of an
+/// up layer has the output's layout).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct NcaVariant {
+    /// The instruction-set variant ([`Isa::Scalar`] is the reference loop, channel-first
+    /// only).
+    pub isa: Isa,
+    /// Layout of the input volume.
+    pub input: VolumeLayout,
+    /// Layout of the output (and skip) volume.
+    pub output: VolumeLayout,
+}
+
+impl NcaVariant {
+    /// `isa` on channel-first volumes in and out.
+    pub const fn channel_first(isa: Isa) -> Self {
+        NcaVariant {
+            isa,
+            input: VolumeLayout::ChannelFirst,
+            output: VolumeLayout::ChannelFirst,
+        }
+    }
+}
+
 /// Shape and options of one NCA / GCA layer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -536,17 +573,20 @@ pub fn nca(
     out: &mut [f32],
     scratch: &mut [f32],
 ) -> Result<()> {
-    nca_with(Isa::best(), params, x, level, weights, skip, out, scratch)
+    let variant = NcaVariant::channel_first(Isa::best());
+    nca_with(variant, params, x, level, weights, skip, out, scratch)
 }
 
-/// [`nca`] on a chosen instruction-set variant (tests and benchmarks; [`nca`] takes
-/// [`Isa::best`]). `Isa::Scalar` is the reference loop.
+/// [`nca`] on a chosen implementation and volume layouts (the U-Net, tests and benchmarks;
+/// [`nca`] takes [`Isa::best`] on channel-first volumes). `Isa::Scalar` is the reference
+/// loop.
 ///
 /// # Errors
-/// As [`nca`]; `Unsupported` for a variant this CPU cannot run.
+/// As [`nca`]; `Unsupported` for an instruction set this CPU cannot run, or a pixel-major
+/// volume asked of the scalar reference.
 #[allow(clippy::too_many_arguments)]
 pub fn nca_with(
-    isa: Isa,
+    variant: NcaVariant,
     params: &NcaParams,
     x: &[f32],
     level: &NcaLevel<'_>,
@@ -561,7 +601,7 @@ pub fn nca_with(
         (false, Some(s)) => SkipAdd::Unexpected(s.len()),
         (false, None) => SkipAdd::No,
     };
-    nca_layer(isa, params, x, level, weights, skip, out, scratch)
+    nca_layer(variant, params, x, level, weights, skip, out, scratch)
 }
 
 /// An up layer whose `out` already holds the skip volume: the ReLU'd up convolution is added
@@ -579,8 +619,25 @@ pub fn nca_onto_skip(
     out_and_skip: &mut [f32],
     scratch: &mut [f32],
 ) -> Result<()> {
+    let variant = NcaVariant::channel_first(Isa::best());
+    nca_onto_skip_with(variant, params, x, level, weights, out_and_skip, scratch)
+}
+
+/// [`nca_onto_skip`] on a chosen implementation and volume layouts (as [`nca_with`]).
+///
+/// # Errors
+/// As [`nca_onto_skip`] and [`nca_with`].
+pub fn nca_onto_skip_with(
+    variant: NcaVariant,
+    params: &NcaParams,
+    x: &[f32],
+    level: &NcaLevel<'_>,
+    weights: &NcaWeights<'_>,
+    out_and_skip: &mut [f32],
+    scratch: &mut [f32],
+) -> Result<()> {
     nca_layer(
-        Isa::best(),
+        variant,
         params,
         x,
         level,
@@ -609,7 +666,7 @@ enum SkipAdd<'s> {
 /// [`nca`] and [`nca_onto_skip`].
 #[allow(clippy::too_many_arguments)]
 fn nca_layer(
-    isa: Isa,
+    variant: NcaVariant,
     params: &NcaParams,
     x: &[f32],
     level: &NcaLevel<'_>,
@@ -648,7 +705,7 @@ fn nca_layer(
             have: scratch.len(),
         }));
     }
-    let isa = isa.checked()?;
+    let isa = variant.isa.checked()?;
     if isa != Isa::Scalar {
         return fast::run(
             &plan,
@@ -657,9 +714,15 @@ fn nca_layer(
             skip,
             out,
             scratch,
-            isa,
+            variant,
             (gathered, conv_channels),
         );
+    }
+    if variant != NcaVariant::channel_first(Isa::Scalar) {
+        return Err(Error::Shape(ShapeError::Unsupported {
+            what: "pixel-major volumes on the scalar reference",
+            got: 0,
+        }));
     }
     let (column, rest) = scratch.split_at_mut(gathered * p.depth);
     let (taps, rest) = rest.split_at_mut(conv_channels * row_len);

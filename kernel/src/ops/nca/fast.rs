@@ -16,9 +16,12 @@
 //! equals the reference up to the `+ 0 * v` of zero-weight taps); with FMA each product is
 //! fused into its sum.
 
-use super::{NcaWeights, Neighbour, Plan, SkipAdd, DEPTH_TAPS, DEPTH_TAP_FIELDS, NEIGHBOURS};
+use super::{
+    NcaVariant, NcaWeights, Neighbour, Plan, SkipAdd, VolumeLayout, DEPTH_TAPS, DEPTH_TAP_FIELDS,
+    NEIGHBOURS,
+};
 use crate::error::{Result, ShapeError};
-use crate::simd::{conv_depth_block, Isa, CONV_LANES, CONV_OC_BLOCK};
+use crate::simd::{conv_depth_block, CONV_LANES, CONV_OC_BLOCK};
 
 /// Candidates rounded up to whole vector chunks.
 pub(super) const fn padded_depth(depth: usize) -> usize {
@@ -58,9 +61,10 @@ pub(super) fn run(
     skip: SkipAdd<'_>,
     out: &mut [f32],
     scratch: &mut [f32],
-    isa: Isa,
+    variant: NcaVariant,
     (gathered, conv_channels): (usize, usize),
 ) -> Result<()> {
+    let isa = variant.isa;
     let p = plan.p;
     let level = plan.level;
     let (h, w, d) = (p.height, p.width, p.depth);
@@ -115,7 +119,10 @@ pub(super) fn run(
             let centre = (p.stride * i) * w + p.stride * j;
             let c_s = level.start.get(centre).copied().unwrap_or(0.0);
             let c_t = level.step.get(centre).copied().unwrap_or(0.0);
-            sample_neighbours(&nbs, x, plane, cd, samples);
+            match variant.input {
+                VolumeLayout::ChannelFirst => sample_neighbours(&nbs, x, plane, cd, samples),
+                VolumeLayout::PixelMajor => sample_neighbours_pixel_major(&nbs, x, cd, samples),
+            }
             for (k, nb) in nbs.iter().enumerate() {
                 depth_taps_of(nb, c_s, c_t, level.depth_base, d, depth_taps);
                 let s_k = &samples[k * cd..(k + 1) * cd];
@@ -152,9 +159,14 @@ pub(super) fn run(
                     } else {
                         (oc, i, j)
                     };
+                    // Channel-first: candidates a plane apart; pixel-major: contiguous.
+                    let (first, step) = match variant.output {
+                        VolumeLayout::ChannelFirst => (oo * d * out_plane + y * ow + xo, out_plane),
+                        VolumeLayout::PixelMajor => (((y * ow + xo) * p.out_channels + oo) * d, 1),
+                    };
                     for (l, &a) in acc[o * dp..o * dp + d].iter().enumerate() {
                         let v = if p.relu && a < 0.0 { 0.0 } else { a };
-                        let at = (oo * d + l) * out_plane + y * ow + xo;
+                        let at = first + l * step;
                         // at < C_out D H W = out_len (oo < C_out, y < H, xo < W).
                         let Some(slot) = out.get_mut(at) else {
                             return Err(ShapeError::Overflow.into());
@@ -191,6 +203,31 @@ fn sample_neighbours(
             if let Some(slot) = samples.get_mut(k * cd + v) {
                 *slot = s;
             }
+        }
+    }
+}
+
+/// [`sample_neighbours`] from a pixel-major `(h, w, C, D)` volume: each tap's `C D` values
+/// are contiguous, so a neighbour's samples are four runs of vector multiply-adds (in tap
+/// order, as the channel-first form).
+fn sample_neighbours_pixel_major(
+    nbs: &[Neighbour; NEIGHBOURS],
+    x: &[f32],
+    cd: usize,
+    samples: &mut [f32],
+) {
+    for (nb, dst) in nbs.iter().zip(samples.chunks_exact_mut(cd)) {
+        let t = &nb.taps;
+        let run = |n: usize| x.get(t[n].0 * cd..(t[n].0 + 1) * cd).unwrap_or(&[]);
+        let (r0, r1, r2, r3) = (run(0), run(1), run(2), run(3));
+        let (w0, w1, w2, w3) = (t[0].1, t[1].1, t[2].1, t[3].1);
+        if r0.len() != cd || r1.len() != cd || r2.len() != cd || r3.len() != cd {
+            // Taps index inside the map by construction; zeros keep a bad one harmless.
+            dst.fill(0.0);
+            continue;
+        }
+        for ((((o, &a), &b), &c), &e) in dst.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3) {
+            *o = w0 * a + w1 * b + w2 * c + w3 * e;
         }
     }
 }
