@@ -15,7 +15,7 @@
 //! - [`error`]: the error types.
 #![cfg_attr(not(test), no_std)]
 #![deny(missing_docs)]
-// `unsafe` lives in `simd::x86` alone (entering AVX2 code after the CPU check).
+// `unsafe` lives in `simd::x86` and `simd::neon` alone (entering target-feature code).
 #![deny(unsafe_code)]
 
 #[cfg(feature = "std")]

@@ -233,10 +233,13 @@ fn every_variant_matches_the_scalar_reference() {
     let mut rng = Rng::new(0x51AD);
     let variants: Vec<Isa> = Isa::available().collect();
     assert!(variants.contains(&Isa::Scalar) && variants.contains(&Isa::Portable));
+    // Built with the `std` feature (the kernel's tests are), detection finds the CPU's.
+    #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-        // Built with the `std` feature (the workspace's tests are), detection finds it.
         assert!(variants.contains(&Isa::Avx2Fma), "AVX2 + FMA not detected");
     }
+    #[cfg(target_arch = "aarch64")]
+    assert!(variants.contains(&Isa::Neon), "NEON is part of aarch64");
     let shapes = [
         // (cin, cout, d, h, w, stride, up, mode)
         (1, 4, 48, 6, 10, 1, false, Aggregation::Nca),

@@ -2,15 +2,18 @@
 //!
 //! Every fast path exists as portable Rust (built for any target, the bare-metal default) and,
 //! where it pays, as an explicit-SIMD variant isolated per instruction set (`x86` for AVX2 +
-//! FMA). The scalar reference of each operator stays in its own module and is the oracle the
+//! FMA, `neon` for aarch64). The scalar reference of each operator stays in its own module and is the oracle the
 //! variants are tested against (`kernel/tests/simd_variants.rs`).
 //!
 //! Choice: [`Isa::best`] picks once per process. With the `std` feature (the host tools) it
 //! asks the CPU at run time (AVX2 and FMA, else the portable path) and honours
-//! [`ISA_ENV`] (`ADR_MVS_ISA=scalar|portable|avx2`); without it (bare metal) it takes what
-//! the target was compiled for (`-C target-feature=+avx2,+fma`, or the portable path). Callers that want a given variant (tests, benchmarks) pass an [`Isa`]; an
+//! [`ISA_ENV`] (`ADR_MVS_ISA=scalar|portable|avx2|neon`); without it (bare metal) it takes
+//! what the target was compiled for (`-C target-feature=+avx2,+fma`, or the portable path).
+//! On aarch64 NEON is part of the architecture and always taken. Callers that want a given variant (tests, benchmarks) pass an [`Isa`]; an
 //! unavailable one is refused with a typed error, never run.
 
+#[cfg(target_arch = "aarch64")]
+mod neon;
 #[cfg(target_arch = "x86_64")]
 mod x86;
 
@@ -28,11 +31,13 @@ pub enum Isa {
     Portable,
     /// The fast path with explicit AVX2 + FMA (x86-64 CPUs that have both).
     Avx2Fma,
+    /// The fast path with explicit NEON (aarch64, where NEON is always present).
+    Neon,
 }
 
 impl Isa {
     /// Every variant, the reference first.
-    pub const ALL: [Isa; 3] = [Isa::Scalar, Isa::Portable, Isa::Avx2Fma];
+    pub const ALL: [Isa; 4] = [Isa::Scalar, Isa::Portable, Isa::Avx2Fma, Isa::Neon];
 
     /// The variant's name, as benchmarks and `--profile` print it.
     pub const fn name(self) -> &'static str {
@@ -40,6 +45,7 @@ impl Isa {
             Isa::Scalar => "scalar",
             Isa::Portable => "portable",
             Isa::Avx2Fma => "avx2+fma",
+            Isa::Neon => "neon",
         }
     }
 
@@ -48,6 +54,7 @@ impl Isa {
         match self {
             Isa::Scalar | Isa::Portable => true,
             Isa::Avx2Fma => avx2_fma_available(),
+            Isa::Neon => cfg!(all(target_arch = "aarch64", target_feature = "neon")),
         }
     }
 
@@ -62,10 +69,12 @@ impl Isa {
             1 => Isa::Portable,
             2 => Isa::Avx2Fma,
             3 => Isa::Scalar,
+            4 => Isa::Neon,
             _ => {
                 let best = match requested() {
                     Some(isa) if isa.is_available() => isa,
                     _ if Isa::Avx2Fma.is_available() => Isa::Avx2Fma,
+                    _ if Isa::Neon.is_available() => Isa::Neon,
                     _ => Isa::Portable,
                 };
                 BEST.store(best.code(), Ordering::Relaxed);
@@ -80,6 +89,7 @@ impl Isa {
             "scalar" => Some(Isa::Scalar),
             "portable" => Some(Isa::Portable),
             "avx2+fma" | "avx2" => Some(Isa::Avx2Fma),
+            "neon" => Some(Isa::Neon),
             _ => None,
         }
     }
@@ -101,6 +111,7 @@ impl Isa {
             Isa::Scalar => 3,
             Isa::Portable => 1,
             Isa::Avx2Fma => 2,
+            Isa::Neon => 4,
         }
     }
 }
@@ -170,6 +181,10 @@ pub(crate) fn conv_depth_block(
         Isa::Avx2Fma => {
             #[cfg(target_arch = "x86_64")]
             x86::conv_depth_block(w, column, (g_count, stride, dp), bias, acc);
+        }
+        Isa::Neon => {
+            #[cfg(target_arch = "aarch64")]
+            neon::conv_depth_block(w, column, (g_count, stride, dp), bias, acc);
         }
     }
     Ok(())
