@@ -1,0 +1,210 @@
+//! The NCA layer at network shapes on every SIMD variant, against this machine's measured
+//! FMA peak. Run with `cargo bench -p adr-mvs-kernel --bench nca`.
+//!
+//! - `fma_peak`: twelve independent chains of 8-lane fused multiply-adds (AVX2 + FMA, where
+//!   the CPU has them): the most multiply-adds one core can retire per second, the roofline
+//!   ceiling the layer's figures are read against (throughput in elements = MACs).
+//! - `nca/<layer>/<variant>`: one U-Net layer of the edge configuration's stage 1 at the
+//!   default tile window (96 x 96 half-resolution pixels, D = 48), f32 weights; throughput in
+//!   MACs of the `(3,1,1)` convolution after the gather (`h' w' conv_channels 27 C_in D`), so
+//!   `Melem/s` reads as MMAC/s.
+#![allow(missing_docs, clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use adr_mvs_kernel::ops::nca::{
+    nca_scratch_len, nca_with, Aggregation, NcaLevel, NcaParams, NcaVariant, NcaWeights,
+    VolumeLayout,
+};
+use adr_mvs_kernel::simd::Isa;
+use adr_mvs_kernel::weights::Weights;
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use std::hint::black_box;
+use std::time::Duration;
+
+/// Deterministic pseudo-random values in [lo, hi).
+fn values(n: usize, seed: u32, lo: f32, hi: f32) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9) | 1;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            lo + (hi - lo) * ((s >> 8) as f32 / (1u32 << 24) as f32)
+        })
+        .collect()
+}
+
+/// Fused multiply-adds per call of [`fma_chains`]: iterations x chains x lanes.
+#[cfg(target_arch = "x86_64")]
+const FMA_ITERS: usize = 1 << 16;
+#[cfg(target_arch = "x86_64")]
+const FMA_CHAINS: usize = 12;
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn fma_chains(seed: f32) -> f32 {
+    use std::arch::x86_64::{_mm256_fmadd_ps, _mm256_set1_ps, _mm256_storeu_ps};
+    let m = _mm256_set1_ps(0.999_999);
+    let a = _mm256_set1_ps(1e-7);
+    let mut acc = [_mm256_set1_ps(seed); FMA_CHAINS];
+    for _ in 0..FMA_ITERS {
+        for x in acc.iter_mut() {
+            *x = _mm256_fmadd_ps(*x, m, a);
+        }
+    }
+    let mut lanes = [0.0f32; 8];
+    let mut sum = 0.0;
+    for x in acc {
+        // SAFETY: `lanes` holds 8 f32, the store writes exactly 8 (unaligned store).
+        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), x) };
+        sum += lanes.iter().sum::<f32>();
+    }
+    sum
+}
+
+fn fma_peak(c: &mut Criterion) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        let mut g = c.benchmark_group("fma_peak");
+        g.throughput(Throughput::Elements((FMA_ITERS * FMA_CHAINS * 8) as u64));
+        g.bench_function("avx2_8lane_x12", |b| {
+            // SAFETY: the CPU reports AVX2 and FMA (checked above).
+            b.iter(|| unsafe { fma_chains(black_box(1.0)) })
+        });
+        g.finish();
+    }
+    let _ = c;
+}
+
+/// One layer's owned inputs.
+struct Layer {
+    name: &'static str,
+    p: NcaParams,
+    x: Vec<f32>,
+    start: Vec<f32>,
+    step: Vec<f32>,
+    normal: Vec<f32>,
+    feat: Vec<f32>,
+    conv: Vec<f32>,
+    bias: Vec<f32>,
+    offset: Vec<f32>,
+    offset_bias: Vec<f32>,
+    skip: Option<Vec<f32>>,
+}
+
+impl Layer {
+    fn new(
+        name: &'static str,
+        cin: usize,
+        cout: usize,
+        side: usize,
+        stride: usize,
+        up: bool,
+    ) -> Self {
+        let d = 48;
+        let p = NcaParams {
+            in_channels: cin,
+            out_channels: cout,
+            depth: d,
+            height: side,
+            width: side,
+            feat_channels: 8,
+            stride,
+            up,
+            relu: true,
+            mode: Aggregation::Nca,
+        };
+        let n = side * side;
+        let conv_ch = cout * if up { 4 } else { 1 };
+        let mut normal = values(3 * n, 3, -0.3, 0.3);
+        for z in &mut normal[2 * n..] {
+            *z = -0.95;
+        }
+        Layer {
+            name,
+            p,
+            x: values(cin * d * n, 1, -1.0, 1.0),
+            start: values(n, 2, -0.6, -0.4),
+            step: values(n, 4, 0.02, 0.03),
+            normal,
+            feat: values(8 * n, 5, -1.0, 1.0),
+            conv: values(conv_ch * cin * 27, 6, -0.2, 0.2),
+            bias: values(conv_ch, 7, -0.1, 0.1),
+            offset: values(18 * 27, 8, -0.5, 0.5),
+            offset_bias: values(18, 9, -0.5, 0.5),
+            skip: up.then(|| values(p.output_len().unwrap(), 10, -1.0, 1.0)),
+        }
+    }
+
+    /// MACs of the depth convolution after the gather.
+    fn macs(&self) -> u64 {
+        let (ho, wo) = self.p.gather_dims();
+        let conv_ch = self.p.out_channels * if self.p.up { 4 } else { 1 };
+        (ho * wo * conv_ch * 27 * self.p.in_channels * self.p.depth) as u64
+    }
+}
+
+fn nca_layers(c: &mut Criterion) {
+    // Edge stage 1 at a 96 x 96 half-resolution window: conv2 (level 1), conv4 (level 2),
+    // conv9 (up, level 2 -> 1).
+    let layers = [
+        Layer::new("conv2_8to8_48x48", 8, 8, 48, 1, false),
+        Layer::new("conv4_16to16_24x24", 16, 16, 24, 1, false),
+        Layer::new("conv9_up_16to8_24x24", 16, 8, 24, 1, true),
+    ];
+    let mut g = c.benchmark_group("nca");
+    g.sample_size(10);
+    g.measurement_time(Duration::from_secs(3));
+    for layer in &layers {
+        g.throughput(Throughput::Elements(layer.macs()));
+        let level = NcaLevel {
+            start: &layer.start,
+            step: &layer.step,
+            normal: &layer.normal,
+            feat: &layer.feat,
+            fx: 40.0,
+            fy: 40.0,
+            cx: 24.0,
+            cy: 24.0,
+            depth_base: 570.0,
+        };
+        let w = NcaWeights {
+            conv: Weights::f32(&layer.conv),
+            bias: Some(&layer.bias),
+            offset: Weights::f32(&layer.offset),
+            offset_bias: &layer.offset_bias,
+        };
+        let mut out = vec![0.0; layer.p.output_len().unwrap()];
+        let mut scratch = vec![0.0; nca_scratch_len(&layer.p).unwrap()];
+        for isa in Isa::available() {
+            let layout = if isa == Isa::Scalar {
+                VolumeLayout::ChannelFirst
+            } else {
+                VolumeLayout::PixelMajor
+            };
+            let variant = NcaVariant {
+                isa,
+                input: layout,
+                output: layout,
+            };
+            g.bench_function(BenchmarkId::new(layer.name, isa.name()), |b| {
+                b.iter(|| {
+                    nca_with(
+                        variant,
+                        &layer.p,
+                        black_box(&layer.x),
+                        &level,
+                        &w,
+                        layer.skip.as_deref(),
+                        &mut out,
+                        &mut scratch,
+                    )
+                    .unwrap()
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, fma_peak, nca_layers);
+criterion_main!(benches);
