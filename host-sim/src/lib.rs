@@ -11,6 +11,7 @@ pub mod metrics;
 pub mod pfm;
 pub mod pictures;
 pub mod pointcloud;
+pub mod profile;
 pub mod synth;
 pub mod tiling;
 

@@ -63,6 +63,7 @@ fn args(data: &Path, out: &Path) -> RunArgs {
         no_pictures: false,
         ply: true,
         json: Some(out.join("run.json")),
+        profile: false,
     }
 }
 

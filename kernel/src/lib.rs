@@ -12,6 +12,7 @@
 //! - [`geometry`]: cameras, projection, homographies, depth-to-normal.
 //! - [`math`]: no_std elementary functions with measured accuracy.
 //! - [`simd`]: instruction-set variants of the hot loops and the choice between them.
+//! - [`profile`]: block and MAC hooks for a host profiler (no-ops on bare metal).
 //! - [`error`]: the error types.
 #![cfg_attr(not(test), no_std)]
 #![deny(missing_docs)]
@@ -32,6 +33,7 @@ pub mod geometry;
 pub mod math;
 pub mod net;
 pub mod ops;
+pub mod profile;
 pub mod simd;
 pub mod weights;
 

@@ -79,6 +79,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         config.halo,
         config.source_extra
     );
+    crate::profile::start();
     let out = run_view(&weights, sample, &config, threads)?;
     write_outputs(
         &args.out,
@@ -114,8 +115,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         started.elapsed().as_secs_f64(),
         args.out.display()
     );
+    let profile = crate::profile::totals();
+    print!("\n{}", crate::profile::table(&profile));
     if let Some(path) = &args.json {
-        crate::dataset::write_bytes(path, json_with_totals(Some(&report), &totals).as_bytes())?;
+        let json = json_with_totals(Some(&report), &totals);
+        let json = crate::profile::with_profile(&json, &profile);
+        crate::dataset::write_bytes(path, json.as_bytes())?;
     }
     Ok(())
 }

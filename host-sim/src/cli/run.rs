@@ -68,9 +68,14 @@ pub struct RunArgs {
     /// Also write PLY point clouds.
     #[arg(long)]
     pub ply: bool,
-    /// Also write eval's JSON report plus arena_bytes, tiles, tiles_split, wall_s, threads.
+    /// Also write eval's JSON report plus arena_bytes, tiles, tiles_split, wall_s, threads
+    /// (and the profile with --profile).
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Print time, GMAC and GMAC/s per network block (FPN, DRP, cost, U-Net, readout, NDR)
+    /// and stage, summed over tiles and workers.
+    #[arg(long)]
+    pub profile: bool,
 }
 
 /// The tile geometry options shared by `run` and `plan`.
@@ -156,6 +161,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
         pictures: !args.no_pictures,
         ply: args.ply,
     };
+    if args.profile {
+        crate::profile::start();
+    }
     let started = Instant::now();
     let mut totals = RunTotals::default();
     let mut has_gt = true;
@@ -185,8 +193,16 @@ pub fn run(args: &RunArgs) -> Result<()> {
         None
     };
     println!("{}", totals_line(&totals));
+    let profile = args.profile.then(crate::profile::totals);
+    if let Some(rows) = &profile {
+        print!("{}", crate::profile::table(rows));
+    }
     if let Some(path) = &args.json {
-        write_json(path, report.as_ref(), &totals)?;
+        let mut json = json_with_totals(report.as_ref(), &totals);
+        if let Some(rows) = &profile {
+            json = crate::profile::with_profile(&json, rows);
+        }
+        crate::dataset::write_bytes(path, json.as_bytes())?;
     }
     Ok(())
 }
@@ -372,8 +388,4 @@ pub fn json_with_totals(report: Option<&EvalReport>, t: &RunTotals) -> String {
         }
         None => format!("{{\n{extra}"),
     }
-}
-
-fn write_json(path: &Path, report: Option<&EvalReport>, t: &RunTotals) -> Result<()> {
-    crate::dataset::write_bytes(path, json_with_totals(report, t).as_bytes())
 }

@@ -127,6 +127,8 @@ pub fn similarity(
     )?;
     check_len("candidates", candidates.len(), vol)?;
     check_len("similarity", similarity.len(), vol)?;
+    // Bilinear warp (4 taps) plus the correlation, per channel and candidate.
+    crate::profile::macs(&[vol, c, 5]);
     let have = scratch.len();
     let warped = scratch
         .get_mut(..c)

@@ -17,6 +17,7 @@ use crate::error::{Error, Result, ShapeError};
 use crate::geometry::{Camera, DepthRange, PairHomography};
 use crate::ops::check_len;
 use crate::ops::sample::MapDims;
+use crate::profile::{self, Block};
 
 /// Most views (reference plus sources) one job may have.
 pub const MAX_VIEWS: usize = 8;
@@ -292,6 +293,7 @@ pub fn forward(
     let ref_feats = s.alloc::<f32>(fc.checked_mul(n).ok_or(ShapeError::Overflow)?)?;
     let src_feats = s.alloc::<f32>(source_total)?;
     let (ref_image, src_images) = (&job.images[0], &job.images[1..]);
+    let fpn_span = profile::span(Block::Fpn, None);
     fpn_features(
         &weights.model.fpn,
         ref_image.pixels,
@@ -313,6 +315,7 @@ pub fn forward(
             f,
         )?;
     }
+    drop(fpn_span);
     let mut rest: &[f32] = src_feats;
     for (slot, &len) in sources.iter_mut().zip(&source_lens).take(v - 1) {
         let (f, tail) = rest.split_at(len);
@@ -521,6 +524,7 @@ pub(crate) fn forward_from_features(
         confidence: [conf1, conf2, &mut **confidence],
     };
     run_stages(weights, &inputs, d_m, &mut s, &mut stage_out)?;
+    let _p = profile::span(Block::Ndr, None);
     refine_depth(
         &weights.ndr,
         stage_out.depth[2],

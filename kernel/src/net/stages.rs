@@ -16,6 +16,7 @@ use crate::ops::check_len;
 use crate::ops::nca::NcaLevel;
 use crate::ops::sample::MapDims;
 use crate::ops::softmax::{softmax_regression, Confidence, Hypotheses};
+use crate::profile::{self, Block};
 
 /// Lower bound of the mono range's span `r_max - r_min` (the twin's `clamp_min(1e-12)`).
 const MONO_SPAN_EPS: f32 = 1e-12;
@@ -326,16 +327,20 @@ pub fn run_stages(
         for (a, &c) in start.iter_mut().zip(d_cur) {
             *a = c + base;
         }
-        depth_range(
-            drp,
-            &*start,
-            inputs.prior_normal,
-            (h, w),
-            inputs.k_half,
-            inputs.scale,
-            &mut s,
-            range_k,
-        )?;
+        {
+            let _p = profile::span(Block::Drp, Some(k));
+            depth_range(
+                drp,
+                &*start,
+                inputs.prior_normal,
+                (h, w),
+                inputs.k_half,
+                inputs.scale,
+                &mut s,
+                range_k,
+            )?;
+        }
+        let cost_span = profile::span(Block::Cost, Some(k));
         range_candidates(d_cur, range_k, d, cand)?;
         let spacing = (d - 1) as f32;
         for (((a, t), &c), &r) in start
@@ -366,6 +371,7 @@ pub fn run_stages(
             &mut s,
             cost,
         )?;
+        drop(cost_span);
         let level0 = NcaLevel {
             start,
             step,
@@ -385,7 +391,11 @@ pub fn run_stages(
             feat_channels: config.feature_channels,
         };
         let reg = weights.reg.get(k).ok_or(ShapeError::Overflow)?;
-        unet(reg, &dims, &level0, cost, &mut s)?;
+        {
+            let _p = profile::span(Block::Unet, Some(k));
+            unet(reg, &dims, &level0, cost, &mut s)?;
+        }
+        let _p = profile::span(Block::Readout, Some(k));
         softmax_regression(
             cost,
             d,

@@ -28,6 +28,7 @@ use crate::blob::ModelConfig;
 use crate::error::{Error, Result, ShapeError, TileError};
 use crate::geometry::{Camera, DepthRange};
 use crate::ops::check_len;
+use crate::profile::{self, Block};
 
 /// Full-resolution source pixels kept around a footprint so that the FPN features inside it
 /// equal the whole image's (the FPN's receptive field, rounded up).
@@ -538,6 +539,7 @@ pub fn run_tile(
     };
     let stats = |i: usize| scene.stats.get(i).ok_or(ShapeError::Overflow);
     let ref_feats = s.alloc::<f32>(fc.saturating_mul(n))?;
+    let fpn_span = profile::span(Block::Fpn, None);
     fpn_window_features(
         fpn,
         &view_image(0, win)?,
@@ -569,6 +571,7 @@ pub fn run_tile(
         }
     }
 
+    drop(fpn_span);
     let mut cameras = [scene.cameras[0]; MAX_VIEWS];
     cameras[0] = scene.cameras[0].cropped(win.x0 as f32, win.y0 as f32)?;
     for ((slot, cam), r) in cameras[1..]

@@ -68,6 +68,8 @@ pub fn channel_attention(
     if let Some(s) = shared.as_deref() {
         check_len("channel_attention shared", s.len(), total)?;
     }
+    // q k^T and the attention times v: two C x C products per pixel.
+    crate::profile::macs(&[2, c, c, n]);
     let need = attention_scratch_len(c);
     if scratch.len() < need {
         return Err(ShapeError::ScratchTooSmall {

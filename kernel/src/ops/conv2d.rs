@@ -421,6 +421,7 @@ pub fn conv2d(
     out: &mut [f32],
 ) -> Result<()> {
     let g = p.validate(input, &weights, bias, out)?;
+    crate::profile::macs(&[g.out_h, g.out_w, p.out_channels, g.row_len]);
     let unit = |k: usize, s: usize, pad: usize| k == 1 && s == 1 && pad == 0;
     if unit(p.kernel_h, p.stride_h, p.pad_h) && unit(p.kernel_w, p.stride_w, p.pad_w) {
         return pointwise(&p, &g, input, &weights, bias, out);

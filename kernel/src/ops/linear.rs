@@ -53,6 +53,7 @@ pub fn linear(
     let w_len = c_out.checked_mul(c_in).ok_or(ShapeError::Overflow)?;
     check_len("linear input", input.len(), in_len)?;
     check_len("linear output", output.len(), out_len)?;
+    crate::profile::macs(&[c_in, c_out, n]);
     check_len("linear weights", weights.len(), w_len)?;
     if let Some(b) = bias {
         check_len("linear bias", b.len(), c_out)?;

@@ -706,6 +706,8 @@ fn nca_layer(
         }));
     }
     let isa = variant.isa.checked()?;
+    let (ho, wo) = p.gather_dims();
+    crate::profile::macs(&[ho, wo, conv_channels, row_len, p.depth]);
     if isa != Isa::Scalar {
         return fast::run(
             &plan,
