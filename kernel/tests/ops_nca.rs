@@ -152,11 +152,11 @@ impl Case {
         let (_, _, oh, ow) = p.output_dims();
         let in_dims = (p.in_channels, p.depth, p.height, p.width);
         let out_dims = (p.out_channels, p.depth, oh, ow);
-        let x = to_layout(&self.x, in_dims, layouts.0);
+        let x = relayout(&self.x, in_dims, layouts.0, false);
         let skip = self
             .skip
             .as_ref()
-            .map(|s| to_layout(s, out_dims, layouts.1));
+            .map(|s| relayout(s, out_dims, layouts.1, false));
         let mut out = vec![f32::NAN; p.output_len().unwrap()];
         let mut scratch = vec![fill; nca_scratch_len(p).unwrap() + 3];
         let variant = NcaVariant {
@@ -175,52 +175,47 @@ impl Case {
             &mut scratch,
         )
         .unwrap();
-        from_layout(&out, out_dims, layouts.1)
+        relayout(&out, out_dims, layouts.1, true)
     }
 }
 
-/// A channel-first `(C, D, h, w)` volume in `layout`.
-fn to_layout(
-    v: &[f32],
-    (c, d, h, w): (usize, usize, usize, usize),
+/// Index in `layout` of channel-first element `(ci, l, px)` of a `(C, D, h w)` volume.
+fn layout_index(
     layout: VolumeLayout,
-) -> Vec<f32> {
+    (c, d, plane): (usize, usize, usize),
+    ci: usize,
+    l: usize,
+    px: usize,
+) -> usize {
     match layout {
-        VolumeLayout::ChannelFirst => v.to_vec(),
-        VolumeLayout::PixelMajor => {
-            let mut out = vec![0.0; v.len()];
-            for ci in 0..c {
-                for l in 0..d {
-                    for px in 0..h * w {
-                        out[(px * c + ci) * d + l] = v[(ci * d + l) * h * w + px];
-                    }
-                }
-            }
-            out
-        }
+        VolumeLayout::ChannelFirst => (ci * d + l) * plane + px,
+        VolumeLayout::PixelMajor => (px * c + ci) * d + l,
     }
 }
 
-/// A volume in `layout` as channel-first `(C, D, h, w)`.
-fn from_layout(
+/// A channel-first `(C, D, h, w)` volume in `layout` (`back`: a volume in `layout` as
+/// channel-first).
+fn relayout(
     v: &[f32],
     (c, d, h, w): (usize, usize, usize, usize),
     layout: VolumeLayout,
+    back: bool,
 ) -> Vec<f32> {
-    match layout {
-        VolumeLayout::ChannelFirst => v.to_vec(),
-        VolumeLayout::PixelMajor => {
-            let mut out = vec![0.0; v.len()];
-            for ci in 0..c {
-                for l in 0..d {
-                    for px in 0..h * w {
-                        out[(ci * d + l) * h * w + px] = v[(px * c + ci) * d + l];
-                    }
+    let mut out = vec![0.0; v.len()];
+    for ci in 0..c {
+        for l in 0..d {
+            for px in 0..h * w {
+                let cf = layout_index(VolumeLayout::ChannelFirst, (c, d, h * w), ci, l, px);
+                let other = layout_index(layout, (c, d, h * w), ci, l, px);
+                if back {
+                    out[cf] = v[other];
+                } else {
+                    out[other] = v[cf];
                 }
             }
-            out
         }
     }
+    out
 }
 
 /// Every instruction-set variant this machine runs against the scalar reference at awkward

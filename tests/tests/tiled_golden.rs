@@ -134,15 +134,7 @@ fn tiles_whose_halo_covers_the_image_stitch_to_the_whole_result() {
         // Cores of 5 x 3 half-res pixels (ragged at the edges); a halo of the whole grid makes
         // every window the whole image, so each core must be the whole result's crop.
         let grid = TileGrid::new(job.ww, job.hh, 5, 3, gw).unwrap();
-        let limits = TileLimits {
-            window_w: job.ww,
-            window_h: job.hh,
-            source: WindowBudget {
-                max_w: job.ww,
-                max_h: job.hh,
-            },
-            depth_margin: 0.5,
-        };
+        let limits = image_limits(&job);
         let plan = tile_plan(&w.model.config, &limits, job.views);
         let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
         let mut covered = vec![0u32; gw * gh];
