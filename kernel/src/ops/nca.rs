@@ -374,7 +374,8 @@ fn safe_ratio_minus_one(num_minus_den: f32, den: f32) -> f32 {
 struct Plan<'a> {
     p: NcaParams,
     level: NcaLevel<'a>,
-    offset: Weights<'a>,
+    /// The offset conv's weights dequantised once per call (zeros for GCA).
+    offset: [f32; OFFSET_WEIGHT_LEN],
     offset_bias: &'a [f32],
 }
 
@@ -398,37 +399,49 @@ impl<'a> Plan<'a> {
             check_len("nca offset weight", w.offset.len(), OFFSET_WEIGHT_LEN)?;
             check_len("nca offset bias", w.offset_bias.len(), OFFSET_CHANNELS)?;
         }
+        let mut offset = [0.0f32; OFFSET_WEIGHT_LEN];
+        if p.mode == Aggregation::Nca {
+            w.offset.dequantize_into(0, &mut offset)?;
+        }
         Ok(Plan {
             p: *p,
             level: *level,
-            offset: w.offset,
+            offset,
             offset_bias: w.offset_bias,
         })
     }
 
-    /// The 18 offsets (pixels, already `2 tanh`) of output pixel `(i, j)`.
+    /// The 18 offsets (pixels, already `2 tanh`) of output pixel `(i, j)`: the 3 x 3 x 3
+    /// normal window (zero padding 1) gathered once, then one dot product per channel, summed
+    /// in `(c, ky, kx)` order (padding taps add `w x 0`).
     fn offsets(&self, i: usize, j: usize) -> [f32; OFFSET_CHANNELS] {
         let (h, w, s) = (self.p.height, self.p.width, self.p.stride);
         let plane = h * w;
-        let mut out = [0.0f32; OFFSET_CHANNELS];
-        for (ch, o) in out.iter_mut().enumerate() {
-            let mut acc = self.offset_bias.get(ch).copied().unwrap_or(0.0);
-            if let Some(row) = self.offset.row(ch * 27, 27) {
-                for c in 0..3 {
-                    for ky in 0..3 {
-                        // Zero padding 1: input row s i + ky - 1.
-                        let Some(y) = (s * i + ky).checked_sub(1).filter(|&y| y < h) else {
-                            continue;
-                        };
-                        for kx in 0..3 {
-                            let Some(x) = (s * j + kx).checked_sub(1).filter(|&x| x < w) else {
-                                continue;
-                            };
-                            let v = self.level.normal.get(c * plane + y * w + x).copied();
-                            acc += row.at(c * 9 + ky * 3 + kx) * v.unwrap_or(0.0);
-                        }
-                    }
+        let mut window = [0.0f32; 27];
+        for c in 0..3 {
+            for ky in 0..3 {
+                // Zero padding 1: input row s i + ky - 1.
+                let Some(y) = (s * i + ky).checked_sub(1).filter(|&y| y < h) else {
+                    continue;
+                };
+                for kx in 0..3 {
+                    let Some(x) = (s * j + kx).checked_sub(1).filter(|&x| x < w) else {
+                        continue;
+                    };
+                    let v = self.level.normal.get(c * plane + y * w + x).copied();
+                    window[c * 9 + ky * 3 + kx] = v.unwrap_or(0.0);
                 }
+            }
+        }
+        let mut out = [0.0f32; OFFSET_CHANNELS];
+        for ((o, row), &b) in out
+            .iter_mut()
+            .zip(self.offset.chunks_exact(27))
+            .zip(self.offset_bias)
+        {
+            let mut acc = b;
+            for (&wv, &v) in row.iter().zip(&window) {
+                acc += wv * v;
             }
             *o = MAX_OFFSET_PX * math::tanh(acc);
         }
