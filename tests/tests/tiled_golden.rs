@@ -23,7 +23,7 @@ use adr_mvs_kernel::net::tile::{
     source_window, Rect, TileGrid, TileSpec, WindowBudget, WINDOW_ALIGN,
 };
 use adr_mvs_kernel::net::tiled::{
-    run_tile, source_windows, tile_plan, TileLimits, FEATURE_MARGIN_PX, SOURCE_ALIGN,
+    run_tile, source_windows, tile_plan, TileLimits, EMPTY_SOURCE, FEATURE_MARGIN_PX, SOURCE_ALIGN,
 };
 use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_tests::golden::{
@@ -387,14 +387,6 @@ fn the_fpn_in_strips_rejects_bad_strips_windows_and_short_arenas() {
 const SMALL_HALO: usize = 2;
 /// Core of the exact-window checks: 16 tiles on a golden grid.
 const SMALL_CORE: usize = 4;
-/// The window `run_tile` gives a source whose footprint misses its image: one aligned block
-/// in the corner, which no candidate reaches.
-const NO_FOOTPRINT: Rect = Rect {
-    x0: 0,
-    y0: 0,
-    w: SOURCE_ALIGN,
-    h: SOURCE_ALIGN,
-};
 /// The host's default halo (`adr-mvs run --halo`, `TileConfig::default`).
 const DEFAULT_HALO: usize = 24;
 
@@ -546,7 +538,7 @@ fn each_tile_is_the_forward_of_its_own_window_at_a_small_halo() {
                 assert_eq!(windows.reference, tile.full_res_window());
                 let sources: Vec<Rect> = windows.sources[..windows.count]
                     .iter()
-                    .map(|r| r.unwrap_or(NO_FOOTPRINT))
+                    .map(|r| r.unwrap_or(EMPTY_SOURCE))
                     .collect();
                 let want = forward_on_windows(&w, &job, &tile, &windows.reference, &sources);
                 // The same operations on the same pixels: equal up to rounding.

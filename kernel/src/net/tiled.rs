@@ -280,8 +280,9 @@ impl TileWindows {
     }
 }
 
-/// The window a source without any footprint gets: a small corner that no candidate reaches.
-const EMPTY_SOURCE: Rect = Rect {
+/// The window a source without any footprint gets: a small corner that no candidate reaches
+/// (`run_tile` runs the network with it, so the source contributes nothing but exists).
+pub const EMPTY_SOURCE: Rect = Rect {
     x0: 0,
     y0: 0,
     w: SOURCE_ALIGN,
