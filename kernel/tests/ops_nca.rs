@@ -189,7 +189,7 @@ fn layout_index(
 ) -> usize {
     match layout {
         VolumeLayout::ChannelFirst => (ci * d + l) * plane + px,
-        VolumeLayout::PixelMajor => (px * c + ci) * d + l,
+        VolumeLayout::PixelMajor => (px * d + l) * c + ci,
     }
 }
 
@@ -603,12 +603,12 @@ fn typed_errors() {
     let c = Case::new(&mut rng, 2, 3, 4, 4, 6, 2, false, Aggregation::Nca, 1.0);
     let need = nca_scratch_len(&c.p).unwrap();
     // The larger of the two paths. Reference: column 9 C D, weights per tap 3 x C_out x 9 C,
-    // one row 9 C x 3, samples C D, depth taps 4 D and one output row D. Fast: weights in
-    // blocks of 4 output channels 4 x 9 C x 3, one row, nine neighbours' samples 9 C D, the
-    // column 9 C (round_up(D, 8) + 2), one block's accumulators 4 x round_up(D, 8), depth
-    // taps 4 D.
+    // one row 9 C x 3, samples C D, depth taps 4 D and one output row D. Fast: the GEMM's
+    // weights 9 C x 3 by round_up(C_out, 8) and its bias, one row, nine neighbours' padded
+    // samples 9 (D + 2) C, the padded column (round_up(D, 8) + 2) 9 C, the accumulators
+    // round_up(D, 8) x round_up(C_out, 8), depth taps 3 D.
     let reference = 2 * 9 * 4 + 3 * (2 * 9 * 3) + 2 * 9 * 3 + 2 * 4 + 4 * 4 + 4;
-    let fast = 4 * (2 * 9 * 3) + 2 * 9 * 3 + 9 * 2 * 4 + 2 * 9 * 10 + 4 * 8 + 4 * 4;
+    let fast = (2 * 9 * 3) * 8 + 8 + 2 * 9 * 3 + 9 * 6 * 2 + 10 * (2 * 9) + 8 * 8 + 3 * 4;
     assert_eq!(need, reference.max(fast));
     let lv = c.level();
     let wts = c.weights(Dt::F32);

@@ -265,7 +265,7 @@ pub fn unet(
         Ok((p, level, w))
     };
     // The cost comes in and the logits go out channel-first; on the fast paths the volumes
-    // in between are pixel-major (each pixel's C x D values contiguous for the gather).
+    // in between are pixel-major (each pixel's D x C values contiguous for the gather).
     let isa = Isa::best();
     let inner = if isa == Isa::Scalar {
         VolumeLayout::ChannelFirst

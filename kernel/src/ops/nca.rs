@@ -83,8 +83,9 @@ pub enum VolumeLayout {
     /// `(C, D, h, w)`: one plane per channel and candidate (the twin's layout, and the cost
     /// and logits of a stage).
     ChannelFirst,
-    /// `(h, w, C, D)`: each pixel's `C x D` values contiguous, so one bilinear tap of the
-    /// gather is one run of vectors (the U-Net's inner volumes on the fast paths).
+    /// `(h, w, D, C)`: each pixel's `D x C` values contiguous, channels innermost, so one
+    /// bilinear tap of the gather is one run of vectors and each candidate's channels are one
+    /// vector of the fast path's matrix product (the U-Net's inner volumes on the fast paths).
     PixelMajor,
 }
 

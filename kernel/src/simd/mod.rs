@@ -1,9 +1,17 @@
 //! Instruction-set variants of the hot loops and the choice between them.
 //!
-//! Every fast path exists as portable Rust (built for any target, the bare-metal default) and,
-//! where it pays, as an explicit-SIMD variant isolated per instruction set (`x86` for AVX2 +
-//! FMA, `neon` for aarch64). The scalar reference of each operator stays in its own module and is the oracle the
-//! variants are tested against (`kernel/tests/simd_variants.rs`).
+//! Every fast path exists as portable Rust (built for any target, the bare-metal default) and
+//! as explicit-SIMD variants isolated per instruction set (`x86` for AVX2 + FMA, `neon` for
+//! aarch64). The scalar reference of each operator stays in its own module and is the oracle
+//! the variants are tested against (e.g. `kernel/tests/ops_nca.rs`).
+//!
+//! Two pieces make a variant:
+//! - [`Vectors`], the small register-blocked kernels written per instruction set (today the
+//!   GEMM of the NCA layer's depth convolution, [`gemm`]);
+//! - [`VectorTask`] / [`run_task`]: a whole operator written once, generically over
+//!   [`Vectors`], and run inside a function compiled for the chosen instruction set
+//!   (`#[target_feature]` on x86-64), so the loops around the kernels (gathers,
+//!   interpolation, epilogues) are auto-vectorised for the same registers.
 //!
 //! Choice: [`Isa::best`] picks once per process. With the `std` feature (the host tools) it
 //! asks the CPU at run time (AVX2 and FMA, else the portable path) and honours
@@ -148,54 +156,47 @@ fn avx2_fma_available() -> bool {
     false
 }
 
-/// Output channels one pass of the blocked depth convolution computes.
-pub(crate) const CONV_OC_BLOCK: usize = 4;
-/// Candidates per vector chunk of the blocked depth convolution.
-pub(crate) const CONV_LANES: usize = 8;
+/// Rows of [`gemm`] are processed in blocks of this many; callers pad the rows to a multiple.
+pub(crate) const GEMM_ROW_BLOCK: usize = 8;
+/// Columns of [`gemm`] come in whole chunks of this many; callers pad the columns to a
+/// multiple.
+pub(crate) const GEMM_COL_BLOCK: usize = 8;
 
-/// The `(3,1,1)` depth convolution of one output pixel for one block of
-/// [`CONV_OC_BLOCK`] output channels, vectorised along the candidates:
-///
-/// `acc[o][l] = bias[o] + sum_t sum_g w[(t G + g) OB + o] column[g P + l + t]`
-///
-/// for `l < dp` (`dp` a multiple of [`CONV_LANES`]), summed in `(t, g)` order. `column` holds
-/// `G` rows of stride `P >= dp + 2`, each zero-padded by one candidate in front and to `dp + 1`
-/// behind (so every read is in range and the depth padding is the zeros). `acc` is
-/// `OB x dp`, row-major.
-///
-/// # Errors
-/// `LengthMismatch` if the slices do not have those lengths (checked before any work).
-pub(crate) fn conv_depth_block(
-    isa: Isa,
-    w: &[f32],
-    column: &[f32],
-    (g_count, stride, dp): (usize, usize, usize),
-    bias: [f32; CONV_OC_BLOCK],
-    acc: &mut [f32],
-) -> Result<()> {
-    check_block(w, column, (g_count, stride, dp), acc)?;
-    match isa.checked()? {
-        Isa::Scalar | Isa::Portable => {
-            conv_depth_block_portable(w, column, (g_count, stride, dp), bias, acc);
-        }
-        Isa::Avx2Fma => {
-            #[cfg(target_arch = "x86_64")]
-            x86::conv_depth_block(w, column, (g_count, stride, dp), bias, acc);
-        }
-        Isa::Neon => {
-            #[cfg(target_arch = "aarch64")]
-            neon::conv_depth_block(w, column, (g_count, stride, dp), bias, acc);
-        }
-    }
-    Ok(())
+/// Sizes of one [`gemm`] call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct GemmDims {
+    /// Offset between the starts of consecutive rows of `a` (rows may overlap: the NCA
+    /// layer's rows are windows of three gathered candidates, one candidate apart).
+    pub(crate) row_stride: usize,
+    /// Length `K` of each row of `a` (= rows of `w`).
+    pub(crate) inner: usize,
+    /// Rows `M` (a multiple of [`GEMM_ROW_BLOCK`]).
+    pub(crate) rows: usize,
+    /// Columns `N` (a multiple of [`GEMM_COL_BLOCK`]).
+    pub(crate) cols: usize,
 }
 
-/// The lengths [`conv_depth_block`] documents.
-fn check_block(
+/// The register-blocked kernels of one instruction set. Implementations get lengths already
+/// checked by [`gemm`] (and stay memory-safe regardless: safe slice accesses only).
+pub(crate) trait Vectors: Copy {
+    /// [`gemm`] after its checks.
+    fn gemm_checked(self, a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]);
+}
+
+/// `acc[r N + n] = bias[n] + sum_{j < K} a[r S + j] w[j N + n]` for `r < M`, `n < N`, summed
+/// in `j` order (one multiply-add per term; fused on the FMA variants). `S` is
+/// [`GemmDims::row_stride`]: rows of `a` may overlap.
+///
+/// # Errors
+/// `LengthMismatch` if a slice is shorter than the sizes need or `M`, `N` are not whole
+/// blocks (checked before any work).
+pub(crate) fn gemm<V: Vectors>(
+    v: V,
+    a: &[f32],
     w: &[f32],
-    column: &[f32],
-    (g_count, stride, dp): (usize, usize, usize),
-    acc: &[f32],
+    bias: &[f32],
+    dims: GemmDims,
+    acc: &mut [f32],
 ) -> Result<()> {
     let bad = |what, got, expected| {
         Err(Error::Shape(ShapeError::LengthMismatch {
@@ -204,63 +205,138 @@ fn check_block(
             expected,
         }))
     };
-    let w_len = g_count.saturating_mul(3).saturating_mul(CONV_OC_BLOCK);
-    if w.len() != w_len {
-        return bad("depth conv block weights", w.len(), w_len);
+    let GemmDims {
+        row_stride,
+        inner,
+        rows,
+        cols,
+    } = dims;
+    if !rows.is_multiple_of(GEMM_ROW_BLOCK) {
+        return bad(
+            "gemm rows (whole blocks)",
+            rows,
+            rows.next_multiple_of(GEMM_ROW_BLOCK),
+        );
     }
-    if !dp.is_multiple_of(CONV_LANES) || stride < dp.saturating_add(2) {
-        return bad("depth conv block row stride", stride, dp.saturating_add(2));
+    if !cols.is_multiple_of(GEMM_COL_BLOCK) {
+        return bad(
+            "gemm columns (whole blocks)",
+            cols,
+            cols.next_multiple_of(GEMM_COL_BLOCK),
+        );
     }
-    let col_len = g_count.saturating_mul(stride);
-    if column.len() != col_len {
-        return bad("depth conv block column", column.len(), col_len);
+    let a_need = rows
+        .saturating_sub(1)
+        .saturating_mul(row_stride)
+        .saturating_add(inner);
+    if rows > 0 && a.len() < a_need {
+        return bad("gemm a", a.len(), a_need);
     }
-    let acc_len = CONV_OC_BLOCK.saturating_mul(dp);
-    if acc.len() != acc_len {
-        return bad("depth conv block accumulators", acc.len(), acc_len);
+    let w_need = inner.saturating_mul(cols);
+    if w.len() < w_need {
+        return bad("gemm w", w.len(), w_need);
     }
+    if bias.len() < cols {
+        return bad("gemm bias", bias.len(), cols);
+    }
+    let acc_need = rows.saturating_mul(cols);
+    if acc.len() < acc_need {
+        return bad("gemm acc", acc.len(), acc_need);
+    }
+    v.gemm_checked(a, w, bias, dims, acc);
     Ok(())
 }
 
-/// [`conv_depth_block`] in portable Rust: fixed-size accumulator blocks LLVM keeps in vector
-/// registers. Adds in the reference's order, so without FMA contraction it rounds like the
-/// scalar reference.
-fn conv_depth_block_portable(
-    w: &[f32],
-    column: &[f32],
-    (g_count, stride, dp): (usize, usize, usize),
-    bias: [f32; CONV_OC_BLOCK],
-    acc: &mut [f32],
-) {
-    for l0 in (0..dp).step_by(CONV_LANES) {
-        let mut a = [[0.0f32; CONV_LANES]; CONV_OC_BLOCK];
-        for (row, b) in a.iter_mut().zip(bias) {
-            *row = [b; CONV_LANES];
-        }
-        for t in 0..3 {
-            for g in 0..g_count {
-                let Some(v) = column.get(g * stride + l0 + t..g * stride + l0 + t + CONV_LANES)
-                else {
-                    continue;
+/// An operator written once over [`Vectors`]; [`run_task`] runs it compiled for the chosen
+/// instruction set. `run` must be `#[inline(always)]` (as must every hot helper it calls) so
+/// that its loops are compiled inside the instruction set's target-feature function.
+pub(crate) trait VectorTask {
+    /// What the operator returns.
+    type Output;
+    /// The operator on the kernels of `v`.
+    fn run<V: Vectors>(self, v: V) -> Self::Output;
+}
+
+/// Run `task` on `isa`'s kernels (scalar and portable both take the portable kernels; the
+/// scalar reference loops live with each operator).
+///
+/// # Errors
+/// `Unsupported` if this CPU cannot run `isa`.
+pub(crate) fn run_task<T: VectorTask>(isa: Isa, task: T) -> Result<T::Output> {
+    match isa.checked()? {
+        Isa::Scalar | Isa::Portable => Ok(task.run(Portable)),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2Fma => Ok(x86::run_task(task)),
+        #[cfg(target_arch = "aarch64")]
+        Isa::Neon => Ok(neon::run_task(task)),
+        // `checked` refuses an instruction set of another architecture.
+        #[allow(unreachable_patterns)]
+        other => Err(Error::Shape(ShapeError::Unsupported {
+            what: "instruction set not available on this CPU",
+            got: other.code() as usize,
+        })),
+    }
+}
+
+/// The portable kernels: fixed-size accumulator tiles LLVM keeps in the target's registers
+/// (SSE2 on baseline x86-64, the FPU's registers on a Cortex-M7).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Portable;
+
+/// Rows per tile of the portable GEMM.
+const PORTABLE_ROWS: usize = 4;
+
+impl Vectors for Portable {
+    #[inline(always)]
+    fn gemm_checked(self, a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]) {
+        gemm_tiles_portable(a, w, bias, dims, acc);
+    }
+}
+
+/// The portable GEMM in tiles of [`PORTABLE_ROWS`] rows by [`GEMM_COL_BLOCK`] columns.
+#[inline(always)]
+fn gemm_tiles_portable(a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]) {
+    const R: usize = PORTABLE_ROWS;
+    const C: usize = GEMM_COL_BLOCK;
+    let GemmDims {
+        row_stride,
+        inner,
+        rows,
+        cols,
+    } = dims;
+    for n0 in (0..cols).step_by(C) {
+        let Some(b) = bias.get(n0..n0 + C).and_then(|b| b.first_chunk::<C>()) else {
+            return;
+        };
+        for r0 in (0..rows).step_by(R) {
+            let row = |r: usize| {
+                let at = (r0 + r) * row_stride;
+                a.get(at..at + inner).unwrap_or(&[])
+            };
+            let a_rows: [&[f32]; R] = core::array::from_fn(row);
+            if a_rows.iter().any(|r| r.len() != inner) {
+                return;
+            }
+            let mut t = [*b; R];
+            for (j, wj) in w.chunks_exact(cols).take(inner).enumerate() {
+                let Some(wv) = wj.get(n0..n0 + C).and_then(|s| s.first_chunk::<C>()) else {
+                    return;
                 };
-                let at = (t * g_count + g) * CONV_OC_BLOCK;
-                let Some(wv) = w
-                    .get(at..at + CONV_OC_BLOCK)
-                    .and_then(|s| s.first_chunk::<CONV_OC_BLOCK>())
-                else {
-                    continue;
-                };
-                for (row, &wo) in a.iter_mut().zip(wv) {
-                    for (x, &vi) in row.iter_mut().zip(v) {
-                        *x += wo * vi;
+                for (tr, ar) in t.iter_mut().zip(&a_rows) {
+                    let s = ar.get(j).copied().unwrap_or(0.0);
+                    for (x, &wn) in tr.iter_mut().zip(wv) {
+                        *x += s * wn;
                     }
                 }
             }
-        }
-        for (o, row) in a.iter().enumerate() {
-            if let Some(dst) = acc.get_mut(o * dp + l0..o * dp + l0 + CONV_LANES) {
-                dst.copy_from_slice(row);
+            for (r, tr) in t.iter().enumerate() {
+                let at = (r0 + r) * cols + n0;
+                if let Some(dst) = acc.get_mut(at..at + C) {
+                    dst.copy_from_slice(tr);
+                }
             }
         }
     }
 }
+
+const _: () = assert!(GEMM_ROW_BLOCK.is_multiple_of(PORTABLE_ROWS));

@@ -1,70 +1,85 @@
 //! NEON variants (aarch64, where NEON is part of the base architecture, so no run-time check
 //! is needed). Loads and stores go through `bytemuck` (safe, unaligned), the arithmetic
-//! through the safe `core::arch` intrinsics inside a `#[target_feature(enable = "neon")]`
-//! function; the one `unsafe` is the call into it.
+//! through the safe `core::arch` intrinsics inside `#[target_feature(enable = "neon")]`
+//! functions; the `unsafe` blocks are the calls into them.
 #![allow(unsafe_code)]
 
-use super::{CONV_LANES, CONV_OC_BLOCK};
+use super::{GemmDims, VectorTask, Vectors};
 use core::arch::aarch64::{float32x4_t, vdupq_n_f32, vfmaq_f32};
 
-/// Four lanes per NEON register, two registers per [`CONV_LANES`] chunk.
+/// Lanes of one NEON register of `f32`.
 const Q: usize = 4;
 
-/// [`super::conv_depth_block`] with NEON fused multiply-adds; the caller has checked the
-/// lengths.
-pub(super) fn conv_depth_block(
-    w: &[f32],
-    column: &[f32],
-    dims: (usize, usize, usize),
-    bias: [f32; CONV_OC_BLOCK],
-    acc: &mut [f32],
-) {
+/// The NEON kernels (NEON is always present on aarch64).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Neon {
+    _checked: (),
+}
+
+/// [`super::run_task`] for NEON.
+pub(super) fn run_task<T: VectorTask>(task: T) -> T::Output {
     // SAFETY: NEON is mandatory in the aarch64 base architecture that every aarch64 target
     // (and `Isa::Neon.is_available()`, which checks `target_feature = "neon"`) assumes, so
-    // the CPU running this has the feature the callee is compiled for. The callee touches
-    // memory only through slices.
-    unsafe { conv_depth_block_neon(w, column, dims, bias, acc) }
+    // the CPU running this has the feature the callee is compiled for. Slices only.
+    unsafe { run_task_neon(task) }
 }
 
 #[target_feature(enable = "neon")]
-fn conv_depth_block_neon(
-    w: &[f32],
-    column: &[f32],
-    (g_count, stride, dp): (usize, usize, usize),
-    bias: [f32; CONV_OC_BLOCK],
-    acc: &mut [f32],
-) {
-    let b = [
-        vdupq_n_f32(bias[0]),
-        vdupq_n_f32(bias[1]),
-        vdupq_n_f32(bias[2]),
-        vdupq_n_f32(bias[3]),
-    ];
-    for l0 in (0..dp).step_by(CONV_LANES) {
-        // Eight accumulators: four output channels by two registers of four candidates.
-        let mut lo = b;
-        let mut hi = b;
-        for t in 0..3 {
-            for g in 0..g_count {
-                let base = g * stride + l0 + t;
-                let v0 = load4(column, base);
-                let v1 = load4(column, base + Q);
-                let at = (t * g_count + g) * CONV_OC_BLOCK;
-                for o in 0..CONV_OC_BLOCK {
-                    let wo = vdupq_n_f32(w.get(at + o).copied().unwrap_or(0.0));
-                    lo[o] = vfmaq_f32(lo[o], wo, v0);
-                    hi[o] = vfmaq_f32(hi[o], wo, v1);
+fn run_task_neon<T: VectorTask>(task: T) -> T::Output {
+    task.run(Neon { _checked: () })
+}
+
+impl Vectors for Neon {
+    #[inline(always)]
+    fn gemm_checked(self, a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]) {
+        // SAFETY: as in `run_task`: every aarch64 CPU has NEON. Slices only.
+        unsafe { gemm_neon(a, w, bias, dims, acc) }
+    }
+}
+
+/// [`super::gemm`] in tiles of 8 rows by 8 columns (16 of the 32 vector registers hold
+/// accumulators).
+#[target_feature(enable = "neon")]
+fn gemm_neon(a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]) {
+    const R: usize = 8;
+    const NV: usize = 2;
+    let GemmDims {
+        row_stride,
+        inner,
+        rows,
+        cols,
+    } = dims;
+    for n0 in (0..cols).step_by(NV * Q) {
+        let b: [float32x4_t; NV] = core::array::from_fn(|v| load4(bias, n0 + v * Q));
+        for r0 in (0..rows).step_by(R) {
+            let mut a_rows = [&[][..]; R];
+            for (r, dst) in a_rows.iter_mut().enumerate() {
+                let at = (r0 + r) * row_stride;
+                let Some(row) = a.get(at..at + inner) else {
+                    return;
+                };
+                *dst = row;
+            }
+            let mut t = [b; R];
+            for (j, wj) in w.chunks_exact(cols).take(inner).enumerate() {
+                let wv: [float32x4_t; NV] = core::array::from_fn(|v| load4(wj, n0 + v * Q));
+                for (tr, ar) in t.iter_mut().zip(&a_rows) {
+                    let s = vdupq_n_f32(ar.get(j).copied().unwrap_or(0.0));
+                    for (x, &wn) in tr.iter_mut().zip(&wv) {
+                        *x = vfmaq_f32(*x, s, wn);
+                    }
                 }
             }
-        }
-        for o in 0..CONV_OC_BLOCK {
-            store4(acc, o * dp + l0, lo[o]);
-            store4(acc, o * dp + l0 + Q, hi[o]);
+            for (r, tr) in t.iter().enumerate() {
+                for (v, &x) in tr.iter().enumerate() {
+                    store4(acc, (r0 + r) * cols + n0 + v * Q, x);
+                }
+            }
         }
     }
 }
 
-/// Four values of `v` from `at` (zeros past the end, which the caller's checks rule out).
+/// Four values of `v` from `at` (zeros past the end, which the callers' checks rule out).
 #[inline(always)]
 fn load4(v: &[f32], at: usize) -> float32x4_t {
     let mut lanes = [0.0f32; Q];
@@ -83,8 +98,4 @@ fn store4(acc: &mut [f32], at: usize, v: float32x4_t) {
     }
 }
 
-const _: () = assert!(
-    CONV_OC_BLOCK == 4,
-    "conv_depth_block_neon spells out four bias lanes"
-);
-const _: () = assert!(CONV_LANES == 2 * Q, "two NEON registers per chunk");
+const _: () = assert!(super::GEMM_ROW_BLOCK.is_multiple_of(8) && super::GEMM_COL_BLOCK == 2 * Q);

@@ -1,55 +1,74 @@
 //! The NCA / GCA layer's fast path: the same arithmetic as the reference loop in `nca.rs`,
-//! laid out for the vector units.
+//! laid out for the vector units and written once over [`Vectors`] (run inside the chosen
+//! instruction set's target-feature function by [`run_task`], so its loops are vectorised for
+//! that instruction set).
+//!
+//! The `(3,1,1)` convolution of one output pixel is a small matrix product. With the gathered
+//! column stored candidate-major, `column[(l + 1) G + k C + c]` (`G = 9 C` gathered channels
+//! per candidate, neighbour `k` and input channel `c` inside, one zero candidate in front and
+//! zeros behind), the three depth taps of candidate `l` are the `3 G` consecutive values from
+//! `l G`: row `l` of a matrix whose rows overlap by `2 G`. The layer is then
+//! `out[l][n] = bias[n] + sum_{j < 3 G} column[l G + j] W[j][n]` ([`crate::simd::gemm`]),
+//! register-blocked along the candidates and the output channels, with the weights
+//! re-laid out once per call as `W[t G + k C + c][n]`.
 //!
 //! Per output pixel:
-//! 1. one pass over the input volume's `C_in D` planes samples all nine neighbours there
-//!    (each plane's 3x3-plus-offset neighbourhood is read while it is in cache, instead of
-//!    nine passes over every plane), branch-free: the four bilinear taps of a neighbour are
-//!    always in range (`taps_at` gives unused taps index 0 and weight 0);
-//! 2. the depth taps of each candidate without `floorf` (an in-range `tau > -1` truncates);
-//! 3. the gathered column in rows of stride `P = round_up(D, 8) + 2`, zero-padded by one
-//!    candidate on both sides, so the `(3,1,1)` convolution reads whole vectors;
-//! 4. the convolution in blocks of [`CONV_OC_BLOCK`] output channels by 8 or 16 candidates
-//!    (`simd::conv_depth_block`, portable or AVX2 + FMA).
+//! 1. the nine neighbours' bilinear samples of the input volume, per neighbour `D` rows of
+//!    `C` channels (candidate-major, with a zero row before and after): on a pixel-major
+//!    `(h, w, D, C)` input each tap is one contiguous run; on a channel-first input (the first
+//!    layer) one pass over the `C D` planes samples all nine neighbours there;
+//! 2. each candidate's depth taps without `floorf` (truncation of an in-range `tau`, one row
+//!    lower below 0), as a row into the padded samples and two weights with `omega` folded in;
+//!    taps past either end read the zero rows, so the interpolation has no branches;
+//! 3. the interpolation writes the column: per candidate and neighbour, `C` channels at once;
+//! 4. the GEMM, then bias, ReLU and skip per output in the output's layout (an up layer's
+//!    GEMM columns are ordered sub-pixel-major, so each sub-pixel's channels are one run).
 //!
-//! Without FMA it adds in the reference's order and rounds like it (the portable variant
-//! equals the reference up to the `+ 0 * v` of zero-weight taps); with FMA each product is
-//! fused into its sum.
+//! Rounding differs from the reference by reassociation only (`omega` is multiplied into the
+//! depth weights rather than into their sum; the FMA variants fuse the products).
 
 use super::{
-    NcaVariant, NcaWeights, Neighbour, Plan, SkipAdd, VolumeLayout, DEPTH_TAPS, DEPTH_TAP_FIELDS,
-    NEIGHBOURS,
+    NcaVariant, NcaWeights, Neighbour, Plan, SkipAdd, VolumeLayout, DEPTH_TAPS, NEIGHBOURS,
 };
 use crate::error::{Result, ShapeError};
-use crate::simd::{conv_depth_block, CONV_LANES, CONV_OC_BLOCK};
+use crate::simd::{gemm, run_task, GemmDims, VectorTask, Vectors, GEMM_COL_BLOCK, GEMM_ROW_BLOCK};
 
-/// Candidates rounded up to whole vector chunks.
-pub(super) const fn padded_depth(depth: usize) -> usize {
-    depth.div_ceil(CONV_LANES).saturating_mul(CONV_LANES)
+/// `n` rounded up to a multiple of `block` (saturating).
+const fn round_up(n: usize, block: usize) -> usize {
+    n.div_ceil(block).saturating_mul(block)
 }
 
-/// Scratch elements of the fast path (saturating): the weights re-laid out per block
-/// `[block][t][g][OB]`, one weight row to dequantise through, nine neighbours' samples
-/// `9 C_in D`, the padded column `9 C_in P`, one block's accumulators `OB x round_up(D, 8)`
-/// and one neighbour's depth taps `4 D`.
+/// Scratch elements of the fast path (saturating): the GEMM weights `3 G x N` and bias `N`
+/// (`N` the conv channels rounded up to [`GEMM_COL_BLOCK`]), one weight row `3 G` to
+/// dequantise through, the nine neighbours' padded samples `9 (D + 2) C`, the padded column
+/// `(D' + 2) G` (`D'` the candidates rounded up to [`GEMM_ROW_BLOCK`]), the accumulators
+/// `D' N` and one neighbour's depth taps `3 D`.
 pub(super) const fn fast_scratch_elems(
     in_channels: usize,
     conv_channels: usize,
     depth: usize,
 ) -> usize {
     let gathered = in_channels.saturating_mul(NEIGHBOURS);
-    let row = gathered.saturating_mul(DEPTH_TAPS);
-    let blocks = conv_channels.div_ceil(CONV_OC_BLOCK);
-    let dp = padded_depth(depth);
-    blocks
-        .saturating_mul(CONV_OC_BLOCK)
-        .saturating_mul(row)
-        .saturating_add(row)
-        .saturating_add(gathered.saturating_mul(depth))
-        .saturating_add(gathered.saturating_mul(dp.saturating_add(2)))
-        .saturating_add(CONV_OC_BLOCK.saturating_mul(dp))
-        .saturating_add(depth.saturating_mul(DEPTH_TAP_FIELDS))
+    let inner = gathered.saturating_mul(DEPTH_TAPS);
+    let cols = round_up(conv_channels, GEMM_COL_BLOCK);
+    let rows = round_up(depth, GEMM_ROW_BLOCK);
+    inner
+        .saturating_mul(cols)
+        .saturating_add(cols)
+        .saturating_add(inner)
+        .saturating_add(
+            NEIGHBOURS
+                .saturating_mul(depth.saturating_add(2))
+                .saturating_mul(in_channels),
+        )
+        .saturating_add(rows.saturating_add(2).saturating_mul(gathered))
+        .saturating_add(rows.saturating_mul(cols))
+        .saturating_add(depth.saturating_mul(TAP_FIELDS))
 }
+
+/// Values per candidate in the depth-tap table: the sample row, its weight and the next
+/// row's weight.
+const TAP_FIELDS: usize = 3;
 
 /// The layer's loop over output pixels on the fast path. The caller (`nca_layer`) has
 /// validated every length and that `scratch` holds [`fast_scratch_elems`] elements.
@@ -64,54 +83,127 @@ pub(super) fn run(
     variant: NcaVariant,
     (gathered, conv_channels): (usize, usize),
 ) -> Result<()> {
-    let isa = variant.isa;
+    let task = FastLayer {
+        plan,
+        x,
+        weights,
+        skip,
+        out,
+        scratch,
+        variant,
+        gathered,
+        conv_channels,
+    };
+    run_task(variant.isa, task)?
+}
+
+/// One call of the layer, as a [`VectorTask`].
+struct FastLayer<'l, 'a> {
+    plan: &'l Plan<'a>,
+    x: &'l [f32],
+    weights: &'l NcaWeights<'a>,
+    skip: SkipAdd<'l>,
+    out: &'l mut [f32],
+    scratch: &'l mut [f32],
+    variant: NcaVariant,
+    gathered: usize,
+    conv_channels: usize,
+}
+
+impl VectorTask for FastLayer<'_, '_> {
+    type Output = Result<()>;
+
+    #[inline(always)]
+    fn run<V: Vectors>(self, v: V) -> Result<()> {
+        layer(v, self)
+    }
+}
+
+/// The layer on the kernels of `v` (module docs).
+#[inline(always)]
+fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
+    let FastLayer {
+        plan,
+        x,
+        weights,
+        skip,
+        out,
+        scratch,
+        variant,
+        gathered,
+        conv_channels,
+    } = task;
     let p = plan.p;
     let level = plan.level;
     let (h, w, d) = (p.height, p.width, p.depth);
+    let c_in = p.in_channels;
     let plane = h * w;
-    let cd = p.in_channels * d;
-    let row_len = gathered * DEPTH_TAPS;
-    let dp = padded_depth(d);
-    let stride = dp + 2;
-    let blocks = conv_channels.div_ceil(CONV_OC_BLOCK);
+    let inner = gathered * DEPTH_TAPS;
+    let cols = round_up(conv_channels, GEMM_COL_BLOCK);
+    let rows = round_up(d, GEMM_ROW_BLOCK);
+    let sample_len = (d + 2) * c_in;
     let short = || ShapeError::ScratchTooSmall {
-        need: fast_scratch_elems(p.in_channels, conv_channels, d),
+        need: fast_scratch_elems(c_in, conv_channels, d),
         have: 0,
     };
-    let (wts, rest) = scratch
-        .split_at_mut_checked(blocks * CONV_OC_BLOCK * row_len)
-        .ok_or_else(short)?;
-    let (wrow, rest) = rest.split_at_mut_checked(row_len).ok_or_else(short)?;
-    let (samples, rest) = rest
-        .split_at_mut_checked(NEIGHBOURS * cd)
-        .ok_or_else(short)?;
-    let (column, rest) = rest
-        .split_at_mut_checked(gathered * stride)
-        .ok_or_else(short)?;
-    let (acc, rest) = rest
-        .split_at_mut_checked(CONV_OC_BLOCK * dp)
-        .ok_or_else(short)?;
-    let depth_taps = rest.get_mut(..d * DEPTH_TAP_FIELDS).ok_or_else(short)?;
+    let mut rest = scratch;
+    let mut take = |n: usize| -> Result<&mut [f32]> {
+        let (head, tail) = core::mem::take(&mut rest)
+            .split_at_mut_checked(n)
+            .ok_or_else(short)?;
+        rest = tail;
+        Ok(head)
+    };
+    let wts = take(inner * cols)?;
+    let bias = take(cols)?;
+    let wrow = take(inner)?;
+    let samples = take(NEIGHBOURS * sample_len)?;
+    let column = take((rows + 2) * gathered)?;
+    let acc = take(rows * cols)?;
+    let taps = take(d * TAP_FIELDS)?;
 
-    // Weights once per call as [block][t][g][o] (the blob holds [oc][g][t]); the padding
-    // channels of the last block are zero.
+    // GEMM weights once per call: row t G + k C + c (the blob's input channel c * 9 + k,
+    // tap t), column n; an up layer's conv channel o * 4 + q goes to column q C_out + o so
+    // each sub-pixel q's channels are one run. Padding columns stay zero.
     wts.fill(0.0);
+    bias.fill(0.0);
     for oc in 0..conv_channels {
-        weights.conv.dequantize_into(oc * row_len, wrow)?;
-        let (blk, o) = (oc / CONV_OC_BLOCK, oc % CONV_OC_BLOCK);
-        let base = blk * CONV_OC_BLOCK * row_len;
-        for t in 0..DEPTH_TAPS {
-            for g in 0..gathered {
-                wts[base + (t * gathered + g) * CONV_OC_BLOCK + o] = wrow[g * DEPTH_TAPS + t];
+        weights.conv.dequantize_into(oc * inner, wrow)?;
+        let n = if p.up {
+            (oc % 4) * p.out_channels + oc / 4
+        } else {
+            oc
+        };
+        for (g_ref, taps3) in wrow.chunks_exact(DEPTH_TAPS).enumerate() {
+            let (c, k) = (g_ref / NEIGHBOURS, g_ref % NEIGHBOURS);
+            for (t, &wt) in taps3.iter().enumerate() {
+                if let Some(slot) = wts.get_mut((t * gathered + k * c_in + c) * cols + n) {
+                    *slot = wt;
+                }
             }
         }
+        if let Some(slot) = bias.get_mut(n) {
+            *slot = weights.bias.and_then(|b| b.get(oc).copied()).unwrap_or(0.0);
+        }
     }
-    // The padding of every column row stays zero; only `1..=D` is written per pixel.
+    // The padding rows of the samples and the column stay zero; only the candidates'
+    // rows are written per pixel.
+    samples.fill(0.0);
     column.fill(0.0);
+    let dims = GemmDims {
+        row_stride: gathered,
+        inner,
+        rows,
+        cols,
+    };
+    let (tap_rows, tap_weights) = taps.split_at_mut(d);
+    let (tap_lo, tap_hi) = tap_weights.split_at_mut(d);
 
     let (ho, wo) = p.gather_dims();
     let (_, _, oh, ow) = p.output_dims();
     let out_plane = oh * ow;
+    let sub_pixels = if p.up { 4 } else { 1 };
+    let out_channels = p.out_channels;
     let mut off = [0.0f32; super::OFFSET_CHANNELS];
     for i in 0..ho {
         for j in 0..wo {
@@ -120,62 +212,53 @@ pub(super) fn run(
             let c_s = level.start.get(centre).copied().unwrap_or(0.0);
             let c_t = level.step.get(centre).copied().unwrap_or(0.0);
             match variant.input {
-                VolumeLayout::ChannelFirst => sample_neighbours(&nbs, x, plane, cd, samples),
-                VolumeLayout::PixelMajor => sample_neighbours_pixel_major(&nbs, x, cd, samples),
-            }
-            for (k, nb) in nbs.iter().enumerate() {
-                depth_taps_of(nb, c_s, c_t, level.depth_base, d, depth_taps);
-                let s_k = &samples[k * cd..(k + 1) * cd];
-                for c in 0..p.in_channels {
-                    let s_c = &s_k[c * d..(c + 1) * d];
-                    let g = c * NEIGHBOURS + k;
-                    let col = &mut column[g * stride + 1..g * stride + 1 + d];
-                    for (o, dt) in col
-                        .iter_mut()
-                        .zip(depth_taps.chunks_exact(DEPTH_TAP_FIELDS))
-                    {
-                        // The indices are integers in 0..D stored as bits (weight 0 where a
-                        // tap is unused); the clamp keeps a bad one in range.
-                        let a = s_c[(dt[0].to_bits() as usize).min(d - 1)];
-                        let b = s_c[(dt[2].to_bits() as usize).min(d - 1)];
-                        *o = (dt[1] * a + dt[3] * b) * nb.omega;
-                    }
+                VolumeLayout::ChannelFirst => {
+                    sample_channel_first(&nbs, x, plane, (c_in, d), samples)
                 }
+                VolumeLayout::PixelMajor => sample_pixel_major(&nbs, x, (c_in, d), samples),
             }
-            for blk in 0..blocks {
-                let bias: [f32; CONV_OC_BLOCK] = core::array::from_fn(|o| {
-                    let oc = blk * CONV_OC_BLOCK + o;
-                    weights.bias.and_then(|b| b.get(oc).copied()).unwrap_or(0.0)
-                });
-                let wb = &wts[blk * CONV_OC_BLOCK * row_len..(blk + 1) * CONV_OC_BLOCK * row_len];
-                conv_depth_block(isa, wb, column, (gathered, stride, dp), bias, acc)?;
-                for o in 0..CONV_OC_BLOCK {
-                    let oc = blk * CONV_OC_BLOCK + o;
-                    if oc >= conv_channels {
-                        break;
-                    }
-                    let (oo, y, xo) = if p.up {
-                        (oc / 4, 2 * i + (oc % 4) / 2, 2 * j + oc % 2)
+            for (k, (nb, s_k)) in nbs.iter().zip(samples.chunks_exact(sample_len)).enumerate() {
+                depth_taps(nb, (c_s, c_t, level.depth_base), tap_rows, tap_lo, tap_hi);
+                interpolate(s_k, (tap_rows, tap_lo, tap_hi), (c_in, d), k, column);
+            }
+            gemm(v, column, wts, bias, dims, acc)?;
+            for (l, row) in acc.chunks_exact(cols).take(d).enumerate() {
+                for q in 0..sub_pixels {
+                    let (y, xo) = if p.up {
+                        (2 * i + q / 2, 2 * j + q % 2)
                     } else {
-                        (oc, i, j)
+                        (i, j)
                     };
-                    // Channel-first: candidates a plane apart; pixel-major: contiguous.
-                    let (first, step) = match variant.output {
-                        VolumeLayout::ChannelFirst => (oo * d * out_plane + y * ow + xo, out_plane),
-                        VolumeLayout::PixelMajor => (((y * ow + xo) * p.out_channels + oo) * d, 1),
-                    };
-                    for (l, &a) in acc[o * dp..o * dp + d].iter().enumerate() {
+                    let vals = row
+                        .get(q * out_channels..(q + 1) * out_channels)
+                        .ok_or(ShapeError::Overflow)?;
+                    let emit = |slot: &mut f32, at: usize, a: f32| {
                         let v = if p.relu && a < 0.0 { 0.0 } else { a };
-                        let at = first + l * step;
-                        // at < C_out D H W = out_len (oo < C_out, y < H, xo < W).
-                        let Some(slot) = out.get_mut(at) else {
-                            return Err(ShapeError::Overflow.into());
-                        };
                         *slot = v + match skip {
                             SkipAdd::No | SkipAdd::Missing | SkipAdd::Unexpected(_) => 0.0,
                             SkipAdd::From(s) => s.get(at).copied().unwrap_or(0.0),
                             SkipAdd::InPlace => *slot,
                         };
+                    };
+                    match variant.output {
+                        VolumeLayout::PixelMajor => {
+                            // One run of C_out channels at ((y, x), l).
+                            let at = ((y * ow + xo) * d + l) * out_channels;
+                            let dst = out
+                                .get_mut(at..at + out_channels)
+                                .ok_or(ShapeError::Overflow)?;
+                            for (o, (slot, &a)) in dst.iter_mut().zip(vals).enumerate() {
+                                emit(slot, at + o, a);
+                            }
+                        }
+                        VolumeLayout::ChannelFirst => {
+                            for (o, &a) in vals.iter().enumerate() {
+                                let at = (o * d + l) * out_plane + y * ow + xo;
+                                // at < C_out D H W = out_len (o < C_out, y < H, xo < W).
+                                let slot = out.get_mut(at).ok_or(ShapeError::Overflow)?;
+                                emit(slot, at, a);
+                            }
+                        }
                     }
                 }
             }
@@ -184,39 +267,49 @@ pub(super) fn run(
     Ok(())
 }
 
-/// `samples[k C_in D + v]`: neighbour `k`'s bilinear sample of plane `v` of `x`, for every
-/// plane in one pass. The taps of every neighbour index inside the plane (unused ones are
+/// Every neighbour's bilinear sample of every plane `v = c D + l` of a channel-first
+/// `(C, D, h, w)` input, in one pass over the planes, into neighbour `k`'s padded rows:
+/// `samples[k (D + 2) C + (l + 1) C + c]`. The taps index inside the plane (unused ones are
 /// index 0, weight 0), so the four products are summed without branches, in tap order.
-fn sample_neighbours(
+#[inline(always)]
+fn sample_channel_first(
     nbs: &[Neighbour; NEIGHBOURS],
     x: &[f32],
     plane: usize,
-    cd: usize,
+    (c_in, d): (usize, usize),
     samples: &mut [f32],
 ) {
-    for (v, sl) in x.chunks_exact(plane).take(cd).enumerate() {
+    let sample_len = (d + 2) * c_in;
+    for (v, sl) in x.chunks_exact(plane).take(c_in * d).enumerate() {
+        let (c, l) = (v / d, v % d);
+        let at = (l + 1) * c_in + c;
         for (k, nb) in nbs.iter().enumerate() {
             let t = &nb.taps;
             // In range by construction; the clamp lets the bounds check go.
-            let at = |n: usize| sl[t[n].0.min(plane - 1)];
-            let s = t[0].1 * at(0) + t[1].1 * at(1) + t[2].1 * at(2) + t[3].1 * at(3);
-            if let Some(slot) = samples.get_mut(k * cd + v) {
+            let tap = |n: usize| sl[t[n].0.min(plane - 1)];
+            let s = t[0].1 * tap(0) + t[1].1 * tap(1) + t[2].1 * tap(2) + t[3].1 * tap(3);
+            if let Some(slot) = samples.get_mut(k * sample_len + at) {
                 *slot = s;
             }
         }
     }
 }
 
-/// [`sample_neighbours`] from a pixel-major `(h, w, C, D)` volume: each tap's `C D` values
-/// are contiguous, so a neighbour's samples are four runs of vector multiply-adds (in tap
-/// order, as the channel-first form).
-fn sample_neighbours_pixel_major(
+/// [`sample_channel_first`] from a pixel-major `(h, w, D, C)` input: each tap's `D C` values
+/// are one contiguous run, so a neighbour's samples are four runs of vector multiply-adds
+/// (in tap order, as the channel-first form).
+#[inline(always)]
+fn sample_pixel_major(
     nbs: &[Neighbour; NEIGHBOURS],
     x: &[f32],
-    cd: usize,
+    (c_in, d): (usize, usize),
     samples: &mut [f32],
 ) {
-    for (nb, dst) in nbs.iter().zip(samples.chunks_exact_mut(cd)) {
+    let cd = c_in * d;
+    for (nb, padded) in nbs.iter().zip(samples.chunks_exact_mut((d + 2) * c_in)) {
+        let Some(dst) = padded.get_mut(c_in..c_in + cd) else {
+            continue;
+        };
         let t = &nb.taps;
         let run = |n: usize| x.get(t[n].0 * cd..(t[n].0 + 1) * cd).unwrap_or(&[]);
         let (r0, r1, r2, r3) = (run(0), run(1), run(2), run(3));
@@ -232,34 +325,76 @@ fn sample_neighbours_pixel_major(
     }
 }
 
-/// Neighbour `nb`'s depth taps `(index, weight, index, weight)` for every centre candidate
-/// `l` (the reference's step 5-6, with the floor of an in-range `tau` taken by truncation).
-fn depth_taps_of(nb: &Neighbour, c_s: f32, c_t: f32, base: f32, d: usize, taps: &mut [f32]) {
+/// Neighbour `nb`'s depth taps for every centre candidate `l` (the reference's steps 5-6):
+/// the padded sample row `rows[l]` (as `u32` bits; row `r` holds candidate `r - 1`) and the
+/// weights of that row and the next, `omega` folded in.
+///
+/// The reference's `tau_l = (d'_l + (rho - 1) (d'_l + base) - s_k) / t_k` with
+/// `d'_l = s_c + l t_c` is linear in `l`: `tau_l = alpha + l beta` (distributed, so the
+/// large `(rho - 1) base` term still meets only the small offsets), a multiply-add per
+/// candidate instead of a division. `floor(tau)` of an in-range `tau` is its truncation, one
+/// less below 0; an out-of-range or non-finite `tau` gets row 0 and weights 0.
+#[inline(always)]
+fn depth_taps(
+    nb: &Neighbour,
+    (c_s, c_t, base): (f32, f32, f32),
+    rows: &mut [f32],
+    lo: &mut [f32],
+    hi: &mut [f32],
+) {
+    let d = rows.len();
     let df = d as f32;
-    for (l, dt) in taps.chunks_exact_mut(DEPTH_TAP_FIELDS).enumerate() {
-        let hyp = c_s + l as f32 * c_t;
-        let tau = if d == 1 {
-            0.0
-        } else {
-            (hyp + nb.rho_minus_one * (hyp + base) - nb.start) / nb.step
+    let inv_step = 1.0 / nb.step;
+    let rm1 = nb.rho_minus_one;
+    let (alpha, beta) = if d == 1 {
+        (0.0, 0.0)
+    } else {
+        (
+            (c_s + rm1 * (c_s + base) - nb.start) * inv_step,
+            (c_t + rm1 * c_t) * inv_step,
+        )
+    };
+    for (l, ((row, wl), wh)) in rows.iter_mut().zip(lo).zip(hi).enumerate() {
+        let tau = alpha + l as f32 * beta;
+        // NaN fails both comparisons.
+        let valid = tau > -1.0 && tau < df;
+        let tau = if valid { tau } else { 0.0 };
+        let below = tau < 0.0;
+        // tau is in (-1, D): `as i32` truncates toward zero and is exact.
+        let trunc = tau as i32;
+        let r = if below { 0 } else { trunc + 1 };
+        let ft = if below { tau + 1.0 } else { tau - trunc as f32 };
+        let omega = if valid { nb.omega } else { 0.0 };
+        *row = f32::from_bits(r as u32);
+        *wl = (1.0 - ft) * omega;
+        *wh = ft * omega;
+    }
+}
+
+/// Neighbour `k`'s part of the column: for each candidate `l`, its `C` channels
+/// `column[(l + 1) G + k C + c] = lo[l] s[r][c] + hi[l] s[r + 1][c]` with `r = rows[l]`.
+#[inline(always)]
+fn interpolate(
+    s_k: &[f32],
+    (rows, lo, hi): (&[f32], &[f32], &[f32]),
+    (c_in, d): (usize, usize),
+    k: usize,
+    column: &mut [f32],
+) {
+    let gathered = c_in * NEIGHBOURS;
+    for (l, ((&row, &a), &b)) in rows.iter().zip(lo).zip(hi).enumerate() {
+        // Rows are 0..=D by construction (row D + 1 is the zero row after them).
+        let r = (row.to_bits() as usize).min(d);
+        let Some(src) = s_k.get(r * c_in..(r + 2) * c_in) else {
+            continue;
         };
-        // Indices as the bits of a u32 (read back with `to_bits`, no float conversion in the
-        // gather); an unused tap is index 0, weight 0.
-        dt.copy_from_slice(&[0.0; DEPTH_TAP_FIELDS]);
-        if tau.is_finite() && tau > -1.0 && tau < df {
-            // floor(tau) for tau in (-1, D): truncation, one less below 0.
-            let below = tau < 0.0;
-            let t0 = if below { 0 } else { tau as u32 };
-            let ft = if below { tau + 1.0 } else { tau - t0 as f32 };
-            if !below {
-                dt[0] = f32::from_bits(t0);
-                dt[1] = 1.0 - ft;
-            }
-            let next = if below { 0 } else { t0 + 1 };
-            if (next as usize) < d {
-                dt[2] = f32::from_bits(next);
-                dt[3] = ft;
-            }
+        let (x0, x1) = src.split_at(c_in);
+        let at = (l + 1) * gathered + k * c_in;
+        let Some(dst) = column.get_mut(at..at + c_in) else {
+            continue;
+        };
+        for ((o, &u), &v) in dst.iter_mut().zip(x0).zip(x1) {
+            *o = a * u + b * v;
         }
     }
 }
