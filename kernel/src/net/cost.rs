@@ -15,7 +15,7 @@ use crate::error::{Result, ShapeError};
 use crate::geometry::PairHomography;
 use crate::ops::check_len;
 use crate::ops::linear::linear;
-use crate::ops::sample::{sample_bilinear, MapDims};
+use crate::ops::sample::{dense_bilinear_taps, MapDims};
 
 /// The fusion epsilon (GoMVS).
 pub const FUSION_EPS: f32 = 1e-5;
@@ -130,23 +130,35 @@ pub fn similarity(
     // Bilinear warp (4 taps) plus the correlation, per channel and candidate.
     crate::profile::macs(&[vol, c, 5]);
     let have = scratch.len();
-    let warped = scratch
+    // The reference pixel's channels, gathered once per pixel for its D candidates.
+    let ref_px = scratch
         .get_mut(..c)
         .ok_or(ShapeError::ScratchTooSmall { need: c, have })?;
+    let (hs, ws) = (source_dims.height, source_dims.width);
+    let plane = hs * ws;
     let inv_c = 1.0 / c as f32;
     for y in 0..h {
         for x in 0..w {
             let rotated = hom.rotate_pixel(x as f32, y as f32);
             let j = y * w + x;
+            for (ch, r) in ref_px.iter_mut().enumerate() {
+                *r = reference.get(ch * n + j).copied().unwrap_or(0.0);
+            }
             for l in 0..depth {
                 // j < n and l < depth: inside the validated (depth, n) volumes.
                 let idx = l * n + j;
                 similarity[idx] = match hom.map_rotated(rotated, candidates[idx] + base) {
                     Some([u, v]) => {
-                        sample_bilinear(source, source_dims, u, v, warped)?;
+                        // The warped source channel is the four taps' sum in tap order, as
+                        // `sample_bilinear` gives it, fused with the correlation.
+                        let t = dense_bilinear_taps(u, v, hs, ws);
                         let mut dot = 0.0f32;
-                        for (ch, &wv) in warped.iter().enumerate() {
-                            dot += reference[ch * n + j] * wv;
+                        for (&r, src) in ref_px.iter().zip(source.chunks_exact(plane)) {
+                            // Tap indices are inside the plane by construction.
+                            let at = |k: usize| src[t[k].0.min(plane - 1)];
+                            let warped =
+                                t[0].1 * at(0) + t[1].1 * at(1) + t[2].1 * at(2) + t[3].1 * at(3);
+                            dot += r * warped;
                         }
                         dot * inv_c
                     }

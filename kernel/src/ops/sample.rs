@@ -133,6 +133,30 @@ fn bilinear_taps(x: f32, y: f32, height: usize, width: usize) -> ([(usize, f32);
     (taps, n)
 }
 
+/// [`bilinear_taps`] as all four taps in `(row, column)` order, a tap outside the map
+/// given index 0 and weight 0, so a caller sums the four products without branches (a
+/// zero-weight tap adds an exact 0 to the sum of finite values, so the result rounds as the
+/// sum over the taps that exist).
+#[inline(always)]
+pub(crate) fn dense_bilinear_taps(
+    x: f32,
+    y: f32,
+    height: usize,
+    width: usize,
+) -> [(usize, f32); 4] {
+    let mut taps = [(0, 0.0); 4];
+    let (tx, ty) = (LinearTaps::new(x, width), LinearTaps::new(y, height));
+    for (a, yt) in ty.taps.iter().enumerate() {
+        for (b, xt) in tx.taps.iter().enumerate() {
+            if let (Some((iy, wy)), Some((ix, wx))) = (yt, xt) {
+                // a, b < 2; iy < H, ix < W.
+                taps[a * 2 + b] = (iy * width + ix, wy * wx);
+            }
+        }
+    }
+    taps
+}
+
 /// Weighted sum of `taps` in every channel plane of `data`, channel `c` into `out[c * step]`.
 #[inline]
 fn gather(
