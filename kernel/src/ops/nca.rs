@@ -62,7 +62,9 @@ pub const RATIO_DEN_EPS: f32 = 1e-8;
 pub const COSINE_EPS: f32 = 1e-6;
 
 /// Elements of the offset convolution's weight `[18, 3, 3, 3]`.
-const OFFSET_WEIGHT_LEN: usize = OFFSET_CHANNELS * 3 * 9;
+const OFFSET_WEIGHT_LEN: usize = OFFSET_CHANNELS * OFFSET_WINDOW;
+/// Values in the offset conv's window: 3 normal channels x 3 x 3.
+const OFFSET_WINDOW: usize = 3 * 9;
 /// Depth taps of the convolution after the gather.
 const DEPTH_TAPS: usize = 3;
 
@@ -314,43 +316,37 @@ struct Neighbour {
     omega: f32,
 }
 
-/// Bilinear taps at an in-range position `(x, y)` of an `h x w` plane; taps past the last
-/// row / column (weight 0 at in-range positions anyway) are dropped.
+/// Bilinear taps at an in-range position `(x, y)` of an `h x w` plane (`h, w >= 1`), always
+/// four: a tap past the last row / column (weight exactly 0 there, since the position is at
+/// most `w - 1` / `h - 1`) is clamped onto the last one, so every index is inside the plane
+/// and the sums need no branches.
+#[inline(always)]
 fn taps_at(x: f32, y: f32, height: usize, width: usize) -> [(usize, f32); 4] {
-    let mut taps = [(0usize, 0.0f32); 4];
-    let x0 = libm::floorf(x);
-    let y0 = libm::floorf(y);
-    let (fx, fy) = (x - x0, y - y0);
-    // x, y are clamped to [0, w-1] x [0, h-1] by the callers, so the casts are exact and in range.
-    let (ix, iy) = (x0 as usize, y0 as usize);
-    let mut n = 0;
-    for (dy, wy) in [(0usize, 1.0 - fy), (1, fy)] {
-        for (dx, wx) in [(0usize, 1.0 - fx), (1, fx)] {
-            let (px, py) = (ix + dx, iy + dy);
-            if px < width && py < height {
-                taps[n] = (py * width + px, wy * wx);
-                n += 1;
-            }
-        }
-    }
-    taps
+    // x, y are clamped to [0, w-1] x [0, h-1] by the callers: truncation is floor, exact and
+    // in range (a NaN would cast to 0, and the clamps already map NaN to 0).
+    let (ix, iy) = (x as usize, y as usize);
+    let (fx, fy) = (x - ix as f32, y - iy as f32);
+    let (ix, iy) = (ix.min(width - 1), iy.min(height - 1));
+    let (ix1, iy1) = ((ix + 1).min(width - 1), (iy + 1).min(height - 1));
+    [
+        (iy * width + ix, (1.0 - fy) * (1.0 - fx)),
+        (iy * width + ix1, (1.0 - fy) * fx),
+        (iy1 * width + ix, fy * (1.0 - fx)),
+        (iy1 * width + ix1, fy * fx),
+    ]
 }
 
-/// Weighted sum of the taps in `plane` (taps index inside the plane by construction), in
-/// tap order.
+/// Weighted sum of the four taps in `plane`, in tap order (taps index inside the plane by
+/// construction; a short plane reads as zeros).
 #[inline(always)]
 fn sample(plane: &[f32], taps: &[(usize, f32); 4]) -> f32 {
-    let mut acc = 0.0f32;
-    for &(i, w) in taps {
-        if w != 0.0 {
-            acc += w * plane.get(i).copied().unwrap_or(0.0);
-        }
-    }
-    acc
+    let at = |n: usize| plane.get(taps[n].0).copied().unwrap_or(0.0);
+    taps[0].1 * at(0) + taps[1].1 * at(1) + taps[2].1 * at(2) + taps[3].1 * at(3)
 }
 
 /// `rho - 1 = (num - den) / den` from `num - den`, with the twin's tiny-denominator handling
 /// (A6); a non-finite result is 0 (`rho = 1`).
+#[inline(always)]
 fn safe_ratio_minus_one(num_minus_den: f32, den: f32) -> f32 {
     let den = if den.abs() < RATIO_DEN_EPS {
         if den > 0.0 {
@@ -375,8 +371,10 @@ fn safe_ratio_minus_one(num_minus_den: f32, den: f32) -> f32 {
 struct Plan<'a> {
     p: NcaParams,
     level: NcaLevel<'a>,
-    /// The offset conv's weights dequantised once per call (zeros for GCA).
-    offset: [f32; OFFSET_WEIGHT_LEN],
+    /// The offset conv's weights dequantised once per call and transposed to
+    /// `[window tap][offset channel]`, so each window value meets all 18 channels in one
+    /// vector pass (zeros for GCA).
+    offset_t: [f32; OFFSET_WEIGHT_LEN],
     offset_bias: &'a [f32],
 }
 
@@ -404,21 +402,29 @@ impl<'a> Plan<'a> {
         if p.mode == Aggregation::Nca {
             w.offset.dequantize_into(0, &mut offset)?;
         }
+        let mut offset_t = [0.0f32; OFFSET_WEIGHT_LEN];
+        for (o, row) in offset.chunks_exact(OFFSET_WINDOW).enumerate() {
+            for (t, &v) in row.iter().enumerate() {
+                offset_t[t * OFFSET_CHANNELS + o] = v;
+            }
+        }
         Ok(Plan {
             p: *p,
             level: *level,
-            offset,
+            offset_t,
             offset_bias: w.offset_bias,
         })
     }
 
     /// The 18 offsets (pixels, already `2 tanh`) of output pixel `(i, j)`: the 3 x 3 x 3
-    /// normal window (zero padding 1) gathered once, then one dot product per channel, summed
-    /// in `(c, ky, kx)` order (padding taps add `w x 0`).
+    /// normal window (zero padding 1) gathered once, then each channel's dot product summed
+    /// in `(c, ky, kx)` order from its bias (padding taps add `w x 0`); the channels run side
+    /// by side, so the loop vectorises across them without changing any sum.
+    #[inline(always)]
     fn offsets(&self, i: usize, j: usize) -> [f32; OFFSET_CHANNELS] {
         let (h, w, s) = (self.p.height, self.p.width, self.p.stride);
         let plane = h * w;
-        let mut window = [0.0f32; 27];
+        let mut window = [0.0f32; OFFSET_WINDOW];
         for c in 0..3 {
             for ky in 0..3 {
                 // Zero padding 1: input row s i + ky - 1.
@@ -434,23 +440,22 @@ impl<'a> Plan<'a> {
                 }
             }
         }
-        let mut out = [0.0f32; OFFSET_CHANNELS];
-        for ((o, row), &b) in out
-            .iter_mut()
-            .zip(self.offset.chunks_exact(27))
-            .zip(self.offset_bias)
-        {
-            let mut acc = b;
-            for (&wv, &v) in row.iter().zip(&window) {
-                acc += wv * v;
-            }
-            *o = MAX_OFFSET_PX * math::tanh(acc);
+        let mut acc = [0.0f32; OFFSET_CHANNELS];
+        for (a, &b) in acc.iter_mut().zip(self.offset_bias) {
+            *a = b;
         }
-        out
+        for (wt, &v) in self.offset_t.chunks_exact(OFFSET_CHANNELS).zip(&window) {
+            for (a, &wv) in acc.iter_mut().zip(wt) {
+                *a += wv * v;
+            }
+        }
+        acc.map(|a| MAX_OFFSET_PX * math::tanh(a))
     }
 
     /// The nine neighbours of output pixel `(i, j)`; `offsets` also receives the raw
-    /// offsets (zeros for GCA).
+    /// offsets (zeros for GCA). Inlined so it compiles inside the fast path's instruction-set
+    /// task.
+    #[inline(always)]
     fn neighbours(
         &self,
         i: usize,
