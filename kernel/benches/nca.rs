@@ -4,7 +4,7 @@
 //! - `fma_peak`: twelve independent chains of 8-lane fused multiply-adds (AVX2 + FMA, where
 //!   the CPU has them): the most multiply-adds one core can retire per second, the roofline
 //!   ceiling the layer's figures are read against (throughput in elements = MACs).
-//! - `nca/<layer>/<variant>`: one U-Net layer of the edge configuration's stage 1 at the
+//! - `nca/<layer>/<variant>`: every U-Net layer of the edge configuration's stage 1 at the
 //!   default tile window (96 x 96 half-resolution pixels, D = 48), f32 weights; throughput in
 //!   MACs of the `(3,1,1)` convolution after the gather (`h' w' conv_channels 27 C_in D`), so
 //!   `Melem/s` reads as MMAC/s.
@@ -85,10 +85,12 @@ struct Layer {
     normal: Vec<f32>,
     feat: Vec<f32>,
     conv: Vec<f32>,
-    bias: Vec<f32>,
+    bias: Option<Vec<f32>>,
     offset: Vec<f32>,
     offset_bias: Vec<f32>,
     skip: Option<Vec<f32>>,
+    /// The logit layer: one channel, no bias, no ReLU, channel-first output.
+    last: bool,
 }
 
 impl Layer {
@@ -110,7 +112,7 @@ impl Layer {
             feat_channels: 8,
             stride,
             up,
-            relu: true,
+            relu: cout > 1,
             mode: Aggregation::Nca,
         };
         let n = side * side;
@@ -128,10 +130,11 @@ impl Layer {
             normal,
             feat: values(8 * n, 5, -1.0, 1.0),
             conv: values(conv_ch * cin * 27, 6, -0.2, 0.2),
-            bias: values(conv_ch, 7, -0.1, 0.1),
+            bias: (cout > 1).then(|| values(conv_ch, 7, -0.1, 0.1)),
             offset: values(18 * 27, 8, -0.5, 0.5),
             offset_bias: values(18, 9, -0.5, 0.5),
             skip: up.then(|| values(p.output_len().unwrap(), 10, -1.0, 1.0)),
+            last: cout == 1,
         }
     }
 
@@ -144,12 +147,22 @@ impl Layer {
 }
 
 fn nca_layers(c: &mut Criterion) {
-    // Edge stage 1 at a 96 x 96 half-resolution window: conv2 (level 1), conv4 (level 2),
-    // conv9 (up, level 2 -> 1).
+    // Every layer of the edge configuration's stage-1 U-Net (B = 4) at a 96 x 96
+    // half-resolution window, named `l<index>_<in>to<out>_<input side>`; levels 0-3 are
+    // 96, 48, 24, 12 pixels square. The last writes channel-first logits, as in `net::unet` (whose fast path transposes the
+    // cost volume to pixel-major first).
     let layers = [
-        Layer::new("conv2_8to8_48x48", 8, 8, 48, 1, false),
-        Layer::new("conv4_16to16_24x24", 16, 16, 24, 1, false),
-        Layer::new("conv9_up_16to8_24x24", 16, 8, 24, 1, true),
+        Layer::new("l00_1to4_96", 1, 4, 96, 1, false),
+        Layer::new("l01_4to8_96_s2", 4, 8, 96, 2, false),
+        Layer::new("l02_8to8_48", 8, 8, 48, 1, false),
+        Layer::new("l03_8to16_48_s2", 8, 16, 48, 2, false),
+        Layer::new("l04_16to16_24", 16, 16, 24, 1, false),
+        Layer::new("l05_16to32_24_s2", 16, 32, 24, 2, false),
+        Layer::new("l06_32to32_12", 32, 32, 12, 1, false),
+        Layer::new("l07_up_32to16_12", 32, 16, 12, 1, true),
+        Layer::new("l08_up_16to8_24", 16, 8, 24, 1, true),
+        Layer::new("l09_up_8to4_48", 8, 4, 48, 1, true),
+        Layer::new("l10_prob_4to1_96", 4, 1, 96, 1, false),
     ];
     let mut g = c.benchmark_group("nca");
     g.sample_size(10);
@@ -169,22 +182,26 @@ fn nca_layers(c: &mut Criterion) {
         };
         let w = NcaWeights {
             conv: Weights::f32(&layer.conv),
-            bias: Some(&layer.bias),
+            bias: layer.bias.as_deref(),
             offset: Weights::f32(&layer.offset),
             offset_bias: &layer.offset_bias,
         };
         let mut out = vec![0.0; layer.p.output_len().unwrap()];
         let mut scratch = vec![0.0; nca_scratch_len(&layer.p).unwrap()];
         for isa in Isa::available() {
-            let layout = if isa == Isa::Scalar {
+            let inner = if isa == Isa::Scalar {
                 VolumeLayout::ChannelFirst
             } else {
                 VolumeLayout::PixelMajor
             };
             let variant = NcaVariant {
                 isa,
-                input: layout,
-                output: layout,
+                input: inner,
+                output: if layer.last {
+                    VolumeLayout::ChannelFirst
+                } else {
+                    inner
+                },
             };
             g.bench_function(BenchmarkId::new(layer.name, isa.name()), |b| {
                 b.iter(|| {

@@ -28,6 +28,7 @@ use adr_mvs_kernel::net::drp::{
 use adr_mvs_kernel::net::fpn::{feature_len, fpn_features, fpn_plan, ImageStats};
 use adr_mvs_kernel::net::ModelWeights;
 use adr_mvs_kernel::ops::sample::MapDims;
+use adr_mvs_kernel::simd::Isa;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::{
     d_cur_name, d_cur_offset_name, golden_sets, make_blob, paper_f32_blob, tol, weight_specs,
@@ -550,11 +551,21 @@ fn chained_stage_costs_match_the_twin() {
                 );
                 let cost_plan = stage_cost_plan(ArenaPlan::new(), views - 1, ch, d, n, k == 1);
                 let drp_plan = depth_range_plan(ArenaPlan::new(), w.drp[k - 1].channels, n);
-                assert_eq!(
-                    arena.high_water(),
-                    cost_plan.bytes().max(drp_plan.bytes()),
-                    "stage_cost_plan / depth_range_plan are exact"
-                );
+                // Exact on the reference loops; the fast view-weight path works in registers
+                // and leaves its part of the plan unused.
+                let planned = cost_plan.bytes().max(drp_plan.bytes());
+                if Isa::best() == Isa::Scalar {
+                    assert_eq!(
+                        arena.high_water(),
+                        planned,
+                        "stage_cost_plan / depth_range_plan are exact"
+                    );
+                } else {
+                    assert!(
+                        arena.high_water() <= planned,
+                        "stage_cost_plan / depth_range_plan bound the scratch"
+                    );
+                }
                 println!(
                     "     {case} stage{k} cost scratch {} bytes (= stage_cost_plan)",
                     cost_plan.bytes()

@@ -16,6 +16,9 @@ use crate::geometry::PairHomography;
 use crate::ops::check_len;
 use crate::ops::linear::linear;
 use crate::ops::sample::{dense_bilinear_taps, MapDims};
+use crate::simd::Isa;
+
+mod fast;
 
 /// The fusion epsilon (GoMVS).
 pub const FUSION_EPS: f32 = 1e-5;
@@ -204,7 +207,9 @@ pub const fn stage_cost_plan(
 
 /// The view weight `(n)` of one source's similarity volume `(depth, n)`: the 1x1x1 net
 /// `1 -> 16 -> 8 -> 1` (ReLU, ReLU, sigmoid) per sample, then the maximum over depth.
-/// Scratch: `(16 + 8 + 1) n` floats from `arena`.
+/// Scratch: `(16 + 8 + 1) n` floats from `arena` for the reference loops
+/// ([`Isa::best`] = scalar); the fast path (any other variant) works in registers on blocks
+/// of pixels and needs none.
 ///
 /// # Errors
 /// `Unsupported` for `depth < 2`; `LengthMismatch` for a wrong slice length; `ArenaTooSmall`.
@@ -216,9 +221,30 @@ pub fn view_weight(
     arena: &mut Arena<'_>,
     weight: &mut [f32],
 ) -> Result<()> {
+    view_weight_with(Isa::best(), w, similarity, depth, n, arena, weight)
+}
+
+/// [`view_weight`] on a given instruction-set variant (`Isa::Scalar`: the reference loops).
+///
+/// # Errors
+/// As [`view_weight`]; `Unsupported` if this CPU cannot run `isa`.
+pub fn view_weight_with(
+    isa: Isa,
+    w: &ViewWeightWeights<'_>,
+    similarity: &[f32],
+    depth: usize,
+    n: usize,
+    arena: &mut Arena<'_>,
+    weight: &mut [f32],
+) -> Result<()> {
     check_len("similarity", similarity.len(), volume_len(depth, n)?)?;
     check_len("view weight", weight.len(), n)?;
     let [c0, c1] = VIEW_WEIGHT_CHANNELS;
+    if isa != Isa::Scalar {
+        // The same MACs as the reference's three `linear` calls per slice.
+        crate::profile::macs(&[depth, n, c0 + c0 * c1 + c1]);
+        return fast::view_weight(isa, w, similarity, depth, n, weight);
+    }
     let [l0, l1, l2] = &w.convs;
     let mut s = arena.scope();
     let h0 = s.alloc::<f32>(n.saturating_mul(c0))?;

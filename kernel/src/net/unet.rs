@@ -272,13 +272,20 @@ pub fn unet(
     } else {
         VolumeLayout::PixelMajor
     };
+    // On the fast paths the cost volume is transposed to pixel-major `(h, w, D)` into the
+    // working volume (free until conv1 writes it; `B D n / 2 >= D n` for `B >= 2`), so
+    // conv0's gather reads each tap's `D` values as one run instead of one value per plane.
+    let cost_len = dims.depth.checked_mul(n0).ok_or(ShapeError::Overflow)?;
+    let first_input = if inner == VolumeLayout::PixelMajor && work.len() >= cost_len {
+        let cost = cost_logits.get(..cost_len).ok_or(ShapeError::Overflow)?;
+        transpose_to_pixel_major(cost, dims.depth, n0, work);
+        VolumeLayout::PixelMajor
+    } else {
+        VolumeLayout::ChannelFirst
+    };
     let variant = |i: usize| NcaVariant {
         isa,
-        input: if i == 0 {
-            VolumeLayout::ChannelFirst
-        } else {
-            inner
-        },
+        input: if i == 0 { first_input } else { inner },
         output: if i + 1 == UNET_LAYERS {
             VolumeLayout::ChannelFirst
         } else {
@@ -302,7 +309,11 @@ pub fn unet(
         let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
         nca_onto_skip_with(variant(i), &p, x, level, w, skip, sc)
     };
-    run(0, cost_logits, c0, scratch)?;
+    if first_input == VolumeLayout::PixelMajor {
+        run(0, work, c0, scratch)?;
+    } else {
+        run(0, cost_logits, c0, scratch)?;
+    }
     run(1, c0, work, scratch)?;
     run(2, work, c2, scratch)?;
     run(3, c2, work, scratch)?;
@@ -316,6 +327,19 @@ pub fn unet(
     run_up(8, c4, c2, scratch)?;
     run_up(9, c2, c0, scratch)?;
     run(10, c0, cost_logits, scratch)
+}
+
+/// `out[p D + l] = planes[l n + p]`: `depth` planes of `n` values to pixel-major (`out`
+/// holds at least `depth n`; a shorter one is left as it is, which the caller rules out).
+fn transpose_to_pixel_major(planes: &[f32], depth: usize, n: usize, out: &mut [f32]) {
+    let Some(out) = out.get_mut(..depth.saturating_mul(n)) else {
+        return;
+    };
+    for (l, plane) in planes.chunks_exact(n).take(depth).enumerate() {
+        for (dst, &v) in out.iter_mut().skip(l).step_by(depth).zip(plane) {
+            *dst = v;
+        }
+    }
 }
 
 /// A level's buffers as the NCA layer's view; every level's starts are offsets from the same

@@ -326,14 +326,16 @@ fn sample_pixel_major(
 }
 
 /// Neighbour `nb`'s depth taps for every centre candidate `l` (the reference's steps 5-6):
-/// the padded sample row `rows[l]` (as `u32` bits; row `r` holds candidate `r - 1`) and the
-/// weights of that row and the next, `omega` folded in.
+/// the padded sample row `rows[l]` (an integer-valued `f32`; row `r` holds candidate `r - 1`)
+/// and the weights of that row and the next, `omega` folded in.
 ///
 /// The reference's `tau_l = (d'_l + (rho - 1) (d'_l + base) - s_k) / t_k` with
 /// `d'_l = s_c + l t_c` is linear in `l`: `tau_l = alpha + l beta` (distributed, so the
 /// large `(rho - 1) base` term still meets only the small offsets), a multiply-add per
-/// candidate instead of a division. `floor(tau)` of an in-range `tau` is its truncation, one
-/// less below 0; an out-of-range or non-finite `tau` gets row 0 and weights 0.
+/// candidate instead of a division. `floor(tau)` of an in-range `tau` comes from the
+/// round-to-integer trick ([`floor_small`]) in float arithmetic only, so the loop vectorises
+/// (a float-to-int cast is saturating in Rust, and LLVM splits it into scalar branches); an
+/// out-of-range or non-finite `tau` gets row 0 and weights 0.
 #[inline(always)]
 fn depth_taps(
     nb: &Neighbour,
@@ -359,22 +361,90 @@ fn depth_taps(
         // NaN fails both comparisons.
         let valid = tau > -1.0 && tau < df;
         let tau = if valid { tau } else { 0.0 };
-        let below = tau < 0.0;
-        // tau is in (-1, D): `as i32` truncates toward zero and is exact.
-        let trunc = tau as i32;
-        let r = if below { 0 } else { trunc + 1 };
-        let ft = if below { tau + 1.0 } else { tau - trunc as f32 };
+        // tau is in (-1, D): its floor is in -1..D, the row one above; `tau - floor` is the
+        // reference's fraction (`tau - trunc`, or `tau + 1` below 0) to the bit.
+        let fl = floor_small(tau);
+        let ft = tau - fl;
         let omega = if valid { nb.omega } else { 0.0 };
-        *row = f32::from_bits(r as u32);
+        *row = fl + 1.0;
         *wl = (1.0 - ft) * omega;
         *wh = ft * omega;
     }
 }
 
+/// `floor(x)` for `|x| < 2^22` in float arithmetic: adding `1.5 2^23` rounds `x` to the
+/// nearest integer (the sum lies where floats are one apart), subtracting it back is exact,
+/// and a result above `x` steps down by one. (The callers' `x` lie in `(-1, D)`.)
+#[inline(always)]
+fn floor_small(x: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0;
+    let nearest = (x + ROUND) - ROUND;
+    if nearest > x {
+        nearest - 1.0
+    } else {
+        nearest
+    }
+}
+
 /// Neighbour `k`'s part of the column: for each candidate `l`, its `C` channels
 /// `column[(l + 1) G + k C + c] = lo[l] s[r][c] + hi[l] s[r + 1][c]` with `r = rows[l]`.
+/// The network's channel counts get a copy with `C` fixed, so the per-candidate loop has
+/// no loop over channels to set up (at `C = 1` that setup was most of the layer's time).
 #[inline(always)]
 fn interpolate(
+    s_k: &[f32],
+    taps: (&[f32], &[f32], &[f32]),
+    (c_in, d): (usize, usize),
+    k: usize,
+    column: &mut [f32],
+) {
+    match c_in {
+        1 => interpolate_fixed::<1>(s_k, taps, d, k, column),
+        2 => interpolate_fixed::<2>(s_k, taps, d, k, column),
+        4 => interpolate_fixed::<4>(s_k, taps, d, k, column),
+        8 => interpolate_fixed::<8>(s_k, taps, d, k, column),
+        16 => interpolate_fixed::<16>(s_k, taps, d, k, column),
+        32 => interpolate_fixed::<32>(s_k, taps, d, k, column),
+        _ => interpolate_any(s_k, taps, (c_in, d), k, column),
+    }
+}
+
+/// [`interpolate`] for `C` channels known at compile time: the padded samples and this
+/// neighbour's place in a column row are checked once, so each candidate costs one bounds
+/// check and `2 C` multiply-adds.
+#[inline(always)]
+fn interpolate_fixed<const C: usize>(
+    s_k: &[f32],
+    (rows, lo, hi): (&[f32], &[f32], &[f32]),
+    d: usize,
+    k: usize,
+    column: &mut [f32],
+) {
+    let gathered = C * NEIGHBOURS;
+    let at = k * C;
+    let (Some(s_k), Some(col)) = (s_k.get(..(d + 2) * C), column.get_mut(gathered..)) else {
+        return;
+    };
+    if at + C > gathered {
+        return;
+    }
+    for (((dst_row, &row), &a), &b) in col.chunks_exact_mut(gathered).zip(rows).zip(lo).zip(hi) {
+        // Rows are 0..=D by construction (row D + 1 is the zero row after them), so the two
+        // rows from `r` end inside the `(D + 2) C` samples.
+        let r = (row as usize).min(d) * C;
+        let (Some(x), Some(dst)) = (s_k.get(r..r + 2 * C), dst_row.get_mut(at..at + C)) else {
+            continue;
+        };
+        let (x0, x1) = x.split_at(C);
+        for ((o, &u), &v) in dst.iter_mut().zip(x0).zip(x1) {
+            *o = a * u + b * v;
+        }
+    }
+}
+
+/// [`interpolate`] for any channel count.
+#[inline(always)]
+fn interpolate_any(
     s_k: &[f32],
     (rows, lo, hi): (&[f32], &[f32], &[f32]),
     (c_in, d): (usize, usize),
@@ -384,7 +454,7 @@ fn interpolate(
     let gathered = c_in * NEIGHBOURS;
     for (l, ((&row, &a), &b)) in rows.iter().zip(lo).zip(hi).enumerate() {
         // Rows are 0..=D by construction (row D + 1 is the zero row after them).
-        let r = (row.to_bits() as usize).min(d);
+        let r = (row as usize).min(d);
         let Some(src) = s_k.get(r * c_in..(r + 2) * c_in) else {
             continue;
         };
