@@ -245,6 +245,9 @@ fn every_variant_matches_the_scalar_reference() {
         (4, 2, 32, 5, 5, 1, false, Aggregation::Gca),
         (2, 2, 1, 3, 3, 1, false, Aggregation::Nca),
         (1, 1, 2, 1, 1, 1, false, Aggregation::Gca),
+        // The fixed-width interpolation at the network's wider inputs.
+        (8, 2, 5, 3, 4, 1, false, Aggregation::Nca),
+        (16, 1, 3, 4, 6, 2, false, Aggregation::Nca),
     ];
     let cf = VolumeLayout::ChannelFirst;
     let pm = VolumeLayout::PixelMajor;

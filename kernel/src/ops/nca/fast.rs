@@ -186,6 +186,14 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
             *slot = weights.bias.and_then(|b| b.get(oc).copied()).unwrap_or(0.0);
         }
     }
+    // A one-channel conv (the logit layer) is a dot product per candidate: its weights as
+    // one contiguous row, so it skips the GEMM's seven padding columns.
+    let single = conv_channels == 1;
+    if single {
+        for (j, slot) in wrow.iter_mut().enumerate() {
+            *slot = wts.get(j * cols).copied().unwrap_or(0.0);
+        }
+    }
     // The padding rows of the samples and the column stay zero; only the candidates'
     // rows are written per pixel.
     samples.fill(0.0);
@@ -221,7 +229,12 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
                 depth_taps(nb, (c_s, c_t, level.depth_base), tap_rows, tap_lo, tap_hi);
                 interpolate(s_k, (tap_rows, tap_lo, tap_hi), (c_in, d), k, column);
             }
-            gemm(v, column, wts, bias, dims, acc)?;
+            if single {
+                let b = bias.first().copied().unwrap_or(0.0);
+                dot_rows(column, wrow, b, dims, d, acc);
+            } else {
+                gemm(v, column, wts, bias, dims, acc)?;
+            }
             for (l, row) in acc.chunks_exact(cols).take(d).enumerate() {
                 for q in 0..sub_pixels {
                     let (y, xo) = if p.up {
@@ -265,6 +278,43 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The one-column GEMM: `acc[l N] = bias + a_l . w` for the first `d` rows `a_l` (overlapping
+/// as [`gemm`]'s), each dot product in eight partial sums (the one reassociation against the
+/// GEMM's running sum) so it vectorises.
+#[inline(always)]
+fn dot_rows(column: &[f32], w: &[f32], bias: f32, dims: GemmDims, d: usize, acc: &mut [f32]) {
+    const P: usize = 8;
+    let GemmDims {
+        row_stride,
+        inner,
+        cols,
+        ..
+    } = dims;
+    let Some(w) = w.get(..inner) else {
+        return;
+    };
+    for l in 0..d {
+        let (Some(a), Some(slot)) = (
+            column.get(l * row_stride..l * row_stride + inner),
+            acc.get_mut(l * cols),
+        ) else {
+            return;
+        };
+        let mut part = [0.0f32; P];
+        let (a_blocks, a_tail) = a.as_chunks::<P>();
+        let (w_blocks, w_tail) = w.as_chunks::<P>();
+        for (ab, wb) in a_blocks.iter().zip(w_blocks) {
+            for ((p, &x), &y) in part.iter_mut().zip(ab).zip(wb) {
+                *p += x * y;
+            }
+        }
+        for ((p, &x), &y) in part.iter_mut().zip(a_tail).zip(w_tail) {
+            *p += x * y;
+        }
+        *slot = bias + part.iter().sum::<f32>();
+    }
 }
 
 /// Every neighbour's bilinear sample of every plane `v = c D + l` of a channel-first
