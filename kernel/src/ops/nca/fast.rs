@@ -16,16 +16,20 @@
 //! 1. the nine neighbours' bilinear samples of the input volume, per neighbour `D` rows of
 //!    `C` channels (candidate-major, with a zero row before and after): on a pixel-major
 //!    `(h, w, D, C)` input each tap is one contiguous run; on a channel-first input (the first
-//!    layer) one pass over the `C D` planes samples all nine neighbours there;
-//! 2. each candidate's depth taps without `floorf` (truncation of an in-range `tau`, one row
-//!    lower below 0), as a row into the padded samples and two weights with `omega` folded in;
-//!    taps past either end read the zero rows, so the interpolation has no branches;
-//! 3. the interpolation writes the column: per candidate and neighbour, `C` channels at once;
-//! 4. the GEMM, then bias, ReLU and skip per output in the output's layout (an up layer's
-//!    GEMM columns are ordered sub-pixel-major, so each sub-pixel's channels are one run).
+//!    layer, when the caller cannot give it pixel-major) one pass over the `C D` planes samples
+//!    all nine neighbours there;
+//! 2. each candidate's depth taps with a float-only floor (no `floorf`, no saturating cast, so
+//!    the loop vectorises), as a row into the padded samples and two weights with `omega`
+//!    folded in; taps past either end read the zero rows, so the interpolation has no branches;
+//! 3. the interpolation writes the column: per candidate and neighbour, `C` channels at once
+//!    (a copy per channel count the network uses);
+//! 4. the GEMM (a dot product per candidate for a one-channel conv), then bias, ReLU and skip
+//!    per output in the output's layout (an up layer's GEMM columns are ordered
+//!    sub-pixel-major, so each sub-pixel's channels are one run).
 //!
 //! Rounding differs from the reference by reassociation only (`omega` is multiplied into the
-//! depth weights rather than into their sum; the FMA variants fuse the products).
+//! depth weights rather than into their sum; the FMA variants fuse the products; the
+//! one-channel dot product sums in eight partial sums).
 
 use super::{
     NcaVariant, NcaWeights, Neighbour, Plan, SkipAdd, VolumeLayout, DEPTH_TAPS, NEIGHBOURS,
