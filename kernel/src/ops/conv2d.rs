@@ -16,6 +16,7 @@
 
 use super::{check_len, checked_product};
 use crate::error::{Error, Result, ShapeError};
+use crate::simd::{run_task, Isa, VectorTask, Vectors};
 use crate::weights::{Row, Weights};
 
 /// How samples outside the input map are filled.
@@ -422,17 +423,67 @@ pub fn conv2d(
 ) -> Result<()> {
     let g = p.validate(input, &weights, bias, out)?;
     crate::profile::macs(&[g.out_h, g.out_w, p.out_channels, g.row_len]);
+    let task = FastConv {
+        p,
+        g,
+        input,
+        weights,
+        bias,
+        out,
+    };
+    run_task(Isa::best(), task)?
+}
+
+/// One validated call of [`conv2d`], as a [`VectorTask`]: the strategies compile inside the
+/// chosen instruction set's target-feature function, so their fixed-size tiles and row runs
+/// are vectorised for its registers (AVX2 on a host that has it, the baseline otherwise).
+struct FastConv<'c> {
+    p: Conv2dParams,
+    g: Geometry,
+    input: &'c [f32],
+    weights: Weights<'c>,
+    bias: Option<&'c [f32]>,
+    out: &'c mut [f32],
+}
+
+impl VectorTask for FastConv<'_> {
+    type Output = Result<()>;
+
+    #[inline(always)]
+    fn run<V: Vectors>(self, _v: V) -> Result<()> {
+        let FastConv {
+            p,
+            g,
+            input,
+            weights,
+            bias,
+            out,
+        } = self;
+        conv2d_validated(p, &g, input, weights, bias, out)
+    }
+}
+
+/// [`conv2d`] after `validate`: the strategy for the shape.
+#[inline(always)]
+fn conv2d_validated(
+    p: Conv2dParams,
+    g: &Geometry,
+    input: &[f32],
+    weights: Weights<'_>,
+    bias: Option<&[f32]>,
+    out: &mut [f32],
+) -> Result<()> {
     let unit = |k: usize, s: usize, pad: usize| k == 1 && s == 1 && pad == 0;
     if unit(p.kernel_h, p.stride_h, p.pad_h) && unit(p.kernel_w, p.stride_w, p.pad_w) {
-        return pointwise(&p, &g, input, &weights, bias, out);
+        return pointwise(&p, g, input, &weights, bias, out);
     }
     if (p.stride_w == 1 || p.stride_w == 2) && g.row_len <= MAX_TILED_TAPS {
         let cols = interior_columns(&p, g.out_w);
         if cols.1 - cols.0 >= TILE {
             return if p.stride_w == 1 {
-                tiled::<1>(&p, &g, cols, input, &weights, bias, out)
+                tiled::<1>(&p, g, cols, input, &weights, bias, out)
             } else {
-                tiled::<2>(&p, &g, cols, input, &weights, bias, out)
+                tiled::<2>(&p, g, cols, input, &weights, bias, out)
             };
         }
     }
@@ -479,6 +530,7 @@ pub const MAX_TILED_TAPS: usize = 576;
 
 /// The output columns `[lo, hi)` whose every kernel column samples inside the image
 /// (`pad <= ox s` and `ox s + (kw - 1) d - pad < W`).
+#[inline(always)]
 fn interior_columns(p: &Conv2dParams, out_w: usize) -> (usize, usize) {
     let s = p.stride_w;
     let span = (p.kernel_w - 1) * p.dilation_w; // <= W + 2 pad: validated
@@ -493,6 +545,7 @@ fn interior_columns(p: &Conv2dParams, out_w: usize) -> (usize, usize) {
 
 /// The tiled strategy of [`conv2d`] for horizontal stride `S` (`p.stride_w == S`,
 /// `cols.1 - cols.0 >= TILE`, `row_len <= MAX_TILED_TAPS`).
+#[inline(always)]
 fn tiled<const S: usize>(
     p: &Conv2dParams,
     g: &Geometry,
@@ -583,6 +636,7 @@ const POINTWISE_BLOCK: usize = 1024;
 
 /// A 1x1, stride-1, unpadded convolution is a per-pixel channel mix: accumulate whole
 /// contiguous blocks of each input plane, so rows of any width run at full vector speed.
+#[inline(always)]
 fn pointwise(
     p: &Conv2dParams,
     g: &Geometry,

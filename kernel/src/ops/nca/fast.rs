@@ -70,6 +70,11 @@ pub(super) const fn fast_scratch_elems(
         .saturating_add(depth.saturating_mul(TAP_FIELDS))
 }
 
+/// `2^23`: floats from here to `2^24` are the integers, one apart.
+const TWO_POW_23: f32 = 8_388_608.0;
+/// The mantissa bits of an `f32`.
+const MANTISSA: u32 = 0x007F_FFFF;
+
 /// Values per candidate in the depth-tap table: the sample row, its weight and the next
 /// row's weight.
 const TAP_FIELDS: usize = 3;
@@ -285,8 +290,8 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
 }
 
 /// The one-column GEMM: `acc[l N] = bias + a_l . w` for the first `d` rows `a_l` (overlapping
-/// as [`gemm`]'s), each dot product in eight partial sums (the one reassociation against the
-/// GEMM's running sum) so it vectorises.
+/// as [`gemm`]'s), each dot product in eight partial sums and a tail sum (the one
+/// reassociation against the GEMM's running sum) so it vectorises.
 #[inline(always)]
 fn dot_rows(column: &[f32], w: &[f32], bias: f32, dims: GemmDims, d: usize, acc: &mut [f32]) {
     const P: usize = 8;
@@ -314,10 +319,12 @@ fn dot_rows(column: &[f32], w: &[f32], bias: f32, dims: GemmDims, d: usize, acc:
                 *p += x * y;
             }
         }
-        for ((p, &x), &y) in part.iter_mut().zip(a_tail).zip(w_tail) {
-            *p += x * y;
+        // The tail in its own scalar sum: a masked add into `part` would go through the stack.
+        let mut tail = 0.0f32;
+        for (&x, &y) in a_tail.iter().zip(w_tail) {
+            tail += x * y;
         }
-        *slot = bias + part.iter().sum::<f32>();
+        *slot = bias + (part.iter().sum::<f32>() + tail);
     }
 }
 
@@ -380,7 +387,7 @@ fn sample_pixel_major(
 }
 
 /// Neighbour `nb`'s depth taps for every centre candidate `l` (the reference's steps 5-6):
-/// the padded sample row `rows[l]` (an integer-valued `f32`; row `r` holds candidate `r - 1`)
+/// the padded sample row `rows[l]` (as `u32` bits in an `f32` slot; row `r` holds candidate `r - 1`)
 /// and the weights of that row and the next, `omega` folded in.
 ///
 /// The reference's `tau_l = (d'_l + (rho - 1) (d'_l + base) - s_k) / t_k` with
@@ -420,7 +427,9 @@ fn depth_taps(
         let fl = floor_small(tau);
         let ft = tau - fl;
         let omega = if valid { nb.omega } else { 0.0 };
-        *row = fl + 1.0;
+        // The row as integer bits: `r + 2^23` holds `r` in its mantissa (r <= D < 2^23), a
+        // float add and a mask instead of a saturating cast, so this stays vectorised.
+        *row = f32::from_bits((fl + 1.0 + TWO_POW_23).to_bits() & MANTISSA);
         *wl = (1.0 - ft) * omega;
         *wh = ft * omega;
     }
@@ -485,7 +494,7 @@ fn interpolate_fixed<const C: usize>(
     for (((dst_row, &row), &a), &b) in col.chunks_exact_mut(gathered).zip(rows).zip(lo).zip(hi) {
         // Rows are 0..=D by construction (row D + 1 is the zero row after them), so the two
         // rows from `r` end inside the `(D + 2) C` samples.
-        let r = (row as usize).min(d) * C;
+        let r = (row.to_bits() as usize).min(d) * C;
         let (Some(x), Some(dst)) = (s_k.get(r..r + 2 * C), dst_row.get_mut(at..at + C)) else {
             continue;
         };
@@ -508,7 +517,7 @@ fn interpolate_any(
     let gathered = c_in * NEIGHBOURS;
     for (l, ((&row, &a), &b)) in rows.iter().zip(lo).zip(hi).enumerate() {
         // Rows are 0..=D by construction (row D + 1 is the zero row after them).
-        let r = (row as usize).min(d);
+        let r = (row.to_bits() as usize).min(d);
         let Some(src) = s_k.get(r * c_in..(r + 2) * c_in) else {
             continue;
         };
