@@ -36,6 +36,22 @@ pub fn log1p(x: f32) -> f32 {
     libm::log1pf(x)
 }
 
+/// `floor(x)` for `|x| < 2^22` in float arithmetic only, so loops around it vectorise (a
+/// float-to-int cast is saturating in Rust, and LLVM splits it into scalar branches; `floorf`
+/// is a call): adding `1.5 2^23` rounds `x` to the nearest integer (the sum lies where floats
+/// are one apart), subtracting it back is exact, and a result above `x` steps down by one.
+/// Outside that range (or for NaN) the result is meaningless; callers bound `x` first.
+#[inline(always)]
+pub(crate) fn floor_small(x: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0;
+    let nearest = (x + ROUND) - ROUND;
+    if nearest > x {
+        nearest - 1.0
+    } else {
+        nearest
+    }
+}
+
 /// Square root, correctly rounded. Negative arguments give NaN.
 #[inline]
 pub fn sqrt(x: f32) -> f32 {

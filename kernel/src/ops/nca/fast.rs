@@ -394,7 +394,7 @@ fn sample_pixel_major(
 /// `d'_l = s_c + l t_c` is linear in `l`: `tau_l = alpha + l beta` (distributed, so the
 /// large `(rho - 1) base` term still meets only the small offsets), a multiply-add per
 /// candidate instead of a division. `floor(tau)` of an in-range `tau` comes from the
-/// round-to-integer trick ([`floor_small`]) in float arithmetic only, so the loop vectorises
+/// round-to-integer trick ([`crate::math::floor_small`]) in float arithmetic only, so the loop vectorises
 /// (a float-to-int cast is saturating in Rust, and LLVM splits it into scalar branches); an
 /// out-of-range or non-finite `tau` gets row 0 and weights 0.
 #[inline(always)]
@@ -424,7 +424,7 @@ fn depth_taps(
         let tau = if valid { tau } else { 0.0 };
         // tau is in (-1, D): its floor is in -1..D, the row one above; `tau - floor` is the
         // reference's fraction (`tau - trunc`, or `tau + 1` below 0) to the bit.
-        let fl = floor_small(tau);
+        let fl = crate::math::floor_small(tau);
         let ft = tau - fl;
         let omega = if valid { nb.omega } else { 0.0 };
         // The row as integer bits: `r + 2^23` holds `r` in its mantissa (r <= D < 2^23), a
@@ -432,20 +432,6 @@ fn depth_taps(
         *row = f32::from_bits((fl + 1.0 + TWO_POW_23).to_bits() & MANTISSA);
         *wl = (1.0 - ft) * omega;
         *wh = ft * omega;
-    }
-}
-
-/// `floor(x)` for `|x| < 2^22` in float arithmetic: adding `1.5 2^23` rounds `x` to the
-/// nearest integer (the sum lies where floats are one apart), subtracting it back is exact,
-/// and a result above `x` steps down by one. (The callers' `x` lie in `(-1, D)`.)
-#[inline(always)]
-fn floor_small(x: f32) -> f32 {
-    const ROUND: f32 = 12_582_912.0;
-    let nearest = (x + ROUND) - ROUND;
-    if nearest > x {
-        nearest - 1.0
-    } else {
-        nearest
     }
 }
 
