@@ -28,7 +28,8 @@ including their NCA offsets and omegas; `tiles` keeps only the inputs and the ou
 depths, ranges, confidences, D_ref) of an image larger than a default tile window, for the
 tiled-vs-twin checks. A `manifest.json` lists each case with its source, sizes and sha256,
 one entry per weights-file stem (so the trained model's set sits beside the seeded one). Generation is deterministic: the same command
-gives the same bytes (single-threaded torch; fixed seeds; sorted metadata).
+gives the same bytes (single-threaded torch; fixed seeds; sorted metadata; oneDNN held to its
+AVX2 kernels, whose rounding differs from its AVX-512 ones by up to 5e-5 relative).
 """
 
 from __future__ import annotations
@@ -43,8 +44,13 @@ import shutil
 import subprocess
 import tempfile
 
-import torch
-from torch import nn
+# oneDNN picks its convolution kernels from the CPU (AVX-512 where present) and they round
+# differently; the goldens are made with its AVX2 kernels so they regenerate to the bit on
+# any x86-64 machine with AVX2 (tests/conftest.py pins the same). Read at its first use.
+os.environ.setdefault("ONEDNN_MAX_CPU_ISA", "AVX2")
+
+import torch  # noqa: E402
+from torch import nn  # noqa: E402
 
 from .config import config_by_name
 from .data import WhuDataset
