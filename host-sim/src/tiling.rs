@@ -411,11 +411,26 @@ pub struct Stitched {
     pub range: [Vec<f32>; STAGES],
     /// How many tiles wrote each half-resolution pixel (all 1 after a successful run).
     pub coverage: Vec<u8>,
+    /// The cores placed, half-resolution pixels, in the order they finished.
+    pub cores: Vec<Rect>,
     /// What the run did.
     pub report: RunReport,
 }
 
 impl Stitched {
+    /// The cores as a full-resolution tile grid (what `adr-mvs eval` scores seams against).
+    pub fn core_grid(&self) -> crate::seams::CoreGrid {
+        crate::seams::CoreGrid {
+            width: self.width,
+            height: self.height,
+            cores: self
+                .cores
+                .iter()
+                .map(|c| [2 * c.x0, 2 * c.y0, 2 * c.w, 2 * c.h])
+                .collect(),
+        }
+    }
+
     fn empty(width: usize, height: usize) -> Self {
         let n = (width / 2) * (height / 2);
         Stitched {
@@ -426,6 +441,7 @@ impl Stitched {
             depth: std::array::from_fn(|_| vec![f32::NAN; n]),
             range: std::array::from_fn(|_| vec![f32::NAN; n]),
             coverage: vec![0; n],
+            cores: Vec::new(),
             report: RunReport {
                 tiles: 0,
                 tiles_split: 0,
@@ -438,6 +454,7 @@ impl Stitched {
 
     /// Writes one tile's core outputs into place and counts its coverage.
     fn place(&mut self, core: &Rect, out: &CoreBuffers) {
+        self.cores.push(*core);
         let gw = self.width / 2;
         for y in 0..core.h {
             let dst = (core.y0 + y) * gw + core.x0;

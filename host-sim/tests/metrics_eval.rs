@@ -2,7 +2,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use adr_mvs_host_sim::camera::{format_whu_camera, WhuCamera};
-use adr_mvs_host_sim::cli::eval::{evaluate, prediction_path, report_json, run, EvalArgs};
+use adr_mvs_host_sim::cli::eval::{
+    core_grid_path, evaluate, prediction_path, report_json, run, EvalArgs,
+};
 use adr_mvs_host_sim::dataset::{write_bytes, write_depth_png, DepthMap, WhuLayout};
 use adr_mvs_host_sim::{pfm, SimError};
 use std::path::{Path, PathBuf};
@@ -122,8 +124,49 @@ fn per_image_and_mean_metrics() {
     assert!(json.contains("\"within_3_interval\": 0.75,"), "{json}");
     assert!(json.contains(
         "{\"name\": \"b/0/000000\", \"mae_m\": null, \"within_0_6m\": null, \
-         \"within_3_interval\": null, \"valid_pixels\": 0}"
+         \"within_3_interval\": null, \"valid_pixels\": 0, \"seam_ratio\": null}"
     ));
+    // No tile grids beside the predictions: no seam measure.
+    assert!(rep.seams.is_none() && rep.rows.iter().all(|r| r.seams.is_none()));
+    assert!(json.contains("\"seam_ratio\": null,"), "{json}");
+}
+
+#[test]
+fn seams_are_measured_where_a_tile_grid_sits_beside_the_prediction() {
+    let (gt, pred) = standard_case("seams");
+    // View a/0's prediction steps by 0.5 m at x = 5: a grid with a core border there shows
+    // it as a seam; one with the border elsewhere does not.
+    let grid = |x: usize| format!("# grid\nsize {W} {H}\n0 0 {x} {H}\n{x} 0 {} {H}\n", W - x);
+    let path = core_grid_path(&pred.0, "a", 0, "000000");
+    write_bytes(&path, grid(5).as_bytes()).unwrap();
+    let rep = evaluate(&pred.0, &gt.0, false).unwrap();
+    let at_step = rep.rows[0].seams.unwrap();
+    assert_eq!(at_step.border_pairs, H as u64);
+    assert!((at_step.border_step_m() - 0.5).abs() < 1e-9);
+    assert_eq!(at_step.interior_sum_m, 0.0);
+    assert!(at_step.ratio().is_nan(), "flat interior: ratio undefined");
+    assert!(rep.rows[1].seams.is_none());
+    assert_eq!(rep.seams, Some(at_step));
+    let json = report_json(&rep);
+    assert!(json.contains("\"seam_border_step_m\": 0.5,"), "{json}");
+
+    write_bytes(&path, grid(3).as_bytes()).unwrap();
+    let elsewhere = evaluate(&pred.0, &gt.0, false).unwrap().rows[0]
+        .seams
+        .unwrap();
+    assert_eq!(elsewhere.border_step_m(), 0.0);
+    assert!(elsewhere.interior_step_m() > 0.0);
+    assert_eq!(elsewhere.ratio(), 0.0);
+
+    // A grid for another size or a malformed one is an error naming the grid file.
+    for bad in [
+        format!("size {} {H}\n0 0 1 1\n", W + 1),
+        "size 1\n".to_string(),
+    ] {
+        write_bytes(&path, bad.as_bytes()).unwrap();
+        let err = evaluate(&pred.0, &gt.0, false).unwrap_err();
+        assert!(err.to_string().contains("Tiles"), "{err}");
+    }
 }
 
 #[test]

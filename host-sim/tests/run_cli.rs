@@ -4,10 +4,11 @@
 //! `plan` and error exit.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use adr_mvs_host_sim::cli::eval::{evaluate, prediction_path};
+use adr_mvs_host_sim::cli::eval::{core_grid_path, evaluate, prediction_path};
 use adr_mvs_host_sim::cli::plan::plan_rows;
 use adr_mvs_host_sim::cli::run::{run, RunArgs, TileArgs};
 use adr_mvs_host_sim::dataset::{load_depth_png, load_image};
+use adr_mvs_host_sim::seams::CoreGrid;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use adr_mvs_host_sim::tiling::TileConfig;
 use adr_mvs_host_sim::{pfm, SimError};
@@ -134,6 +135,18 @@ fn run_writes_depths_pictures_points_and_a_json_with_the_arena() {
     assert_eq!(report.rows.len(), 3);
     let mae = json_number(&json, "mae_m");
     assert!((mae - report.mean.mae_m).abs() <= 1e-9 * mae.abs().max(1.0));
+    // Each view's tile grid: cores covering the image exactly once, scored for seams.
+    for view in 0..3 {
+        let grid = CoreGrid::read(&core_grid_path(&out, set, view, "000000")).unwrap();
+        assert_eq!((grid.width, grid.height), (W, H));
+        let area: usize = grid.cores.iter().map(|c| c[2] * c[3]).sum();
+        assert_eq!(area, W * H);
+        assert!(grid.cores.len() >= 4);
+    }
+    let seams = report.seams.expect("tile grids were written");
+    assert!(seams.border_pairs > 0 && seams.interior_pairs > 0);
+    assert!(seams.ratio().is_finite());
+    assert!((json_number(&json, "seam_ratio") - seams.ratio()).abs() <= 1e-9);
 }
 
 #[test]

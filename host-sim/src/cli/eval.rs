@@ -14,6 +14,7 @@ use crate::metrics::{
     image_metrics, mean_metrics, resize_bilinear, ImageMetrics, MeanMetrics, ScoreRange,
 };
 use crate::pfm;
+use crate::seams::{seam_stats, CoreGrid, SeamStats};
 use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -66,6 +67,8 @@ pub struct EvalRow {
     pub name: String,
     /// Its metrics.
     pub metrics: ImageMetrics,
+    /// Its seam measure, when the prediction has a tile grid beside it.
+    pub seams: Option<SeamStats>,
 }
 
 /// The result of [`evaluate`].
@@ -77,6 +80,8 @@ pub struct EvalReport {
     pub mean: MeanMetrics,
     /// GT views without a prediction (only with `skip_missing`).
     pub skipped: Vec<String>,
+    /// The seam measure pooled over the images that have a tile grid (`None` if none has).
+    pub seams: Option<SeamStats>,
 }
 
 /// A GT view found under `Depths/`.
@@ -156,6 +161,18 @@ pub fn prediction_path(root: &Path, set: &str, view: usize, name: &str, ext: &st
         .join(view.to_string())
         .join(format!("{name}.{ext}"))
 }
+
+/// `<root>/Tiles/<set>/<view>/<name>.txt`: the tile cores a run placed for a view
+/// ([`crate::seams::CoreGrid`]).
+pub fn core_grid_path(root: &Path, set: &str, view: usize, name: &str) -> PathBuf {
+    root.join(TILES_DIR)
+        .join(set)
+        .join(view.to_string())
+        .join(format!("{name}.txt"))
+}
+
+/// Folder of the tile grids under a prediction root.
+pub const TILES_DIR: &str = "Tiles";
 
 /// The prediction file of a view: the `.pfm`, else the `.png`, else `None`.
 pub fn find_prediction(root: &Path, set: &str, view: usize, name: &str) -> Option<PathBuf> {
@@ -239,6 +256,20 @@ pub fn evaluate(pred_root: &Path, gt_root: &Path, skip_missing: bool) -> Result<
         let gt_path = layout.depth(&v.set, v.view, &v.name);
         let gt = load_depth_png(&gt_path)?;
         let pred = load_prediction(&pred_path)?;
+        // Seams on the prediction as written (the grid's resolution), before any resize.
+        let grid_path = core_grid_path(pred_root, &v.set, v.view, &v.name);
+        let seams = if grid_path.is_file() {
+            let grid = CoreGrid::read(&grid_path)?;
+            Some(seam_stats(
+                &pred.data,
+                pred.width,
+                pred.height,
+                &grid,
+                &grid_path,
+            )?)
+        } else {
+            None
+        };
         let pred = prediction_at_gt_size(&pred, gt.width, gt.height, &pred_path)?;
         let range = ScoreRange {
             d_min: cam.d_min,
@@ -250,6 +281,7 @@ pub fn evaluate(pred_root: &Path, gt_root: &Path, skip_missing: bool) -> Result<
         rows.push(EvalRow {
             name: v.label(),
             metrics,
+            seams,
         });
     }
     if rows.is_empty() {
@@ -259,10 +291,15 @@ pub fn evaluate(pred_root: &Path, gt_root: &Path, skip_missing: bool) -> Result<
         ));
     }
     let per_image: Vec<ImageMetrics> = rows.iter().map(|r| r.metrics).collect();
+    let seams = rows
+        .iter()
+        .filter_map(|r| r.seams)
+        .reduce(SeamStats::pooled);
     Ok(EvalReport {
         mean: mean_metrics(&per_image),
         rows,
         skipped,
+        seams,
     })
 }
 
@@ -316,6 +353,16 @@ pub fn report_table(report: &EvalReport) -> String {
         m.within_0_6m,
         m.within_3_interval,
     );
+    if let Some(seams) = &report.seams {
+        let _ = writeln!(
+            s,
+            "seams: mean depth step across tile borders {} m, elsewhere {} m, ratio {} \
+             (1 = no visible seams)",
+            cell(seams.border_step_m(), 1.0, 4),
+            cell(seams.interior_step_m(), 1.0, 4),
+            cell(seams.ratio(), 1.0, 3)
+        );
+    }
     if !report.skipped.is_empty() {
         let _ = writeln!(
             s,
@@ -351,30 +398,37 @@ fn json_string(text: &str) -> String {
 }
 
 /// The report as JSON: `mae_m`, `within_0_6m`, `within_3_interval` (fractions; `null` when
-/// undefined), `images_scored`, `images` (rows with `name`, the three metrics and
-/// `valid_pixels`) and `skipped`.
+/// undefined), `images_scored`, the pooled seam measure `seam_ratio`, `seam_border_step_m`,
+/// `seam_interior_step_m` (`null` without tile grids), `images` (rows with `name`, the three
+/// metrics, `valid_pixels` and the image's `seam_ratio`) and `skipped`.
 pub fn report_json(report: &EvalReport) -> String {
     let m = &report.mean;
+    let seam = report.seams.unwrap_or_default();
     let mut s = format!(
         "{{\n  \"mae_m\": {},\n  \"within_0_6m\": {},\n  \"within_3_interval\": {},\n  \
-         \"images_scored\": {},\n  \"images\": [",
+         \"images_scored\": {},\n  \"seam_ratio\": {},\n  \"seam_border_step_m\": {},\n  \
+         \"seam_interior_step_m\": {},\n  \"images\": [",
         json_number(m.mae_m),
         json_number(m.within_0_6m),
         json_number(m.within_3_interval),
-        m.scored_images
+        m.scored_images,
+        json_number(seam.ratio()),
+        json_number(seam.border_step_m()),
+        json_number(seam.interior_step_m()),
     );
     for (i, r) in report.rows.iter().enumerate() {
         let m = &r.metrics;
         let _ = write!(
             s,
             "{}\n    {{\"name\": {}, \"mae_m\": {}, \"within_0_6m\": {}, \"within_3_interval\": {}, \
-             \"valid_pixels\": {}}}",
+             \"valid_pixels\": {}, \"seam_ratio\": {}}}",
             if i == 0 { "" } else { "," },
             json_string(&r.name),
             json_number(m.mae_m),
             json_number(m.within_0_6m),
             json_number(m.within_3_interval),
-            m.valid_pixels
+            m.valid_pixels,
+            json_number(r.seams.unwrap_or_default().ratio()),
         );
     }
     s.push_str("\n  ],\n  \"skipped\": [");

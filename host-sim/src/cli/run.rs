@@ -7,6 +7,8 @@
 //! - `Depths16/<set>/<view>/<name>.png`: the same as a 16-bit PNG of metres x 64 (the WHU GT
 //!   encoding), 0 where invalid or beyond 1023.98 m;
 //! - `Confidence/<set>/<view>/<name>.pfm`: stage-3 confidence, half resolution;
+//! - `Tiles/<set>/<view>/<name>.txt`: the tile cores the run placed ([`crate::seams`]), so
+//!   `eval` can measure the seams;
 //! - `Pictures/<set>/<view>/<name>_depth.png`, `_error.png` (where GT exists),
 //!   `_confidence.png`, `_range.png` (stage-3 R_k over `[0, max]`);
 //! - with `--ply`: `Points/<set>/<view>/<name>.ply`.
@@ -14,7 +16,9 @@
 //! Then the eval table when the dataset has GT, the arena bytes per worker and the wall time.
 
 use crate::cli::baseline::write_depth_pictures;
-use crate::cli::eval::{evaluate, prediction_path, report_json, report_table, EvalReport};
+use crate::cli::eval::{
+    core_grid_path, evaluate, prediction_path, report_json, report_table, EvalReport,
+};
 use crate::dataset::{write_depth_png, write_image_png, Dataset, DepthMap, Sample, ViewRecord};
 use crate::error::{Result, SimError};
 use crate::pfm;
@@ -37,8 +41,9 @@ const DEPTH16_MAX_M: f32 = 65535.0 / 64.0;
 #[command(
     after_help = "Writes <out>/Depths/<set>/<view>/<name>.pfm (metres, full resolution; the \
     layout `adr-mvs eval --pred` reads), <out>/Depths16 (16-bit PNG, metres x 64), \
-    <out>/Confidence (half resolution), pictures under <out>/Pictures and with --ply point \
-    clouds under <out>/Points. Prints the eval table when the dataset has GT depth."
+    <out>/Confidence (half resolution), the tile cores used under <out>/Tiles (for eval's \
+    seam measure), pictures under <out>/Pictures and with --ply point clouds under \
+    <out>/Points. Prints the eval table when the dataset has GT depth."
 )]
 pub struct RunArgs {
     /// WHU-layout dataset root (Images/, Cams/, MonoDepths/, MonoNormals/; Depths/ optional).
@@ -348,6 +353,8 @@ pub fn write_outputs(
         data: result.confidence.clone(),
     };
     write_pfm(&output_path(out, "Confidence", view, ".pfm"), &confidence)?;
+    let grid_path = core_grid_path(out, &view.set, view.view, &view.name);
+    crate::dataset::write_bytes(&grid_path, result.core_grid().to_text().as_bytes())?;
     if options.pictures {
         write_depth_pictures(out, view, &depth)?;
         let pic = confidence_picture(&confidence.data, hw, hh)?;
