@@ -480,14 +480,52 @@ pub fn format_pair_file(entries: &[ViewPairs]) -> String {
 // ---------------------------------------------------------------------------------------------
 // PNG
 
-fn open_png(path: &Path) -> Result<png::Reader<BufReader<fs::File>>> {
-    let file = fs::File::open(path).map_err(|e| SimError::io(path, e))?;
-    png::Decoder::new(BufReader::new(file))
-        .read_info()
-        .map_err(|e| SimError::format(path, format!("not a readable PNG: {e}")))
+/// The most pixels an image or map file may claim (`2^26`, 8192 x 8192) unless
+/// [`MAX_PIXELS_ENV`] says otherwise: a header is checked against it before any buffer is
+/// allocated, so a small file claiming a huge size is an error, not an abort.
+pub const DEFAULT_MAX_PIXELS: usize = 1 << 26;
+
+/// The environment variable that raises (or lowers) [`DEFAULT_MAX_PIXELS`], e.g.
+/// `ADR_MVS_MAX_PIXELS=200000000`.
+pub const MAX_PIXELS_ENV: &str = "ADR_MVS_MAX_PIXELS";
+
+/// The pixel limit in force ([`DEFAULT_MAX_PIXELS`], or [`MAX_PIXELS_ENV`] when it holds a
+/// positive number).
+pub fn max_pixels() -> usize {
+    std::env::var(MAX_PIXELS_ENV)
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or(DEFAULT_MAX_PIXELS)
 }
 
-/// The `(width, height)` of a PNG file, from its header.
+/// `Format` naming `path` if a `width x height` header is above [`max_pixels`].
+fn check_pixels(path: &Path, width: usize, height: usize) -> Result<()> {
+    let limit = max_pixels();
+    match width.checked_mul(height) {
+        Some(n) if n <= limit => Ok(()),
+        n => Err(SimError::format(
+            path,
+            format!(
+                "header claims {width}x{height} = {} pixels, above the limit of {limit} \
+                 (set {MAX_PIXELS_ENV} to raise it)",
+                n.map_or_else(|| "too many".to_string(), |n| n.to_string())
+            ),
+        )),
+    }
+}
+
+fn open_png(path: &Path) -> Result<png::Reader<BufReader<fs::File>>> {
+    let file = fs::File::open(path).map_err(|e| SimError::io(path, e))?;
+    let reader = png::Decoder::new(BufReader::new(file))
+        .read_info()
+        .map_err(|e| SimError::format(path, format!("not a readable PNG: {e}")))?;
+    let info = reader.info();
+    check_pixels(path, info.width as usize, info.height as usize)?;
+    Ok(reader)
+}
+
+/// The `(width, height)` of a PNG file, from its header (checked against [`max_pixels`]).
 pub fn png_size(path: &Path) -> Result<(usize, usize)> {
     let reader = open_png(path)?;
     let info = reader.info();
@@ -517,7 +555,15 @@ fn read_png(
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| SimError::format(path, "PNG too large"))?;
-    let mut buf = vec![0u8; size];
+    // Within the pixel limit, but the machine may still not have it: an error, not an abort.
+    let mut buf = Vec::new();
+    buf.try_reserve_exact(size).map_err(|_| {
+        SimError::format(
+            path,
+            format!("cannot allocate {size} bytes to decode the PNG"),
+        )
+    })?;
+    buf.resize(size, 0);
     let out = reader
         .next_frame(&mut buf)
         .map_err(|e| SimError::format(path, format!("corrupt PNG data: {e}")))?;

@@ -1,0 +1,153 @@
+//! Files whose headers claim absurd sizes are typed errors naming the file and the limit, and
+//! nothing is allocated for them: a ~100-byte PNG claiming 60000 x 60000 (RGB) or
+//! 200000 x 100000 (16-bit depth), read directly, by `eval`, by the dataset scan and by
+//! `adr-mvs run` (the binary, whose exit must be the error code, not an abort).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use adr_mvs_host_sim::cli::eval::evaluate;
+use adr_mvs_host_sim::dataset::{
+    load_depth_png, load_image, png_size, WhuLayout, DEFAULT_MAX_PIXELS, MAX_PIXELS_ENV,
+};
+use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("adr-huge-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        TempDir(p)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// CRC-32 (ISO-HDLC, as PNG chunks use), bit by bit.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut crc = 0xFFFF_FFFFu32;
+    for &b in bytes {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+    let mut out = (data.len() as u32).to_be_bytes().to_vec();
+    let mut body = kind.to_vec();
+    body.extend_from_slice(data);
+    out.extend_from_slice(&body);
+    out.extend_from_slice(&crc32(&body).to_be_bytes());
+    out
+}
+
+/// A valid PNG signature and IHDR claiming `width x height` (colour type `color`, bit depth
+/// `depth`), a few bytes of IDAT and IEND: about 60 bytes in all.
+fn lying_png(path: &Path, width: u32, height: u32, color: u8, depth: u8) {
+    let mut ihdr = width.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&height.to_be_bytes());
+    ihdr.extend_from_slice(&[depth, color, 0, 0, 0]);
+    let mut bytes = b"\x89PNG\r\n\x1a\n".to_vec();
+    bytes.extend(chunk(b"IHDR", &ihdr));
+    bytes.extend(chunk(
+        b"IDAT",
+        &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
+    ));
+    bytes.extend(chunk(b"IEND", &[]));
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).unwrap();
+    }
+    std::fs::write(path, bytes).unwrap();
+}
+
+fn assert_limit_error(err: impl std::fmt::Display, path: &Path) {
+    let text = err.to_string();
+    assert!(text.contains(&path.display().to_string()), "{text}");
+    assert!(text.contains("above the limit"), "{text}");
+    assert!(text.contains(MAX_PIXELS_ENV), "{text}");
+}
+
+#[test]
+fn lying_headers_are_refused_before_any_allocation() {
+    let dir = TempDir::new("direct");
+    let rgb = dir.0.join("rgb.png");
+    lying_png(&rgb, 60_000, 60_000, 2, 8);
+    assert!(std::fs::metadata(&rgb).unwrap().len() < 128);
+    assert_limit_error(png_size(&rgb).unwrap_err(), &rgb);
+    assert_limit_error(load_image(&rgb).unwrap_err(), &rgb);
+    let gt = dir.0.join("gt.png");
+    lying_png(&gt, 200_000, 100_000, 0, 16);
+    assert_limit_error(load_depth_png(&gt).unwrap_err(), &gt);
+    // At the limit itself the header is accepted (and the truncated data is the error).
+    let side = (DEFAULT_MAX_PIXELS as f64).sqrt() as u32;
+    let at_limit = dir.0.join("at-limit.png");
+    lying_png(&at_limit, side, side, 0, 16);
+    assert_eq!(png_size(&at_limit).unwrap(), (side as usize, side as usize));
+    let err = load_depth_png(&at_limit).unwrap_err().to_string();
+    assert!(!err.contains("above the limit"), "{err}");
+}
+
+#[test]
+fn eval_and_run_name_the_lying_file_and_exit_with_an_error() {
+    let dir = TempDir::new("cli");
+    let data = dir.0.join("data");
+    let cfg = SynthConfig {
+        scenes: 1,
+        width: 64,
+        height: 32,
+        ..SynthConfig::test_preset()
+    };
+    write_dataset(&cfg, &data, |_| {}).unwrap();
+    let layout = WhuLayout::new(&data);
+
+    // eval: a GT depth map that claims 200000 x 100000.
+    let gt = layout.depth("scene000", 1, "000000");
+    lying_png(&gt, 200_000, 100_000, 0, 16);
+    let pred = dir.0.join("pred");
+    let p = pred.join("Depths/scene000/1/000000.pfm");
+    std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+    adr_mvs_host_sim::pfm::write(
+        &p,
+        &adr_mvs_host_sim::dataset::DepthMap {
+            width: 64,
+            height: 32,
+            data: vec![550.0; 64 * 32],
+        },
+    )
+    .unwrap();
+    let err = evaluate(&pred, &data, true).unwrap_err();
+    assert_limit_error(err, &gt);
+
+    // run (the binary): a reference image that claims 60000 x 60000.
+    let image = data.join("Images/scene000/1/000000.png");
+    lying_png(&image, 60_000, 60_000, 2, 8);
+    let out = Command::new(env!("CARGO_BIN_EXE_adr-mvs"))
+        .args(["run", "--no-pictures", "--data"])
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.0.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // A clean error exit (1 or 2), not SIGABRT (no code on Unix, 134 through a shell).
+    assert!(
+        matches!(out.status.code(), Some(1 | 2)),
+        "{:?}: {stderr}",
+        out.status
+    );
+    assert!(stderr.contains("above the limit"), "{stderr}");
+    assert!(stderr.contains("000000.png"), "{stderr}");
+}
