@@ -56,6 +56,27 @@ pub struct AlignedBytes {
 }
 
 impl AlignedBytes {
+    /// `len` zero bytes, or `Usage` naming `what` and the size if the machine cannot
+    /// provide them (an error instead of an abort on the failed allocation).
+    pub fn try_zeroed(len: usize, what: &str) -> Result<Self> {
+        let total = len.saturating_add(ARENA_ALIGN);
+        let mut storage = Vec::new();
+        storage.try_reserve_exact(total).map_err(|_| {
+            SimError::Usage(format!(
+                "cannot allocate {total} bytes ({:.1} MiB) for {what}",
+                total as f64 / MIB
+            ))
+        })?;
+        storage.resize(total, 0);
+        let addr = storage.as_ptr() as usize;
+        let start = (ARENA_ALIGN - addr % ARENA_ALIGN) % ARENA_ALIGN;
+        Ok(AlignedBytes {
+            storage,
+            start,
+            len,
+        })
+    }
+
     /// `len` zero bytes.
     pub fn zeroed(len: usize) -> Self {
         let storage = vec![0u8; len + ARENA_ALIGN];
@@ -622,7 +643,31 @@ pub fn run_scene(
     Ok(out)
 }
 
+/// Bytes in a MiB.
+const MIB: f64 = 1024.0 * 1024.0;
+
+/// The largest arena `--whole-image` allocates (4 GiB) unless [`MAX_ARENA_ENV`] says
+/// otherwise: the whole-image arena grows with the image (163 MiB at 768 x 384, about 39 GB at
+/// 8192 x 8192), the tiled one does not.
+pub const DEFAULT_MAX_ARENA_BYTES: usize = 4 << 30;
+
+/// The environment variable that sets another [`DEFAULT_MAX_ARENA_BYTES`].
+pub const MAX_ARENA_ENV: &str = "ADR_MVS_MAX_ARENA_BYTES";
+
+/// The whole-image arena limit in force.
+pub fn max_arena_bytes() -> usize {
+    std::env::var(MAX_ARENA_ENV)
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or(DEFAULT_MAX_ARENA_BYTES)
+}
+
 /// One [`forward`] on the whole image, in an arena of exactly [`forward_plan`]'s size.
+///
+/// # Errors
+/// `Usage` if that arena is above [`max_arena_bytes`] (naming the size and pointing at
+/// tiling) or cannot be allocated; the kernel's errors.
 fn run_whole(
     weights: &NetworkWeights<'_>,
     scene: &Scene<'_>,
@@ -630,7 +675,17 @@ fn run_whole(
 ) -> Result<Stitched> {
     let (h, w, v) = (scene.height, scene.width, scene.views);
     let plan = forward_plan(&weights.model.config, h, w, v);
-    let mut mem = AlignedBytes::zeroed(plan.bytes());
+    let limit = max_arena_bytes();
+    if plan.bytes() > limit {
+        return Err(SimError::Usage(format!(
+            "--whole-image needs a {:.1} MiB arena for a {w}x{h} image with {v} views, above \
+             the limit of {:.1} MiB ({MAX_ARENA_ENV}); without --whole-image the image is \
+             tiled in a fixed arena of a few tens of MiB whatever its size",
+            plan.bytes() as f64 / MIB,
+            limit as f64 / MIB
+        )));
+    }
+    let mut mem = AlignedBytes::try_zeroed(plan.bytes(), "the whole-image arena")?;
     let mut arena = Arena::new(mem.bytes_mut());
     let len = 3 * h * w;
     let images: Vec<ViewImage<'_>> = scene

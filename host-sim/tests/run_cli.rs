@@ -207,3 +207,49 @@ fn the_binary_prints_the_plan_and_fails_cleanly_on_bad_input() {
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(err.contains("absent") && !err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn whole_image_refuses_an_arena_above_the_limit_and_names_it() {
+    let dir = TempDir::new("arena-limit");
+    let (data, out) = (dir.0.join("data"), dir.0.join("out"));
+    tiny_dataset(&data);
+    let exe = env!("CARGO_BIN_EXE_adr-mvs");
+    let run = |limit: &str| {
+        Command::new(exe)
+            .env("ADR_MVS_MAX_ARENA_BYTES", limit)
+            .args([
+                "run",
+                "--whole-image",
+                "--no-pictures",
+                "--threads",
+                "1",
+                "--data",
+            ])
+            .arg(&data)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let refused = run("1000000");
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{stderr}");
+    assert!(
+        matches!(refused.status.code(), Some(1 | 2)),
+        "{:?}",
+        refused.status
+    );
+    assert!(stderr.contains("--whole-image needs a"), "{stderr}");
+    assert!(stderr.contains(&format!("{W}x{H}")), "{stderr}");
+    assert!(stderr.contains("ADR_MVS_MAX_ARENA_BYTES"), "{stderr}");
+    assert!(stderr.contains("without --whole-image"), "{stderr}");
+    assert!(!prediction_path(&out, "scene000", 0, "000000", "pfm").exists());
+    // Under the default limit the same run goes through.
+    let ok = run("4294967296");
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(prediction_path(&out, "scene000", 0, "000000", "pfm").exists());
+}
