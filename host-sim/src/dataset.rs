@@ -492,11 +492,16 @@ pub const MAX_PIXELS_ENV: &str = "ADR_MVS_MAX_PIXELS";
 /// The pixel limit in force ([`DEFAULT_MAX_PIXELS`], or [`MAX_PIXELS_ENV`] when it holds a
 /// positive number).
 pub fn max_pixels() -> usize {
-    std::env::var(MAX_PIXELS_ENV)
+    limit_from_env(MAX_PIXELS_ENV, DEFAULT_MAX_PIXELS)
+}
+
+/// A size limit: the positive number in environment variable `var`, else `default`.
+pub(crate) fn limit_from_env(var: &str, default: usize) -> usize {
+    std::env::var(var)
         .ok()
         .and_then(|v| v.trim().parse::<usize>().ok())
         .filter(|&n| n > 0)
-        .unwrap_or(DEFAULT_MAX_PIXELS)
+        .unwrap_or(default)
 }
 
 /// `Format` naming `path` if a `width x height` header is above [`max_pixels`].

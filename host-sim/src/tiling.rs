@@ -656,11 +656,7 @@ pub const MAX_ARENA_ENV: &str = "ADR_MVS_MAX_ARENA_BYTES";
 
 /// The whole-image arena limit in force.
 pub fn max_arena_bytes() -> usize {
-    std::env::var(MAX_ARENA_ENV)
-        .ok()
-        .and_then(|v| v.trim().parse::<usize>().ok())
-        .filter(|&n| n > 0)
-        .unwrap_or(DEFAULT_MAX_ARENA_BYTES)
+    crate::dataset::limit_from_env(MAX_ARENA_ENV, DEFAULT_MAX_ARENA_BYTES)
 }
 
 /// One [`forward`] on the whole image, in an arena of exactly [`forward_plan`]'s size.
