@@ -764,6 +764,18 @@ pub fn write_mono_depth(path: &Path, map: &DepthMap) -> Result<()> {
 // ---------------------------------------------------------------------------------------------
 // Folders
 
+/// Creates `out` and writes (then removes) a probe file in it, so an output folder that
+/// cannot be written is reported before any view is computed.
+///
+/// # Errors
+/// `Io` naming the folder or the probe.
+pub fn check_writable(out: &Path) -> Result<()> {
+    fs::create_dir_all(out).map_err(|e| SimError::io(out, e))?;
+    let probe = out.join(".adr-mvs-write-check");
+    fs::write(&probe, b"").map_err(|e| SimError::io(&probe, e))?;
+    fs::remove_file(&probe).map_err(|e| SimError::io(&probe, e))
+}
+
 /// Writes `bytes` to `path`, creating parent folders.
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(parent) = path.parent() {

@@ -253,3 +253,23 @@ fn whole_image_refuses_an_arena_above_the_limit_and_names_it() {
     );
     assert!(prediction_path(&out, "scene000", 0, "000000", "pfm").exists());
 }
+
+#[test]
+fn an_output_folder_that_cannot_be_written_is_reported_before_any_view_runs() {
+    let dir = TempDir::new("unwritable");
+    let data = dir.0.join("data");
+    tiny_dataset(&data);
+    // A folder below a regular file cannot be created (even by root).
+    let blocker = dir.0.join("a-file");
+    std::fs::write(&blocker, b"x").unwrap();
+    let out = blocker.join("out");
+    // The first view's mono depth is garbage, which the run meets only when it loads that
+    // view: the folder error coming first shows that nothing was loaded or computed before.
+    std::fs::write(data.join("MonoDepths/scene000/0/000000.pfm"), b"not a PFM").unwrap();
+    let err = run(&args(&data, &out)).unwrap_err();
+    assert!(matches!(err, SimError::Io { .. }), "{err:?}");
+    assert!(err.to_string().contains("a-file"), "{err}");
+    // With a writable folder the same dataset fails on the mono depth, naming it.
+    let err = run(&args(&data, &dir.0.join("out"))).unwrap_err();
+    assert!(err.to_string().contains("MonoDepths"), "{err}");
+}

@@ -93,6 +93,7 @@ pub fn run(args: &BaselineArgs) -> Result<()> {
         BaselineKind::Sweep => args.views,
     };
     let dataset = Dataset::open(&args.data, views)?;
+    crate::dataset::check_writable(&args.out)?;
     let mut params = SweepParams {
         planes: args.planes,
         radius: args.window / 2,

@@ -162,6 +162,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         args.tiles.config()
     };
     let threads = args.threads.unwrap_or_else(default_threads).max(1);
+    crate::dataset::check_writable(&args.out)?;
     let options = OutputOptions {
         pictures: !args.no_pictures,
         ply: args.ply,
