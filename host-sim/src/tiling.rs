@@ -119,10 +119,17 @@ impl ModelBlob {
     /// Reads and checks the blob file `path`.
     ///
     /// # Errors
-    /// `Missing` if the file does not exist, `Io` if it cannot be read, `Weights` (naming the
+    /// `Missing` if nothing is at `path`, `Format` if it is not a regular file (a folder, a
+    /// device such as `/dev/zero`, a pipe), `Io` if it cannot be read, `Weights` (naming the
     /// file) if it does not parse or bind to the network.
     pub fn read(path: &Path) -> Result<Self> {
         if !path.is_file() {
+            if path.exists() {
+                return Err(SimError::format(
+                    path,
+                    "the weight blob must be a regular file (this is a folder, device or pipe)",
+                ));
+            }
             return Err(SimError::missing(path, "the weight blob file"));
         }
         let bytes = std::fs::read(path).map_err(|e| SimError::io(path, e))?;

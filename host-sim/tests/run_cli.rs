@@ -175,6 +175,22 @@ fn run_names_a_missing_dataset_and_a_missing_or_corrupt_weight_file() {
     println!("{err}");
     assert!(matches!(err, SimError::Weights { .. }), "{err:?}");
     assert!(err.to_string().contains("corrupt.blob"), "{err}");
+
+    // Something that exists but is not a file (a folder here; `/dev/zero` likewise) is named
+    // as such, not reported missing, and never read.
+    let folder = dir.0.join("a-folder.blob");
+    std::fs::create_dir_all(&folder).unwrap();
+    a.weights = Some(folder);
+    let err = run(&a).unwrap_err();
+    assert!(matches!(err, SimError::Format { .. }), "{err:?}");
+    assert!(err.to_string().contains("regular file"), "{err}");
+    #[cfg(unix)]
+    {
+        a.weights = Some(PathBuf::from("/dev/zero"));
+        let err = run(&a).unwrap_err();
+        assert!(err.to_string().contains("/dev/zero"), "{err}");
+        assert!(err.to_string().contains("regular file"), "{err}");
+    }
 }
 
 #[test]
