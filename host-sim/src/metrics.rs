@@ -62,6 +62,10 @@ pub struct MeanMetrics {
     pub images: usize,
     /// Images with a non-empty mask (the ones that entered the fraction means).
     pub scored_images: usize,
+    /// Images whose MAE is defined (the ones that entered the MAE mean): fewer than
+    /// `scored_images` when a prediction has no masked pixel within 100 intervals (all NaN,
+    /// say), which reports show.
+    pub mae_images: usize,
 }
 
 /// Two buffers that should describe the same pixels differ in length.
@@ -166,6 +170,7 @@ pub fn mean_metrics(images: &[ImageMetrics]) -> MeanMetrics {
         within_3_interval: mean(|m| m.within_3_interval),
         images: images.len(),
         scored_images: images.iter().filter(|m| m.valid_pixels > 0).count(),
+        mae_images: images.iter().filter(|m| m.mae_m.is_finite()).count(),
     }
 }
 

@@ -286,3 +286,28 @@ fn empty_or_missing_folders_are_named() {
         "{e}"
     );
 }
+
+#[test]
+fn an_all_nan_prediction_is_scored_but_said_to_be_out_of_the_mae_mean() {
+    let (gt, pred) = standard_case("all-nan");
+    // View a/1 (GT 160 m everywhere, in the mask) predicted as NaN throughout.
+    write_pred_pfm(&pred.0, "a", 1, &map(W, H, |_, _| f32::NAN));
+    let rep = evaluate(&pred.0, &gt.0, false).unwrap();
+    let m = rep.mean;
+    assert_eq!((m.images, m.scored_images, m.mae_images), (3, 2, 1));
+    assert!(rep.rows[1].metrics.mae_m.is_nan());
+    assert_eq!(rep.rows[1].metrics.within_0_6m, 0.0);
+    close("mean mae", m.mae_m, 0.75);
+    let table = adr_mvs_host_sim::cli::eval::report_table(&rep);
+    assert!(
+        table.contains("MAE mean over 1 of 2 scored images"),
+        "{table}"
+    );
+    let json = report_json(&rep);
+    assert!(json.contains("\"images_with_mae\": 1,"), "{json}");
+    // Without such an image the table has no such line.
+    let (gt, pred) = standard_case("all-nan-none");
+    let table =
+        adr_mvs_host_sim::cli::eval::report_table(&evaluate(&pred.0, &gt.0, false).unwrap());
+    assert!(!table.contains("MAE mean over"), "{table}");
+}

@@ -353,6 +353,16 @@ pub fn report_table(report: &EvalReport) -> String {
         m.within_0_6m,
         m.within_3_interval,
     );
+    if m.mae_images < m.scored_images {
+        let _ = writeln!(
+            s,
+            "MAE mean over {} of {} scored images: {} had no masked pixel within 100 intervals \
+             (an all-invalid prediction), so their MAE is undefined",
+            m.mae_images,
+            m.scored_images,
+            m.scored_images - m.mae_images
+        );
+    }
     if let Some(seams) = &report.seams {
         let _ = writeln!(
             s,
@@ -398,7 +408,7 @@ fn json_string(text: &str) -> String {
 }
 
 /// The report as JSON: `mae_m`, `within_0_6m`, `within_3_interval` (fractions; `null` when
-/// undefined), `images_scored`, the pooled seam measure `seam_ratio`, `seam_border_step_m`,
+/// undefined), `images_scored`, `images_with_mae` (those in the MAE mean), the pooled seam measure `seam_ratio`, `seam_border_step_m`,
 /// `seam_interior_step_m` (`null` without tile grids), `images` (rows with `name`, the three
 /// metrics, `valid_pixels` and the image's `seam_ratio`) and `skipped`.
 pub fn report_json(report: &EvalReport) -> String {
@@ -406,12 +416,13 @@ pub fn report_json(report: &EvalReport) -> String {
     let seam = report.seams.unwrap_or_default();
     let mut s = format!(
         "{{\n  \"mae_m\": {},\n  \"within_0_6m\": {},\n  \"within_3_interval\": {},\n  \
-         \"images_scored\": {},\n  \"seam_ratio\": {},\n  \"seam_border_step_m\": {},\n  \
+         \"images_scored\": {},\n  \"images_with_mae\": {},\n  \"seam_ratio\": {},\n  \"seam_border_step_m\": {},\n  \
          \"seam_interior_step_m\": {},\n  \"images\": [",
         json_number(m.mae_m),
         json_number(m.within_0_6m),
         json_number(m.within_3_interval),
         m.scored_images,
+        m.mae_images,
         json_number(seam.ratio()),
         json_number(seam.border_step_m()),
         json_number(seam.interior_step_m()),
