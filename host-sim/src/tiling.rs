@@ -236,11 +236,25 @@ impl SceneData {
     ///
     /// # Errors
     /// The dataset loaders' errors (missing priors included); `Format` naming the file for a
-    /// source whose size differs from the reference, a camera or range the kernel rejects, or
-    /// a mono map with no finite value.
+    /// reference whose sides are not multiples of 16, a source whose size differs from the
+    /// reference, a camera or range the kernel rejects, or a mono map with no finite value.
     pub fn from_sample(sample: &Sample) -> Result<Self> {
         let r = &sample.reference;
         let (w, h) = (r.width, r.height);
+        let d = adr_mvs_kernel::net::forward::SIZE_DIVISOR;
+        if !w.is_multiple_of(d) || !h.is_multiple_of(d) || w == 0 || h == 0 {
+            // The kernel says the same without the file; name it and what would fit.
+            return Err(SimError::format(
+                &r.image,
+                format!(
+                    "image is {w}x{h}; the network needs both sides positive multiples of {d} \
+                     (crop to {}x{}, shifting the principal point in the camera file by the \
+                     pixels removed on the left and top)",
+                    w / d * d,
+                    h / d * d
+                ),
+            ));
+        }
         let plane = w * h;
         let views: Vec<&ViewRecord> = std::iter::once(r).chain(&sample.sources).collect();
         let mut images = Vec::with_capacity(views.len() * 3 * plane);

@@ -289,3 +289,22 @@ fn an_output_folder_that_cannot_be_written_is_reported_before_any_view_runs() {
     let err = run(&args(&data, &dir.0.join("out"))).unwrap_err();
     assert!(err.to_string().contains("MonoDepths"), "{err}");
 }
+
+#[test]
+fn an_image_size_the_network_cannot_take_names_the_file_both_sides_and_a_fit() {
+    let dir = TempDir::new("size16");
+    let data = dir.0.join("data");
+    let cfg = SynthConfig {
+        scenes: 1,
+        width: 72,
+        height: 50,
+        ..SynthConfig::test_preset()
+    };
+    write_dataset(&cfg, &data, |_| {}).unwrap();
+    let err = run(&args(&data, &dir.0.join("out"))).unwrap_err();
+    let text = err.to_string();
+    assert!(matches!(err, SimError::Format { .. }), "{err:?}");
+    assert!(text.contains("Images/scene000/0/000000.png"), "{text}");
+    assert!(text.contains("72x50"), "{text}");
+    assert!(text.contains("crop to 64x48"), "{text}");
+}
