@@ -2,6 +2,8 @@
 //! plane under three nadir cameras), then `eval` on its outputs; and bad input.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod support;
+
 use adr_mvs_host_sim::camera::{format_whu_camera, WhuCamera};
 use adr_mvs_host_sim::cli::baseline::{run, BaselineArgs, BaselineKind};
 use adr_mvs_host_sim::cli::eval::evaluate;
@@ -10,24 +12,8 @@ use adr_mvs_host_sim::dataset::{
     RgbImage, WhuLayout,
 };
 use adr_mvs_host_sim::{pfm, SimError};
-use std::path::{Path, PathBuf};
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("adr-base-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use std::path::Path;
+use support::TempDir;
 
 const W: usize = 64;
 const H: usize = 48;

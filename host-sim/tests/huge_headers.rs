@@ -4,46 +4,18 @@
 //! `adr-mvs run` (the binary, whose exit must be the error code, not an abort).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod support;
+
 use adr_mvs_host_sim::cli::eval::evaluate;
 use adr_mvs_host_sim::dataset::{
     load_depth_png, load_image, png_size, WhuLayout, DEFAULT_MAX_PIXELS, MAX_PIXELS_ENV,
 };
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use std::path::{Path, PathBuf};
+// PNG chunks use the blob checksum's CRC (CRC-32/ISO-HDLC).
+use adr_mvs_kernel::blob::crc32;
+use std::path::Path;
 use std::process::Command;
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("adr-huge-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// CRC-32 (ISO-HDLC, as PNG chunks use), bit by bit.
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut crc = 0xFFFF_FFFFu32;
-    for &b in bytes {
-        crc ^= u32::from(b);
-        for _ in 0..8 {
-            crc = if crc & 1 != 0 {
-                (crc >> 1) ^ 0xEDB8_8320
-            } else {
-                crc >> 1
-            };
-        }
-    }
-    !crc
-}
+use support::TempDir;
 
 fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
     let mut out = (data.len() as u32).to_be_bytes().to_vec();

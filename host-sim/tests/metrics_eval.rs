@@ -1,6 +1,8 @@
 //! `adr-mvs eval` on hand-made prediction and GT trees: numbers, layout, resizing, bad input.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod support;
+
 use adr_mvs_host_sim::camera::{format_whu_camera, WhuCamera};
 use adr_mvs_host_sim::cli::eval::{
     core_grid_path, evaluate, prediction_path, report_json, run, EvalArgs,
@@ -8,23 +10,7 @@ use adr_mvs_host_sim::cli::eval::{
 use adr_mvs_host_sim::dataset::{write_bytes, write_depth_png, DepthMap, WhuLayout};
 use adr_mvs_host_sim::{pfm, SimError};
 use std::path::{Path, PathBuf};
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("adr-eval-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use support::TempDir;
 
 const W: usize = 8;
 const H: usize = 4;

@@ -4,6 +4,8 @@
 //! `plan` and error exit.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod support;
+
 use adr_mvs_host_sim::cli::eval::{core_grid_path, evaluate, prediction_path};
 use adr_mvs_host_sim::cli::plan::plan_rows;
 use adr_mvs_host_sim::cli::run::{run, RunArgs, TileArgs};
@@ -16,23 +18,7 @@ use adr_mvs_kernel::blob::ModelConfig;
 use adr_mvs_kernel::net::tiled::tile_plan;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("adr-run-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use support::TempDir;
 
 const W: usize = 96;
 const H: usize = 64;

@@ -11,6 +11,8 @@
 //! Figures print with `--nocapture`.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod support;
+
 use adr_mvs_host_sim::dataset::Dataset;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use adr_mvs_host_sim::tiling::{
@@ -18,24 +20,8 @@ use adr_mvs_host_sim::tiling::{
 };
 use adr_mvs_host_sim::SimError;
 use adr_mvs_kernel::net::tile::Rect;
-use std::path::{Path, PathBuf};
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("adr-tiling-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use std::path::Path;
+use support::TempDir;
 
 /// One synthetic 3-view scene of `width x height`; the middle view's scene data.
 fn scene_data(dir: &Path, width: usize, height: usize) -> SceneData {

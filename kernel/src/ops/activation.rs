@@ -99,7 +99,7 @@ impl Activation {
 
 /// ReLU of one value. `x < 0` is false for NaN, so NaN passes through (PyTorch does the same).
 #[inline(always)]
-fn relu(x: f32) -> f32 {
+pub(crate) fn relu(x: f32) -> f32 {
     if x < 0.0 {
         0.0
     } else {

@@ -13,6 +13,7 @@
 use super::VIEW_WEIGHT_CHANNELS;
 use crate::error::Result;
 use crate::net::weights::ViewWeightWeights;
+use crate::ops::activation::relu;
 use crate::simd::{run_task, Isa, VectorTask, Vectors};
 
 /// Pixels per block (one AVX register of `f32`).
@@ -128,16 +129,6 @@ impl VectorTask for Task<'_> {
                 *o = crate::math::sigmoid(m);
             }
         }
-    }
-}
-
-/// ReLU that keeps NaN, as the reference's (`v < 0` is false for NaN).
-#[inline(always)]
-fn relu(v: f32) -> f32 {
-    if v < 0.0 {
-        0.0
-    } else {
-        v
     }
 }
 
