@@ -482,6 +482,18 @@ impl<'a> Plan<'a> {
             step: 0.0,
             omega: 1.0,
         }; NEIGHBOURS];
+        // The centre's feature norm is the same for all nine neighbours: once per pixel (the
+        // same sum in the same order as it was per neighbour).
+        let centre_norm = if nca {
+            let mut cc = 0.0f32;
+            for f in lv.feat.chunks_exact(plane).take(self.p.feat_channels) {
+                let a = f.get(centre).copied().unwrap_or(0.0);
+                cc += a * a;
+            }
+            math::sqrt(cc)
+        } else {
+            0.0
+        };
         for (k, nb) in result.iter_mut().enumerate() {
             let bx = ((s * j + k % 3) as f32 - 1.0).max(0.0).min(wm1);
             let by = ((s * i + k / 3) as f32 - 1.0).max(0.0).min(hm1);
@@ -502,15 +514,14 @@ impl<'a> Plan<'a> {
             let num_minus_den = n0 * ((xc - px) / lv.fx) + n1 * ((yc - py) / lv.fy);
             let mut omega = 1.0;
             if nca {
-                let (mut dot, mut cc, mut kk) = (0.0f32, 0.0f32, 0.0f32);
+                let (mut dot, mut kk) = (0.0f32, 0.0f32);
                 for f in lv.feat.chunks_exact(plane).take(self.p.feat_channels) {
                     let a = f.get(centre).copied().unwrap_or(0.0);
                     let b = sample(f, &taps);
                     dot += a * b;
-                    cc += a * a;
                     kk += b * b;
                 }
-                let norm = math::sqrt(cc) * math::sqrt(kk);
+                let norm = centre_norm * math::sqrt(kk);
                 omega = 0.5 * (1.0 + dot / norm.max(COSINE_EPS));
             }
             *nb = Neighbour {

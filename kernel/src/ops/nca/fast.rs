@@ -269,9 +269,7 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
                             let dst = out
                                 .get_mut(at..at + out_channels)
                                 .ok_or(ShapeError::Overflow)?;
-                            for (o, (slot, &a)) in dst.iter_mut().zip(vals).enumerate() {
-                                emit(slot, at + o, a);
-                            }
+                            emit_run(dst, vals, skip, at, p.relu);
                         }
                         VolumeLayout::ChannelFirst => {
                             for (o, &a) in vals.iter().enumerate() {
@@ -287,6 +285,39 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// One run of output channels in a pixel-major output, `dst = act(vals) + skip` with the
+/// skip's run at `at`: the cases are told apart once per run rather than per channel, so
+/// each loop is a plain vector loop. A skip shorter than the output (the caller checked it
+/// is not) adds zeros, as the per-element form does.
+#[inline(always)]
+fn emit_run(dst: &mut [f32], vals: &[f32], skip: SkipAdd<'_>, at: usize, relu: bool) {
+    let act = |a: f32| if relu && a < 0.0 { 0.0 } else { a };
+    match skip {
+        SkipAdd::From(s) => match s.get(at..at + dst.len()) {
+            Some(run) => {
+                for ((o, &a), &b) in dst.iter_mut().zip(vals).zip(run) {
+                    *o = act(a) + b;
+                }
+            }
+            None => {
+                for (n, (o, &a)) in dst.iter_mut().zip(vals).enumerate() {
+                    *o = act(a) + s.get(at + n).copied().unwrap_or(0.0);
+                }
+            }
+        },
+        SkipAdd::InPlace => {
+            for (o, &a) in dst.iter_mut().zip(vals) {
+                *o += act(a);
+            }
+        }
+        SkipAdd::No | SkipAdd::Missing | SkipAdd::Unexpected(_) => {
+            for (o, &a) in dst.iter_mut().zip(vals) {
+                *o = act(a);
+            }
+        }
+    }
 }
 
 /// The one-column GEMM: `acc[l N] = bias + a_l . w` for the first `d` rows `a_l` (overlapping
@@ -417,7 +448,9 @@ fn depth_taps(
             (c_t + rm1 * c_t) * inv_step,
         )
     };
-    for (l, ((row, wl), wh)) in rows.iter_mut().zip(lo).zip(hi).enumerate() {
+    // An `i32` counter: its conversion to `f32` is one vector instruction, while a `usize`
+    // one is converted lane by lane (AVX2 has no unsigned 64-bit conversion). D < 2^31.
+    for (l, ((row, wl), wh)) in (0i32..).zip(rows.iter_mut().zip(lo).zip(hi)) {
         let tau = alpha + l as f32 * beta;
         // NaN fails both comparisons.
         let valid = tau > -1.0 && tau < df;
