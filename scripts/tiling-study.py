@@ -3,14 +3,17 @@
 docs/memory.md "Tiling".
 
     scripts/tiling-study.py --data DIR --out DIR [--weights FILE] [--threads 2]
-        [--config CORE:HALO:EXTRA ...] [--reuse-whole]
+        [--config CORE:HALO:EXTRA[:OVERLAP] ...] [--reuse-whole]
 
-Runs `adr-mvs run --whole-image` once, then `adr-mvs run` per tile configuration (core and
-halo in half-resolution pixels, extra source pixels at full resolution), and prints one
+Runs `adr-mvs run --whole-image` once, then `adr-mvs run` per tile configuration (core,
+halo and blend overlap in half-resolution pixels, extra source pixels at full resolution;
+the overlap defaults to the CLI's, half the halo), and prints one
 markdown table: arena bytes per worker, tiles, splits, wall time and its ratio to the
 whole-image run at the same thread count, reference-window pixels computed per image pixel
 (the stage work overhead), MAE of each run, the MAE difference to the whole-image run and the
-mean / max absolute depth difference over all pixels.
+mean / max absolute depth difference over all pixels, and the seam measure (depth steps
+across the tile borders over the steps elsewhere) of each run, with the whole-image run
+scored on the first tiled run's grid as the ratio of a map without seams.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -99,26 +103,43 @@ def main() -> None:
     ref = depth_maps(whole_dir)
     rows = [("whole image", whole, None, 1.0, 0.0, 0.0)]
     for c in a.config:
-        core, halo, extra = (int(v) for v in c.split(":"))
-        d = os.path.join(a.out, f"tile-{core}-{halo}-{extra}")
+        parts = [int(v) for v in c.split(":")]
+        core, halo, extra = parts[:3]
+        overlap = parts[3] if len(parts) > 3 else halo // 2
+        tag = f"{core}-{halo}-{extra}-{overlap}"
+        d = os.path.join(a.out, f"tile-{tag}")
         rep = run(a.cli, common + ["--out", d, "--tile-core", str(core), "--halo", str(halo),
-                                   "--source-extra", str(extra),
-                                   "--json", os.path.join(a.out, f"tile-{core}-{halo}.json")])
+                                   "--source-extra", str(extra), "--overlap", str(overlap),
+                                   "--json", os.path.join(a.out, f"tile-{tag}.json")])
+        if len(rows) == 1:
+            # The whole-image map scored on this grid: the seam ratio of a map without seams.
+            shutil.rmtree(os.path.join(whole_dir, "Tiles"), ignore_errors=True)
+            shutil.copytree(os.path.join(d, "Tiles"), os.path.join(whole_dir, "Tiles"))
+            ev = os.path.join(a.out, "whole-on-grid.json")
+            cmd = [a.cli, "eval", "--pred", whole_dir, "--gt", a.data, "--json", ev]
+            print("+", " ".join(cmd), file=sys.stderr, flush=True)
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+            with open(ev) as f:
+                whole["seam_ratio"] = json.load(f).get("seam_ratio")
         got = depth_maps(d)
         diffs = [np.abs(got[k].astype(np.float64) - ref[k]) for k in ref]
         mean = float(np.mean([x.mean() for x in diffs]))
         mx = float(max(x.max() for x in diffs))
-        rows.append((f"core {core}, halo {halo}, sources +{extra}", rep, (core, halo),
+        rows.append((f"core {core}, halo {halo}, overlap {overlap}, sources +{extra}", rep,
+                     (core, halo),
                      window_overhead(width, height, core, halo), mean, mx))
     print(f"\n{len(ref)} images, {a.threads} threads\n")
     print("| run | arena bytes | MiB | tiles | splits | wall s | x whole | window px / px "
-          "| MAE (m) | MAE - whole (cm) | mean abs diff (cm) | max abs diff (m) |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| MAE (m) | MAE - whole (cm) | mean abs diff (cm) | max abs diff (m) | seam ratio |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, rep, _, over, mean, mx in rows:
+        seam = rep.get("seam_ratio")
+        seam = "-" if seam is None else f"{seam:.3f}"
         print(f"| {name} | {rep['arena_bytes']} | {rep['arena_bytes'] / 2**20:.1f} "
               f"| {rep['tiles']} | {rep['tiles_split']} | {rep['wall_s']:.1f} "
               f"| {rep['wall_s'] / whole['wall_s']:.2f} | {over:.2f} | {rep['mae_m']:.4f} "
-              f"| {100 * (rep['mae_m'] - whole['mae_m']):+.3f} | {100 * mean:.3f} | {mx:.3f} |")
+              f"| {100 * (rep['mae_m'] - whole['mae_m']):+.3f} | {100 * mean:.3f} | {mx:.3f} "
+              f"| {seam} |")
 
 
 if __name__ == "__main__":

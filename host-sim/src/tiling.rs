@@ -1,10 +1,14 @@
-//! The host-side tile driver (DESIGN.md sec. 4): a dataset sample becomes a kernel
-//! [`Scene`], the scene is cut into a [`TileGrid`], and `threads` workers run the tiles with
-//! [`run_tile`], each in ONE arena allocated once at [`tile_plan`]'s exact size. A tile whose
-//! source footprint exceeds the planned source window is split into smaller cores and requeued.
-//! The cores are stitched into whole-image outputs; every half-resolution pixel is written by
-//! exactly one tile (checked with a coverage count), so the result does not depend on the
-//! number of threads or the order tiles finish in.
+//! The host-side tile driver: a dataset sample becomes a kernel [`Scene`], the scene is cut
+//! into a [`TileGrid`], and `threads` workers run the tiles with [`run_tile`], each in ONE
+//! arena allocated once at [`tile_plan`]'s exact size. A tile whose source footprint exceeds
+//! the planned source window is split into smaller cores and requeued.
+//!
+//! Each tile reports its core grown by the blend overlap, and the outputs are blended into
+//! whole-image maps with the kernel's [`BlendBand`] (one band the height of the image; the
+//! firmware uses the same helper in row bands). Every half-resolution pixel is in exactly one
+//! core (checked with a coverage count), and finished tiles enter the blend in a fixed order
+//! (by core position, whatever order the workers finish them in), so the result does not
+//! depend on the number of threads.
 //!
 //! Also here: loading a weight blob (from a file or the model embedded in the binary) into a
 //! 16-aligned buffer, and a whole-image mode that runs [`forward`] once on the whole image
@@ -16,6 +20,7 @@ use adr_mvs_kernel::arena::{Arena, ARENA_ALIGN};
 use adr_mvs_kernel::blob::{Blob, ModelConfig};
 use adr_mvs_kernel::error::{Error as KernelError, TileError};
 use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3};
+use adr_mvs_kernel::net::blend::BlendBand;
 use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage};
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
@@ -23,7 +28,7 @@ use adr_mvs_kernel::net::tile::{Rect, TileGrid, TileSpec};
 use adr_mvs_kernel::net::tiled::{run_tile, tile_plan, Scene, TileLimits, TileOutputs};
 use adr_mvs_kernel::net::weights::STAGES;
 use adr_mvs_kernel::net::NetworkWeights;
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Condvar, Mutex, MutexGuard, PoisonError};
@@ -372,12 +377,17 @@ pub struct TileConfig {
     pub source_extra: usize,
     /// Footprints follow candidates this many depth-range spans past the range.
     pub depth_margin: f32,
+    /// Blend overlap, half-resolution pixels (at most the halo): each tile's outputs reach
+    /// this far past its core and are blended with the neighbours' across the borders; 0 cuts
+    /// each tile at its core.
+    pub overlap: usize,
     /// Run [`forward`] once on the whole image instead (the other fields are ignored).
     pub whole_image: bool,
 }
 
 impl Default for TileConfig {
-    /// Core 48, halo 24, sources 384 px larger, depth margin 0.5: 26.1 MiB for the edge
+    /// Core 48, halo 24, blend overlap 12, sources 384 px larger, depth margin 0.5: 26.1 MiB
+    /// for the edge
     /// configuration with 3 views (`adr-mvs plan`). The 24-pixel halo keeps the tiled depth
     /// within a few millimetres of a whole-image run in MAE (docs/memory.md "Tiling"; 16
     /// pixels cost 0.75 cm with the committed model). The source allowance covers the
@@ -390,6 +400,7 @@ impl Default for TileConfig {
             halo: 24,
             source_extra: 384,
             depth_margin: 0.5,
+            overlap: 12,
             whole_image: false,
         }
     }
@@ -451,7 +462,8 @@ pub struct Stitched {
     pub depth: [Vec<f32>; STAGES],
     /// R_k of stage 1, 2, 3, each `(H/2, W/2)`.
     pub range: [Vec<f32>; STAGES],
-    /// How many tiles wrote each half-resolution pixel (all 1 after a successful run).
+    /// How many tile cores hold each half-resolution pixel (all 1 after a successful run;
+    /// with a blend overlap, neighbouring outputs also reach past their cores).
     pub coverage: Vec<u8>,
     /// The cores placed, half-resolution pixels, in the order they finished.
     pub cores: Vec<Rect>,
@@ -494,32 +506,69 @@ impl Stitched {
         }
     }
 
-    /// Writes one tile's core outputs into place and counts its coverage.
-    fn place(&mut self, core: &Rect, out: &CoreBuffers) {
+    /// Records one tile's core and counts its coverage.
+    fn note_core(&mut self, core: &Rect) {
         self.cores.push(*core);
         let gw = self.width / 2;
         for y in 0..core.h {
             let dst = (core.y0 + y) * gw + core.x0;
-            let src = y * core.w;
-            self.confidence[dst..dst + core.w].copy_from_slice(&out.confidence[src..src + core.w]);
-            for k in 0..STAGES {
-                self.depth[k][dst..dst + core.w].copy_from_slice(&out.depth[k][src..src + core.w]);
-                self.range[k][dst..dst + core.w].copy_from_slice(&out.range[k][src..src + core.w]);
-            }
             for c in &mut self.coverage[dst..dst + core.w] {
                 *c = c.saturating_add(1);
             }
         }
-        let (fw, cw) = (self.width, 2 * core.w);
-        for y in 0..2 * core.h {
-            let dst = (2 * core.y0 + y) * fw + 2 * core.x0;
-            let src = y * cw;
-            self.depth_ref[dst..dst + cw].copy_from_slice(&out.depth_ref[src..src + cw]);
+    }
+
+    /// The whole-image maps as one [`TileOutputs`] (the shape the blend band writes).
+    fn outputs(&mut self) -> TileOutputs<'_> {
+        let [d1, d2, d3] = &mut self.depth;
+        let [r1, r2, r3] = &mut self.range;
+        TileOutputs {
+            depth_ref: &mut self.depth_ref,
+            confidence: &mut self.confidence,
+            depth: [d1, d2, d3],
+            range: [r1, r2, r3],
         }
     }
 }
 
-/// One worker's core-sized output buffers, reused from tile to tile.
+/// Where finished tiles wait to enter the blend in core order: every tile not yet blended,
+/// keyed by its core's `(y0, x0)` (cores are disjoint, so keys are unique), with its outputs
+/// once it has run. A tile enters the blend when every tile before it has.
+struct Stitcher<'m> {
+    band: BlendBand<'m>,
+    waiting: BTreeMap<(usize, usize), Option<(TileSpec, CoreBuffers)>>,
+    out: Stitched,
+}
+
+impl Stitcher<'_> {
+    fn key(tile: &TileSpec) -> (usize, usize) {
+        (tile.core.y0, tile.core.x0)
+    }
+
+    /// `tile` has run into `buffers`: blend it and every tile it was holding back.
+    fn finished(&mut self, tile: TileSpec, buffers: CoreBuffers) -> Result<()> {
+        self.waiting.insert(Self::key(&tile), Some((tile, buffers)));
+        while let Some(mut entry) = self.waiting.first_entry() {
+            let Some((tile, mut buffers)) = entry.get_mut().take() else {
+                break;
+            };
+            entry.remove();
+            self.band.add(&tile, &buffers.outputs(&tile.output))?;
+            self.out.note_core(&tile.core);
+        }
+        Ok(())
+    }
+
+    /// `tile` was split into `parts`: they take its place in the order.
+    fn split(&mut self, tile: &TileSpec, parts: &[TileSpec]) {
+        self.waiting.remove(&Self::key(tile));
+        for p in parts {
+            self.waiting.insert(Self::key(p), None);
+        }
+    }
+}
+
+/// One tile's output buffers (its output rectangle's size).
 #[derive(Debug, Default)]
 struct CoreBuffers {
     depth_ref: Vec<f32>,
@@ -529,8 +578,8 @@ struct CoreBuffers {
 }
 
 impl CoreBuffers {
-    fn outputs(&mut self, core: &Rect) -> TileOutputs<'_> {
-        let n = core.w * core.h;
+    fn outputs(&mut self, rect: &Rect) -> TileOutputs<'_> {
+        let n = rect.w * rect.h;
         self.depth_ref.resize(4 * n, 0.0);
         self.confidence.resize(n, 0.0);
         for v in self.depth.iter_mut().chain(self.range.iter_mut()) {
@@ -767,8 +816,26 @@ fn run_tiled(
     limits.validate()?;
     let arena_bytes = tile_plan(&weights.model.config, &limits, scene.views).bytes();
     let core = config.core;
-    let grid = TileGrid::new(w, h, core.min(gw), core.min(gh), config.halo)?;
+    let grid = TileGrid::new(w, h, core.min(gw), core.min(gh), config.halo)?
+        .with_overlap(config.overlap)?;
     let tiles: VecDeque<TileSpec> = grid.iter().collect();
+    // One blend band over the whole grid: tiles finish in any order and splits change the
+    // layout, so no row is final before the end.
+    let mut band_memory = Vec::new();
+    band_memory
+        .try_reserve_exact(BlendBand::elems(gw, gh))
+        .map_err(|_| {
+            SimError::Usage(format!(
+                "cannot allocate the {:.1} MiB blend buffer for a {w}x{h} image",
+                (BlendBand::elems(gw, gh) * 4) as f64 / MIB
+            ))
+        })?;
+    band_memory.resize(BlendBand::elems(gw, gh), 0.0);
+    let stitcher = Mutex::new(Stitcher {
+        band: BlendBand::new(&mut band_memory, gw, gh, gh)?,
+        waiting: tiles.iter().map(|t| (Stitcher::key(t), None)).collect(),
+        out: Stitched::empty(w, h),
+    });
     let queue = WorkQueue {
         state: Mutex::new(Queue {
             pending: tiles,
@@ -780,7 +847,6 @@ fn run_tiled(
     let total = AtomicUsize::new(grid.len());
     let done = AtomicUsize::new(0);
     let splits = AtomicUsize::new(0);
-    let stitched = Mutex::new(Stitched::empty(w, h));
     let first_error: Mutex<Option<SimError>> = Mutex::new(None);
     let fail = |e: SimError| {
         let mut slot = first_error.lock().unwrap_or_else(PoisonError::into_inner);
@@ -793,25 +859,34 @@ fn run_tiled(
             s.spawn(|| {
                 // The worker's one arena, at the plan's exact size, reused for every tile.
                 let mut mem = AlignedBytes::zeroed(arena_bytes);
-                let mut buffers = CoreBuffers::default();
                 while let Some(tile) = queue.next() {
                     let mut arena = Arena::new(mem.bytes_mut());
-                    let mut outputs = buffers.outputs(&tile.core);
+                    let mut buffers = CoreBuffers::default();
+                    let mut outputs = buffers.outputs(&tile.output);
                     match run_tile(weights, scene, &tile, &limits, &mut arena, &mut outputs) {
                         Ok(_) => {
-                            stitched
+                            let blended = stitcher
                                 .lock()
                                 .unwrap_or_else(PoisonError::into_inner)
-                                .place(&tile.core, &buffers);
+                                .finished(tile, buffers);
+                            if let Err(e) = blended {
+                                fail(e);
+                            }
                             queue.finish(Vec::new());
                             let d = done.fetch_add(1, Ordering::SeqCst) + 1;
                             progress(d, total.load(Ordering::SeqCst));
                         }
                         Err(e @ KernelError::Tile(TileError::FootprintTooLarge { .. })) => {
-                            match split_tile(&tile, gw, gh, config.halo) {
+                            match split_tile(&tile, gw, gh, config) {
                                 Some(Ok(parts)) => {
                                     splits.fetch_add(1, Ordering::SeqCst);
                                     total.fetch_add(parts.len() - 1, Ordering::SeqCst);
+                                    // Registered before they are queued, so none can finish
+                                    // unregistered.
+                                    stitcher
+                                        .lock()
+                                        .unwrap_or_else(PoisonError::into_inner)
+                                        .split(&tile, &parts);
                                     queue.finish(parts);
                                 }
                                 Some(Err(e)) => {
@@ -844,9 +919,20 @@ fn run_tiled(
     {
         return Err(e);
     }
-    let mut out = stitched
+    let Stitcher {
+        mut band,
+        waiting,
+        mut out,
+    } = stitcher
         .into_inner()
         .unwrap_or_else(PoisonError::into_inner);
+    if !waiting.is_empty() {
+        return Err(SimError::format(
+            "<tile driver>",
+            format!("{} tiles never entered the blend", waiting.len()),
+        ));
+    }
+    band.take_rows(gh, &mut out.outputs())?;
     out.report = RunReport {
         tiles: done.load(Ordering::SeqCst),
         tiles_split: splits.load(Ordering::SeqCst),
@@ -857,18 +943,19 @@ fn run_tiled(
     Ok(out)
 }
 
-/// The tiles of `tile`'s core split ([`split_core`]), or `None` when it cannot be split.
+/// The tiles of `tile`'s core split ([`split_core`]) with `config`'s halo and overlap, or
+/// `None` when it cannot be split.
 fn split_tile(
     tile: &TileSpec,
     gw: usize,
     gh: usize,
-    halo: usize,
+    config: &TileConfig,
 ) -> Option<std::result::Result<Vec<TileSpec>, KernelError>> {
     let parts = split_core(&tile.core)?;
     Some(
         parts
             .into_iter()
-            .map(|core| TileSpec::new(core, gw, gh, halo))
+            .map(|core| TileSpec::with_overlap(core, gw, gh, config.halo, config.overlap))
             .collect(),
     )
 }

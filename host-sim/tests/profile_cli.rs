@@ -60,6 +60,7 @@ fn the_profile_covers_every_block_and_counts_the_unet_macs() {
         tiles: TileArgs {
             tile_core: 24,
             halo: 8,
+            overlap: None,
             source_extra: 64,
             depth_margin: 0.5,
         },

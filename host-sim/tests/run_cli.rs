@@ -42,6 +42,7 @@ fn args(data: &Path, out: &Path) -> RunArgs {
         tiles: TileArgs {
             tile_core: 24,
             halo: 8,
+            overlap: None,
             source_extra: 64,
             depth_margin: 0.5,
         },
@@ -104,6 +105,7 @@ fn run_writes_depths_pictures_points_and_a_json_with_the_arena() {
         halo: 8,
         source_extra: 64,
         depth_margin: 0.5,
+        overlap: 4,
         whole_image: false,
     }
     .limits_for(W, H);

@@ -14,6 +14,7 @@
 mod support;
 
 use adr_mvs_host_sim::dataset::Dataset;
+use adr_mvs_host_sim::seams::seam_stats;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use adr_mvs_host_sim::tiling::{
     run_scene, split_core, ModelBlob, SceneData, Stitched, TileConfig, EMBEDDED_MODEL, MIN_CORE,
@@ -76,6 +77,7 @@ const SMALL: TileConfig = TileConfig {
     halo: 8,
     source_extra: 64,
     depth_margin: 0.5,
+    overlap: 4,
     whole_image: false,
 };
 
@@ -102,6 +104,54 @@ fn tiles_cover_every_pixel_once_and_threads_do_not_change_the_result() {
 }
 
 #[test]
+fn blending_lowers_the_depth_steps_at_tile_borders() {
+    let dir = TempDir::new("blend");
+    let data = scene_data(&dir.0, 128, 96);
+    let cut = TileConfig {
+        overlap: 0,
+        ..SMALL
+    };
+    let hard = run(&data, &cut, 2);
+    let blended = run(&data, &SMALL, 2);
+    assert_covered_and_finite(&blended);
+    // Same cores either way; only the outputs past them differ.
+    assert_eq!(
+        hard.core_grid().cores.len(),
+        blended.core_grid().cores.len()
+    );
+    let step = |s: &Stitched| {
+        seam_stats(
+            &s.depth_ref,
+            s.width,
+            s.height,
+            &s.core_grid(),
+            Path::new("<test>"),
+        )
+        .unwrap()
+    };
+    let (h, b) = (step(&hard), step(&blended));
+    println!(
+        "border / interior step: hard cut {:.4} / {:.4} m ({:.3}), blended {:.4} / {:.4} m ({:.3})",
+        h.border_step_m(),
+        h.interior_step_m(),
+        h.ratio(),
+        b.border_step_m(),
+        b.interior_step_m(),
+        b.ratio()
+    );
+    assert!(
+        b.ratio() < h.ratio(),
+        "blended seam ratio {} not below the hard cut's {}",
+        b.ratio(),
+        h.ratio()
+    );
+    // Inside a core, away from every overlap, the blend leaves each tile's value as it was.
+    let gw = hard.width / 2;
+    let (x, y) = (SMALL.core + SMALL.core / 2, SMALL.core / 2);
+    assert_eq!(hard.depth[2][y * gw + x], blended.depth[2][y * gw + x]);
+}
+
+#[test]
 fn one_tile_covering_the_image_equals_the_whole_image_forward() {
     let dir = TempDir::new("whole");
     let data = scene_data(&dir.0, 96, 64);
@@ -113,6 +163,7 @@ fn one_tile_covering_the_image_equals_the_whole_image_forward() {
         halo: 16,
         source_extra: 1024,
         depth_margin: 4.0,
+        overlap: 8,
         whole_image: false,
     };
     let tiled = run(&data, &big, 2);
@@ -139,6 +190,7 @@ fn a_tight_source_budget_splits_tiles_and_still_covers_everything() {
         halo: 0,
         source_extra: 48,
         depth_margin: 0.0,
+        overlap: 0,
         whole_image: false,
     };
     let out = run(&data, &tight, 2);
@@ -157,6 +209,7 @@ fn a_budget_no_split_can_meet_is_a_typed_error() {
         halo: 0,
         source_extra: 0,
         depth_margin: 0.0,
+        overlap: 0,
         whole_image: false,
     };
     let model = ModelBlob::embedded().unwrap();

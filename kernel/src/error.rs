@@ -438,9 +438,29 @@ pub enum TileError {
         /// Largest height allowed.
         max_h: usize,
     },
-    /// A tile spec whose crop is not the core's size, leaves the window, or does not sit
-    /// where the core is (or whose window is not a multiple of the alignment).
+    /// A tile spec whose output does not hold its core, whose crop is not the output's size,
+    /// leaves the window, or does not sit where the output is (or whose window is not a
+    /// multiple of the alignment).
     InconsistentSpec,
+    /// A blend overlap larger than the halo: the tile's outputs would reach past its window.
+    OverlapExceedsHalo {
+        /// Overlap asked for (half-resolution pixels).
+        overlap: usize,
+        /// The halo, the largest overlap allowed.
+        halo: usize,
+    },
+    /// A tile's outputs fall outside the rows a blend band holds (half-resolution rows,
+    /// half-open).
+    OutsideBand {
+        /// First row the tile writes.
+        need_start: usize,
+        /// One past the last row it writes.
+        need_end: usize,
+        /// First row the band holds.
+        band_start: usize,
+        /// One past the last row the band holds (or may take).
+        band_end: usize,
+    },
     /// A tile's reference window exceeds the window the arena was planned for.
     WindowTooLarge {
         /// Window width of the tile (full-resolution pixels).
@@ -498,7 +518,20 @@ impl fmt::Display for TileError {
             ),
             TileError::InconsistentSpec => write!(
                 f,
-                "tile spec is inconsistent: its crop must be the core's size, inside the window, at the core"
+                "tile spec is inconsistent: its output must hold the core, its crop must be the output's size, inside the window, at the output"
+            ),
+            TileError::OverlapExceedsHalo { overlap, halo } => write!(
+                f,
+                "blend overlap {overlap} exceeds the halo {halo}: a tile's outputs must lie in its window"
+            ),
+            TileError::OutsideBand {
+                need_start,
+                need_end,
+                band_start,
+                band_end,
+            } => write!(
+                f,
+                "rows {need_start}..{need_end} are outside the blend band's rows {band_start}..{band_end}"
             ),
             TileError::WindowTooLarge {
                 need_w,

@@ -783,6 +783,7 @@ fn a_core_outside_the_image_is_refused() {
     let err = tile_spec_err(|t| {
         t.window.x0 = 8;
         t.core.x0 = 8 + t.crop.x0;
+        t.output.x0 = t.core.x0;
     });
     assert_eq!(
         err,
@@ -801,6 +802,22 @@ fn a_core_outside_the_image_is_refused() {
 #[test]
 fn run_tile_refuses_a_crop_outside_the_window() {
     let err = tile_spec_err(|t| t.crop.x0 = 12);
+    assert_eq!(err, Error::Tile(TileError::InconsistentSpec));
+}
+
+#[test]
+fn run_tile_refuses_an_output_that_does_not_hold_the_core() {
+    // An output shifted off its core, with the crop following it (otherwise consistent).
+    let err = tile_spec_err(|t| {
+        t.output.x0 += 1;
+        t.crop.x0 += 1;
+    });
+    assert_eq!(err, Error::Tile(TileError::InconsistentSpec));
+    // An output narrower than its core, crop likewise.
+    let err = tile_spec_err(|t| {
+        t.output.w -= 1;
+        t.crop.w -= 1;
+    });
     assert_eq!(err, Error::Tile(TileError::InconsistentSpec));
 }
 

@@ -70,13 +70,14 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let threads = args.threads.unwrap_or_else(default_threads).max(1);
     let config = TileConfig::default();
     println!(
-        "running {} on {}/{}/{} (tiles: core {}, halo {}, sources +{} px)",
+        "running {} on {}/{}/{} (tiles: core {}, halo {}, blend overlap {}, sources +{} px)",
         model.source.display(),
         r.set,
         r.view,
         r.name,
         config.core,
         config.halo,
+        config.overlap,
         config.source_extra
     );
     crate::profile::start();

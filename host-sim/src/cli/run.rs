@@ -92,6 +92,11 @@ pub struct TileArgs {
     /// Halo around the core, half-resolution pixels.
     #[arg(long, default_value_t = TileConfig::default().halo)]
     pub halo: usize,
+    /// Blend overlap, half-resolution pixels, at most the halo (default: half the halo):
+    /// each tile's outputs reach this far past its core and are blended with its
+    /// neighbours' so no value jumps at a tile border; 0 cuts each tile at its core.
+    #[arg(long)]
+    pub overlap: Option<usize>,
     /// Source windows may exceed the reference window by this many full-res pixels per axis.
     #[arg(long, default_value_t = TileConfig::default().source_extra)]
     pub source_extra: usize,
@@ -108,6 +113,7 @@ impl TileArgs {
             halo: self.halo,
             source_extra: self.source_extra,
             depth_margin: self.depth_margin,
+            overlap: self.overlap.unwrap_or(self.halo / 2),
             whole_image: false,
         }
     }

@@ -14,6 +14,7 @@
 //!
 //! [`Arena`]: crate::arena::Arena
 
+pub mod blend;
 pub mod cost;
 pub mod drp;
 pub mod forward;

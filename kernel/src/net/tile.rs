@@ -1,9 +1,10 @@
-//! Tiles: a core rectangle of the half-resolution grid plus a halo (DESIGN.md sec. 4).
+//! Tiles: a core rectangle of the half-resolution grid plus a halo.
 //!
 //! A [`TileGrid`] lays cores over the half-resolution grid (`W/2 x H/2` of a `W x H` image)
 //! so that every half-res pixel is in exactly one core. Each [`TileSpec`] carries the padded
 //! window the network runs on (core plus halo, clamped to the image, dimensions a multiple of
-//! [`WINDOW_ALIGN`]) and the crop of the core inside that window's output.
+//! [`WINDOW_ALIGN`]), the output rectangle it reports (the core grown by the blend overlap,
+//! see [`super::blend`]) and where that output sits inside the window.
 //! [`source_window`] bounds, for one source view, the full-resolution source pixels a tile's
 //! candidates can project into over a depth interval, against a caller budget.
 //!
@@ -52,7 +53,11 @@ pub struct TileSpec {
     /// The window the network runs on (half-res grid coordinates): the core grown by the
     /// halo, clamped to the grid, then grown to a multiple of [`WINDOW_ALIGN`].
     pub window: Rect,
-    /// The core in window-local coordinates: `core.x0 - window.x0`, same size as the core.
+    /// The pixels the tile's outputs cover (half-res grid coordinates): the core grown by the
+    /// blend overlap on every side, clamped to the grid; the core itself without overlap.
+    /// Neighbouring outputs overlap by twice the overlap, and [`super::blend`] weighs them.
+    pub output: Rect,
+    /// The output in window-local coordinates: `output.x0 - window.x0`, the output's size.
     pub crop: Rect,
 }
 
@@ -70,6 +75,25 @@ impl TileSpec {
     /// of [`WINDOW_ALIGN`] (reported in full-resolution pixels); `CoreExceedsImage` if the
     /// core leaves the grid.
     pub const fn new(core: Rect, grid_w: usize, grid_h: usize, halo: usize) -> Result<Self, Error> {
+        Self::with_overlap(core, grid_w, grid_h, halo, 0)
+    }
+
+    /// [`TileSpec::new`] whose outputs reach `overlap` half-res pixels past the core on every
+    /// side (clamped to the grid), for blending with the neighbours' ([`super::blend`]).
+    ///
+    /// # Errors
+    /// As [`TileSpec::new`]; `OverlapExceedsHalo` if `overlap > halo` (the output would leave
+    /// the window).
+    pub const fn with_overlap(
+        core: Rect,
+        grid_w: usize,
+        grid_h: usize,
+        halo: usize,
+        overlap: usize,
+    ) -> Result<Self, Error> {
+        if overlap > halo {
+            return Err(Error::Tile(TileError::OverlapExceedsHalo { overlap, halo }));
+        }
         if core.w == 0 || core.h == 0 {
             return Err(Error::Tile(TileError::ZeroSize { what: "tile core" }));
         }
@@ -101,13 +125,28 @@ impl TileSpec {
             w: ww,
             h: wh,
         };
-        let crop = Rect {
-            x0: core.x0 - wx0,
-            y0: core.y0 - wy0,
-            w: core.w,
-            h: core.h,
+        // The output: the core grown by the overlap, clamped to the grid. The window holds it,
+        // since it is the core grown by the halo (>= overlap), clamped, and only grown after.
+        let (ox0, ow) = grown_span(core.x0, x1, grid_w, overlap);
+        let (oy0, oh) = grown_span(core.y0, y1, grid_h, overlap);
+        let output = Rect {
+            x0: ox0,
+            y0: oy0,
+            w: ow,
+            h: oh,
         };
-        Ok(TileSpec { core, window, crop })
+        let crop = Rect {
+            x0: ox0 - wx0,
+            y0: oy0 - wy0,
+            w: ow,
+            h: oh,
+        };
+        Ok(TileSpec {
+            core,
+            window,
+            output,
+            crop,
+        })
     }
 
     /// The padded window in full-resolution pixels: `[2 x0, 2 (x0 + w))`.
@@ -130,6 +169,14 @@ impl TileSpec {
         let w = self.full_res_window();
         full_res.cropped(w.x0 as f32, w.y0 as f32)
     }
+}
+
+/// `[lo, hi)` grown by `by` on both sides and clamped to `[0, n)`, as `(start, len)`
+/// (`lo < hi <= n`).
+const fn grown_span(lo: usize, hi: usize, n: usize, by: usize) -> (usize, usize) {
+    let start = lo.saturating_sub(by);
+    let end = min(hi.saturating_add(by), n);
+    (start, end - start)
 }
 
 /// One axis of a padded window: `[lo, hi)` grown by `halo`, clamped to `[0, n)`, grown to a
@@ -164,6 +211,7 @@ pub struct TileGrid {
     core_w: usize,
     core_h: usize,
     halo: usize,
+    overlap: usize,
     cols: usize,
     rows: usize,
 }
@@ -210,9 +258,52 @@ impl TileGrid {
             core_w,
             core_h,
             halo,
+            overlap: 0,
             cols: grid_w.div_ceil(core_w),
             rows: grid_h.div_ceil(core_h),
         })
+    }
+
+    /// This grid with tiles whose outputs reach `overlap` half-res pixels past their cores
+    /// ([`TileSpec::with_overlap`]), for blending.
+    ///
+    /// # Errors
+    /// `OverlapExceedsHalo` if `overlap` is larger than the grid's halo.
+    pub const fn with_overlap(self, overlap: usize) -> Result<Self, Error> {
+        if overlap > self.halo {
+            return Err(Error::Tile(TileError::OverlapExceedsHalo {
+                overlap,
+                halo: self.halo,
+            }));
+        }
+        Ok(TileGrid { overlap, ..self })
+    }
+
+    /// The blend overlap (0 unless set by [`TileGrid::with_overlap`]).
+    pub const fn overlap(&self) -> usize {
+        self.overlap
+    }
+
+    /// Rows a [`super::blend::BlendBand`] needs when tiles are visited row by row and its
+    /// finished rows are taken after each row of tiles ([`TileGrid::rows_final_after`]): one
+    /// core height plus the overlap above and below, at most the grid's height.
+    pub const fn band_rows(&self) -> usize {
+        min(
+            self.core_h.saturating_add(self.overlap.saturating_mul(2)),
+            self.grid_h,
+        )
+    }
+
+    /// After every tile of tile row `row` has been blended (and all rows above it), the
+    /// half-res rows before this one are final: no later tile writes them. The last row
+    /// finishes the grid.
+    pub const fn rows_final_after(&self, row: usize) -> usize {
+        if row.saturating_add(1) >= self.rows {
+            return self.grid_h;
+        }
+        // The next row's outputs start `overlap` above its cores.
+        let next_top = (row + 1) * self.core_h;
+        next_top.saturating_sub(self.overlap)
     }
 
     /// Number of tiles, `cols * rows` (saturating; a real image is far below `usize::MAX`).
@@ -252,7 +343,13 @@ impl TileGrid {
         let y0 = row * self.core_h;
         let w = min(self.core_w, self.grid_w - x0);
         let h = min(self.core_h, self.grid_h - y0);
-        TileSpec::new(Rect { x0, y0, w, h }, self.grid_w, self.grid_h, self.halo)
+        TileSpec::with_overlap(
+            Rect { x0, y0, w, h },
+            self.grid_w,
+            self.grid_h,
+            self.halo,
+            self.overlap,
+        )
     }
 
     /// All tiles in row-major order.

@@ -1,11 +1,12 @@
-//! The network over a whole image, one tile at a time, in one fixed arena (DESIGN.md sec. 4).
+//! The network over a whole image, one tile at a time, in one fixed arena.
 //!
 //! The caller keeps the whole images (they may sit in flash or external RAM) as a [`Scene`].
 //! For one [`TileSpec`], [`run_tile`] runs the FPN on the tile's reference window and, per
 //! source view, on the window its candidates can reach ([`source_windows`]), reading the
 //! pixels in place strip by strip ([`fpn_strip_rows`]); then the rest of the network on those
-//! features with the cameras cropped to match, and writes the tile's core into core-sized
-//! caller outputs. The arena depends only on the [`TileLimits`] ([`tile_plan`]), never on the
+//! features with the cameras cropped to match, and writes the tile's output rectangle (its
+//! core, or the core grown by the blend overlap: [`TileSpec::output`]) into caller outputs of
+//! that size. The arena depends only on the [`TileLimits`] ([`tile_plan`]), never on the
 //! image size, so one static buffer serves a 768x384 and a 3536x3888 image alike.
 //!
 //! Tiled output is not bit-identical to a whole-image run: the U-Net, the FPN and NDR see
@@ -320,15 +321,22 @@ fn aligned_source_window(raw: &Rect, w: usize, h: usize) -> Rect {
 }
 
 /// A [`TileSpec`]'s fields are public, so one built by hand may disagree with itself: the
-/// crop must be the core's size, lie inside the window and sit where the core is.
+/// output must hold the core, and the crop must be the output's size, lie inside the window
+/// and sit where the output is.
 fn check_spec(tile: &TileSpec) -> Result<()> {
-    let (c, w, k) = (&tile.core, &tile.window, &tile.crop);
-    let consistent = k.w == c.w
-        && k.h == c.h
+    let (c, o, w, k) = (&tile.core, &tile.output, &tile.window, &tile.crop);
+    let end = |start: usize, len: usize| start.checked_add(len);
+    let holds_core = o.x0 <= c.x0
+        && o.y0 <= c.y0
+        && end(c.x0, c.w).is_some_and(|e| end(o.x0, o.w).is_some_and(|oe| e <= oe))
+        && end(c.y0, c.h).is_some_and(|e| end(o.y0, o.h).is_some_and(|oe| e <= oe));
+    let consistent = holds_core
+        && k.w == o.w
+        && k.h == o.h
         && k.x0.checked_add(k.w).is_some_and(|e| e <= w.w)
         && k.y0.checked_add(k.h).is_some_and(|e| e <= w.h)
-        && w.x0.checked_add(k.x0) == Some(c.x0)
-        && w.y0.checked_add(k.y0) == Some(c.y0)
+        && w.x0.checked_add(k.x0) == Some(o.x0)
+        && w.y0.checked_add(k.y0) == Some(o.y0)
         && w.w.is_multiple_of(super::tile::WINDOW_ALIGN)
         && w.h.is_multiple_of(super::tile::WINDOW_ALIGN);
     if !consistent {
@@ -342,7 +350,7 @@ fn check_spec(tile: &TileSpec) -> Result<()> {
 ///
 /// # Errors
 /// The [`Scene::validate`] and [`TileLimits::validate`] errors; `Tile(InconsistentSpec)` for
-/// a hand-built spec whose crop disagrees with its core and window; `Tile(CoreExceedsImage)` if
+/// a hand-built spec whose output or crop disagrees with its core and window; `Tile(CoreExceedsImage)` if
 /// the tile's window leaves the image's half-resolution grid; `Tile(WindowTooLarge)` if it
 /// exceeds the planned window; `Tile(BehindSource)`; `Tile(FootprintTooLarge)` if a source
 /// window (after the feature margin and alignment) exceeds `limits.source`; camera and range
@@ -421,16 +429,17 @@ pub fn source_windows(
     Ok(windows)
 }
 
-/// Where [`run_tile`] writes: the tile's core only.
+/// Where [`run_tile`] writes: the tile's output rectangle ([`TileSpec::output`]: the core,
+/// grown by the blend overlap when there is one).
 #[derive(Debug)]
 pub struct TileOutputs<'o> {
-    /// D_ref of the core, full resolution `(2 core.h, 2 core.w)`.
+    /// D_ref of the output, full resolution `(2 output.h, 2 output.w)`.
     pub depth_ref: &'o mut [f32],
-    /// Stage-3 confidence of the core `(core.h, core.w)`.
+    /// Stage-3 confidence of the output `(output.h, output.w)`.
     pub confidence: &'o mut [f32],
-    /// D_pred of stage 1, 2, 3 on the core, each `(core.h, core.w)`.
+    /// D_pred of stage 1, 2, 3 on the output, each `(output.h, output.w)`.
     pub depth: [&'o mut [f32]; STAGES],
-    /// R_k of stage 1, 2, 3 on the core, each `(core.h, core.w)`.
+    /// R_k of stage 1, 2, 3 on the output, each `(output.h, output.w)`.
     pub range: [&'o mut [f32]; STAGES],
 }
 
@@ -463,7 +472,8 @@ fn copy_window(
 /// Returns the windows it read.
 ///
 /// # Errors
-/// The [`source_windows`] errors; `LengthMismatch` for outputs that are not the core's size;
+/// The [`source_windows`] errors; `LengthMismatch` for outputs that are not the output
+/// rectangle's size;
 /// `ArenaTooSmall` before any work; the network's errors otherwise.
 pub fn run_tile(
     weights: &NetworkWeights<'_>,
@@ -475,9 +485,9 @@ pub fn run_tile(
 ) -> Result<TileWindows> {
     let windows = source_windows(scene, tile, limits)?;
     let core_n = tile
-        .core
+        .output
         .w
-        .checked_mul(tile.core.h)
+        .checked_mul(tile.output.h)
         .ok_or(ShapeError::Overflow)?;
     check_len(
         "tile depth_ref",
@@ -626,7 +636,7 @@ pub fn run_tile(
         forward_from_features(weights, &job, &mut s, &mut fo)?;
     }
 
-    // The core's crop of the window's outputs.
+    // The output rectangle's crop of the window's outputs.
     let crop = tile.crop;
     let full_crop = Rect {
         x0: crop.x0 * 2,
