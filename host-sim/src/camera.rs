@@ -250,6 +250,7 @@ pub fn parse_whu_camera(text: &str, path: &Path) -> Result<WhuCamera> {
             ),
         ));
     }
+    check_blocks(text, path)?;
     let mut nums = [0.0f64; WHU_NUMERIC_WORDS];
     for (slot, &(line, word)) in nums.iter_mut().zip(&words[1..=WHU_NUMERIC_WORDS]) {
         let v: f64 = word
@@ -299,6 +300,63 @@ pub fn parse_whu_camera(text: &str, path: &Path) -> Result<WhuCamera> {
         interval,
         location,
     })
+}
+
+/// In the WHU layout the matrix, the intrinsics and the depth range are blocks separated by
+/// blank lines. When the file has that layout, a block with a word missing or extra is named
+/// here: otherwise every later number would shift into the wrong field, and a deleted matrix
+/// row would be reported as an empty depth range read from the location record. A file
+/// without blank lines is left to the word-by-word reading.
+fn check_blocks(text: &str, path: &Path) -> Result<()> {
+    // (first line, last line, words) of each run of non-blank lines, 1-based lines.
+    let mut blocks: Vec<(usize, usize, usize)> = Vec::new();
+    let mut open = false;
+    for (i, line) in text.lines().enumerate() {
+        let n = line.split_whitespace().count();
+        if n == 0 {
+            open = false;
+            continue;
+        }
+        match blocks.last_mut() {
+            Some(b) if open => {
+                b.1 = i + 1;
+                b.2 += n;
+            }
+            _ => blocks.push((i + 1, i + 1, n)),
+        }
+        open = true;
+    }
+    if blocks.len() < 2 {
+        return Ok(());
+    }
+    // The first block holds the word "extrinsic" and the 16 matrix entries.
+    let expected: [(usize, bool, &str); 3] = [
+        (
+            17,
+            true,
+            "\"extrinsic\" and the 4 x 4 matrix (4 rows of 4 numbers)",
+        ),
+        (3, true, "the intrinsics f x0 y0"),
+        (3, false, "the depth range d_min d_max interval"),
+    ];
+    for (&(first, last, words), (want, exact, what)) in blocks.iter().zip(expected) {
+        if words < want || (exact && words != want) {
+            let (got, need) = if want == 17 {
+                (words.saturating_sub(1), 16)
+            } else {
+                (words, want)
+            };
+            return Err(SimError::parse(
+                path,
+                first,
+                format!(
+                    "{what}: lines {first}-{last} hold {got} numbers, expected {need}{}",
+                    if exact { "" } else { " or more" }
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Reads and parses a WHU camera file ([`parse_whu_camera`]).

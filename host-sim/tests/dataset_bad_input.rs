@@ -135,6 +135,54 @@ fn camera_with_singular_rotation() {
 }
 
 #[test]
+fn camera_with_a_matrix_row_deleted_names_the_matrix() {
+    // Every later number shifts by four; without the block check the location record's
+    // zeros were read as an empty depth range.
+    let d = dataset("row");
+    edit_cam(&d, |t| {
+        let mut lines: Vec<String> = t.lines().map(str::to_string).collect();
+        lines.remove(3);
+        lines.join("\n")
+    });
+    let e = expect_error(
+        &d,
+        "1/000000.txt",
+        &["4 x 4 matrix", "12 numbers", "expected 16"],
+    );
+    assert!(matches!(e, SimError::Parse { line: 1, .. }), "{e:?}");
+}
+
+#[test]
+fn camera_with_an_intrinsic_missing_names_the_intrinsics() {
+    let d = dataset("intr");
+    edit_cam(&d, |t| {
+        let mut lines: Vec<String> = t.lines().map(str::to_string).collect();
+        lines[6] = "55 15.5".into();
+        lines.join("\n")
+    });
+    let e = expect_error(
+        &d,
+        "1/000000.txt",
+        &["intrinsics", "2 numbers", "expected 3"],
+    );
+    assert!(matches!(e, SimError::Parse { line: 7, .. }), "{e:?}");
+}
+
+#[test]
+fn camera_without_blank_lines_still_reads() {
+    // The block check applies only to the blank-line layout; the same numbers on consecutive
+    // lines are read word by word as before.
+    let d = dataset("noblank");
+    edit_cam(&d, |t| {
+        t.lines()
+            .filter(|l| !l.trim().is_empty())
+            .collect::<Vec<_>>()
+            .join("\n")
+    });
+    assert!(Dataset::open(&d, 2).is_ok());
+}
+
+#[test]
 fn camera_with_empty_depth_range() {
     let d = dataset("range");
     edit_cam(&d, |t| {
