@@ -51,6 +51,16 @@ pub enum SimError {
         /// The kernel's blob or model error (boxed: keeps `SimError` small).
         source: Box<adr_mvs_kernel::Error>,
     },
+    /// Some views of a run failed; the others were written (the run's JSON lists each
+    /// failed view with its error).
+    ViewsFailed {
+        /// Views that failed.
+        failed: usize,
+        /// Views attempted.
+        total: usize,
+        /// The first failure, `set/view/name: error`.
+        first: String,
+    },
     /// A tile's source footprint still exceeds the budget at the smallest core the driver
     /// splits to.
     TileTooSmall {
@@ -113,6 +123,15 @@ impl fmt::Display for SimError {
             SimError::Weights { path, source } => {
                 write!(f, "{}: not a usable weight blob: {source}", path.display())
             }
+            SimError::ViewsFailed {
+                failed,
+                total,
+                first,
+            } => write!(
+                f,
+                "{failed} of {total} views failed (the others were written; --json lists each \
+                 failure); first: {first}"
+            ),
             SimError::TileTooSmall { core, source } => write!(
                 f,
                 "tile core {}x{} at ({}, {}) cannot be split further: {source} \

@@ -67,6 +67,7 @@ fn the_profile_covers_every_block_and_counts_the_unet_macs() {
         whole_image: true,
         threads: Some(2),
         no_pictures: true,
+        fail_fast: false,
         ply: false,
         json: Some(out.join("run.json")),
         profile: true,

@@ -49,6 +49,7 @@ fn args(data: &Path, out: &Path) -> RunArgs {
         whole_image: false,
         threads: Some(2),
         no_pictures: false,
+        fail_fast: false,
         ply: true,
         json: Some(out.join("run.json")),
         profile: false,
@@ -289,10 +290,111 @@ fn an_image_size_the_network_cannot_take_names_the_file_both_sides_and_a_fit() {
         ..SynthConfig::test_preset()
     };
     write_dataset(&cfg, &data, |_| {}).unwrap();
+    // Every view fails the same way; each is reported, the first in the closing error.
     let err = run(&args(&data, &dir.0.join("out"))).unwrap_err();
     let text = err.to_string();
-    assert!(matches!(err, SimError::Format { .. }), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            SimError::ViewsFailed {
+                failed: 3,
+                total: 3,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
     assert!(text.contains("Images/scene000/0/000000.png"), "{text}");
     assert!(text.contains("72x50"), "{text}");
     assert!(text.contains("crop to 64x48"), "{text}");
+}
+
+#[test]
+fn a_failed_view_is_reported_and_the_run_goes_on_unless_fail_fast() {
+    let dir = TempDir::new("failview");
+    let data = dir.0.join("data");
+    tiny_dataset(&data);
+    // View 1's prior (read only when view 1 is the reference) cut short: a bad file found
+    // only when that view runs.
+    let prior = data.join("MonoDepths/scene000/1/000000.pfm");
+    let bytes = std::fs::read(&prior).unwrap();
+    std::fs::write(&prior, &bytes[..bytes.len() / 2]).unwrap();
+
+    let out = dir.0.join("out");
+    let mut a = args(&data, &out);
+    a.no_pictures = true;
+    a.ply = false;
+    let err = run(&a).unwrap_err();
+    let msg = err.to_string();
+    println!("{msg}");
+    assert!(
+        matches!(
+            err,
+            SimError::ViewsFailed {
+                failed: 1,
+                total: 3,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(
+        msg.contains("scene000/1/000000") && msg.contains("000000.pfm"),
+        "{msg}"
+    );
+    // The other two views were written and scored; the JSON names the failed one.
+    for v in [0, 2] {
+        assert!(out
+            .join(format!("Depths/scene000/{v}/000000.pfm"))
+            .is_file());
+    }
+    assert!(!out.join("Depths/scene000/1/000000.pfm").exists());
+    let json = std::fs::read_to_string(out.join("run.json")).unwrap();
+    assert!(
+        json.contains("\"failed_views\": [{\"view\": \"scene000/1/000000\""),
+        "{json}"
+    );
+    assert_eq!(json_number(&json, "images_scored") as usize, 2, "{json}");
+
+    // --fail-fast: the view's own error, and nothing after it.
+    let out = dir.0.join("out-fast");
+    let mut a = args(&data, &out);
+    a.no_pictures = true;
+    a.ply = false;
+    a.fail_fast = true;
+    let err = run(&a).unwrap_err();
+    assert!(!matches!(err, SimError::ViewsFailed { .. }), "{err:?}");
+    assert!(err.to_string().contains("000000.pfm"), "{err}");
+    assert!(!out.join("Depths/scene000/2/000000.pfm").exists());
+    assert!(!out.join("run.json").exists());
+}
+
+#[test]
+fn the_binary_exits_non_zero_when_a_view_failed() {
+    let dir = TempDir::new("failexit");
+    let data = dir.0.join("data");
+    tiny_dataset(&data);
+    let prior = data.join("MonoDepths/scene000/2/000000.pfm");
+    std::fs::write(&prior, b"Pf\n").unwrap();
+    let out = dir.0.join("out");
+    let status = Command::new(env!("CARGO_BIN_EXE_adr-mvs"))
+        .args([
+            "run",
+            "--no-pictures",
+            "--tile-core",
+            "24",
+            "--halo",
+            "8",
+            "--data",
+        ])
+        .arg(&data)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&status.stderr);
+    assert_eq!(status.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("1 of 3 views failed"), "{stderr}");
+    assert!(stderr.contains("scene000/2/000000: FAILED"), "{stderr}");
+    assert!(out.join("Depths/scene000/0/000000.pfm").is_file());
 }

@@ -119,7 +119,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let profile = crate::profile::totals();
     print!("\n{}", crate::profile::table(&profile));
     if let Some(path) = &args.json {
-        let json = json_with_totals(Some(&report), &totals);
+        let json = json_with_totals(Some(&report), &totals, &[]);
         let json = crate::profile::with_profile(&json, &profile);
         crate::dataset::write_bytes(path, json.as_bytes())?;
     }

@@ -391,7 +391,8 @@ fn json_number(v: f64) -> String {
     }
 }
 
-fn json_string(text: &str) -> String {
+/// `text` as a JSON string literal.
+pub(crate) fn json_string(text: &str) -> String {
     let mut s = String::from("\"");
     for c in text.chars() {
         match c {

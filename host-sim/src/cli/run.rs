@@ -17,7 +17,7 @@
 
 use crate::cli::baseline::write_depth_pictures;
 use crate::cli::eval::{
-    core_grid_path, evaluate, prediction_path, report_json, report_table, EvalReport,
+    core_grid_path, evaluate, json_string, prediction_path, report_json, report_table, EvalReport,
 };
 use crate::dataset::{write_depth_png, write_image_png, Dataset, DepthMap, Sample, ViewRecord};
 use crate::error::{Result, SimError};
@@ -70,6 +70,11 @@ pub struct RunArgs {
     /// Skip the PNG pictures.
     #[arg(long)]
     pub no_pictures: bool,
+    /// Stop at the first view that fails. Without it a failed view (a bad file, a kernel
+    /// error, non-finite depths) is reported, the run goes on with the others, the JSON lists
+    /// it under `failed_views`, and the command exits non-zero at the end.
+    #[arg(long)]
+    pub fail_fast: bool,
     /// Also write PLY point clouds.
     #[arg(long)]
     pub ply: bool,
@@ -180,16 +185,34 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let mut totals = RunTotals::default();
     let mut has_gt = true;
     let mut done = std::collections::HashSet::new();
+    let mut failed: Vec<FailedView> = Vec::new();
     for sample in &dataset.samples {
         let r = &sample.reference;
         if !done.insert((r.set.clone(), r.view, r.name.clone())) {
             continue; // the same reference in two pair entries
         }
-        let out = run_view(&weights, sample, &config, threads)?;
-        write_outputs(&args.out, r, &out, options)?;
-        has_gt &= r.depth.is_some();
-        totals.add(&out.report);
-        println!("{}", view_line(r, &out.report));
+        let view = run_view(&weights, sample, &config, threads)
+            .and_then(|out| check_finite(&out).map(|()| out))
+            .and_then(|out| write_outputs(&args.out, r, &out, options).map(|()| out));
+        match view {
+            Ok(out) => {
+                has_gt &= r.depth.is_some();
+                totals.add(&out.report);
+                println!("{}", view_line(r, &out.report));
+            }
+            Err(e) if args.fail_fast => return Err(e),
+            Err(e) => {
+                let f = FailedView {
+                    view: format!("{}/{}/{}", r.set, r.view, r.name),
+                    error: e.to_string(),
+                };
+                eprintln!(
+                    "{}: FAILED, going on with the other views: {}",
+                    f.view, f.error
+                );
+                failed.push(f);
+            }
+        }
     }
     println!(
         "{} views in {:.1} s -> {}",
@@ -197,7 +220,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         started.elapsed().as_secs_f64(),
         args.out.display()
     );
-    let report = if has_gt {
+    // Nothing to score when every view failed.
+    let report = if has_gt && totals.views > 0 {
         let report = evaluate(&args.out, &args.data, true)?;
         print!("{}", report_table(&report));
         Some(report)
@@ -210,13 +234,43 @@ pub fn run(args: &RunArgs) -> Result<()> {
         print!("{}", crate::profile::table(rows));
     }
     if let Some(path) = &args.json {
-        let mut json = json_with_totals(report.as_ref(), &totals);
+        let mut json = json_with_totals(report.as_ref(), &totals, &failed);
         if let Some(rows) = &profile {
             json = crate::profile::with_profile(&json, rows);
         }
         crate::dataset::write_bytes(path, json.as_bytes())?;
     }
-    Ok(())
+    match failed.first() {
+        None => Ok(()),
+        Some(first) => Err(SimError::ViewsFailed {
+            failed: failed.len(),
+            total: failed.len() + totals.views,
+            first: format!("{}: {}", first.view, first.error),
+        }),
+    }
+}
+
+/// A view that failed and why (`adr-mvs run` goes on without it unless `--fail-fast`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FailedView {
+    /// `set/view/name`.
+    pub view: String,
+    /// The error, as printed.
+    pub error: String,
+}
+
+/// A view whose depth is not finite everywhere failed: the network met input it cannot
+/// resolve (absurd priors, ranges or weights), and writing those maps would score garbage.
+fn check_finite(out: &Stitched) -> Result<()> {
+    let bad = out.depth_ref.iter().filter(|v| !v.is_finite()).count();
+    if bad == 0 {
+        return Ok(());
+    }
+    Err(SimError::Usage(format!(
+        "{bad} of {} depth pixels are not finite (check the view's depth range, priors and the \
+         weights)",
+        out.depth_ref.len()
+    )))
 }
 
 /// One line per view: its name, tiles and time.
@@ -387,12 +441,32 @@ pub fn write_outputs(
     Ok(())
 }
 
-/// `report`'s JSON ([`report_json`]; an empty object without GT) with the run's keys added.
-pub fn json_with_totals(report: Option<&EvalReport>, t: &RunTotals) -> String {
+/// `report`'s JSON ([`report_json`]; an empty object without GT) with the run's keys added:
+/// the totals and `failed_views` (`[{"view": "set/view/name", "error": "..."}]`).
+pub fn json_with_totals(
+    report: Option<&EvalReport>,
+    t: &RunTotals,
+    failed: &[FailedView],
+) -> String {
+    let failed: Vec<String> = failed
+        .iter()
+        .map(|f| {
+            format!(
+                "{{\"view\": {}, \"error\": {}}}",
+                json_string(&f.view),
+                json_string(&f.error)
+            )
+        })
+        .collect();
     let extra = format!(
         "  \"arena_bytes\": {},\n  \"tiles\": {},\n  \"tiles_split\": {},\n  \"wall_s\": {:.6},\n  \
-         \"threads\": {}\n}}\n",
-        t.arena_bytes, t.tiles, t.tiles_split, t.wall_s, t.threads
+         \"threads\": {},\n  \"failed_views\": [{}]\n}}\n",
+        t.arena_bytes,
+        t.tiles,
+        t.tiles_split,
+        t.wall_s,
+        t.threads,
+        failed.join(", ")
     );
     match report {
         Some(r) => {
