@@ -398,3 +398,58 @@ fn the_binary_exits_non_zero_when_a_view_failed() {
     assert!(stderr.contains("scene000/2/000000: FAILED"), "{stderr}");
     assert!(out.join("Depths/scene000/0/000000.pfm").is_file());
 }
+
+/// Every file under `root` (relative path -> bytes), the run's JSON left out (it holds the
+/// wall time).
+fn files_under(root: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_none_or(|e| e != "json") {
+                let rel = path.strip_prefix(root).unwrap().to_path_buf();
+                out.insert(rel, std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn reruns_and_thread_counts_write_byte_identical_files() {
+    let dir = TempDir::new("determinism");
+    let data = dir.0.join("data");
+    tiny_dataset(&data);
+    let mut runs = Vec::new();
+    for (tag, threads) in [("a", 1), ("b", 2), ("c", 2), ("d", 3)] {
+        let out = dir.0.join(tag);
+        let mut a = args(&data, &out);
+        a.threads = Some(threads);
+        a.json = None;
+        run(&a).unwrap();
+        runs.push((threads, files_under(&out)));
+    }
+    let (_, first) = &runs[0];
+    // Depths, 16-bit depths, confidence, pictures, points and the tile grids, per view.
+    assert!(
+        first.len() >= 3 * 6,
+        "{:?}",
+        first.keys().collect::<Vec<_>>()
+    );
+    for (threads, files) in &runs[1..] {
+        assert_eq!(
+            files.keys().collect::<Vec<_>>(),
+            first.keys().collect::<Vec<_>>()
+        );
+        for (path, bytes) in files {
+            assert!(
+                *bytes == first[path],
+                "{} differs between 1 and {threads} threads",
+                path.display()
+            );
+        }
+    }
+}
