@@ -422,37 +422,48 @@ pub fn write_index_file(path: &Path, sets: &[String]) -> Result<()> {
 
 /// Parses a WHU `pair.txt`: the number of entries `N`, then per entry the reference view, the
 /// number of sources `k` and `k` source views (best first). Whitespace-separated; errors carry
-/// the line of the offending word.
+/// the line of the offending word. A reference listed among its own sources is an error: the
+/// network would match the image with itself and find every depth equally good.
 pub fn parse_pair_file(text: &str, path: &Path) -> Result<Vec<ViewPairs>> {
     let mut words = text
         .lines()
         .enumerate()
         .flat_map(|(i, line)| line.split_whitespace().map(move |w| (i + 1, w)));
     let mut last_line = 0;
-    let mut next = |what: &str| -> Result<usize> {
+    let mut next_at = |what: &str| -> Result<(usize, usize)> {
         let (line, w) = words.next().ok_or_else(|| {
             SimError::parse(path, last_line, format!("pair file ends before {what}"))
         })?;
         last_line = line;
-        w.parse::<usize>().map_err(|_| {
+        let v = w.parse::<usize>().map_err(|_| {
             SimError::parse(
                 path,
                 line,
                 format!("{what}: {w:?} is not a view index/count"),
             )
-        })
+        })?;
+        Ok((line, v))
     };
-    let n = next("the number of entries")?;
+    let (_, n) = next_at("the number of entries")?;
     if n == 0 {
         return Err(SimError::parse(path, 1, "pair file has 0 entries"));
     }
     let mut entries = Vec::with_capacity(n.min(1024));
     for _ in 0..n {
-        let reference = next("a reference view")?;
-        let k = next("a source count")?;
-        let sources = (0..k)
-            .map(|_| next("a source view"))
-            .collect::<Result<Vec<_>>>()?;
+        let (_, reference) = next_at("a reference view")?;
+        let (_, k) = next_at("a source count")?;
+        let mut sources = Vec::with_capacity(k.min(64));
+        for _ in 0..k {
+            let (line, v) = next_at("a source view")?;
+            if v == reference {
+                return Err(SimError::parse(
+                    path,
+                    line,
+                    format!("view {reference} is listed among its own sources"),
+                ));
+            }
+            sources.push(v);
+        }
         entries.push(ViewPairs { reference, sources });
     }
     Ok(entries)

@@ -230,8 +230,12 @@ pub struct SceneData {
     pub mono_depth: Vec<f32>,
     /// Min and max of the whole mono map (inverse-depth-like).
     pub mono_range: MonoRange,
-    /// The reference's mono normals `(3, H, W)`.
+    /// The reference's mono normals `(3, H, W)`, unit length (or zero where the file had a
+    /// zero vector).
     pub mono_normal: Vec<f32>,
+    /// Mono normals that were not unit length in the file and were normalised (a warning is
+    /// printed when there are any).
+    pub normals_normalised: usize,
     /// Normalisation statistics of every whole image.
     pub stats: Vec<ImageStats>,
 }
@@ -242,7 +246,8 @@ impl SceneData {
     /// # Errors
     /// The dataset loaders' errors (missing priors included); `Format` naming the file for a
     /// reference whose sides are not multiples of 16, a source whose size differs from the
-    /// reference, a camera or range the kernel rejects, or a mono map with no finite value.
+    /// reference, a camera or range the kernel rejects, or a mono depth with a non-finite
+    /// pixel or a span too wide for f32 (its inverse-depth normalisation would overflow).
     pub fn from_sample(sample: &Sample) -> Result<Self> {
         let r = &sample.reference;
         let (w, h) = (r.width, r.height);
@@ -298,21 +303,53 @@ impl SceneData {
         let range = DepthRange::new(r.d_min as f32, r.d_max as f32)
             .map_err(|e| SimError::format(&r.cam, e.to_string()))?;
         let mono = r.load_mono_depth()?;
+        let mono_path = || r.mono_depth.clone().unwrap_or_default();
+        // A non-finite prior pixel would spread through the network's convolutions into a
+        // whole neighbourhood of non-finite depths: refuse it, saying where.
+        let bad = mono.data.iter().filter(|v| !v.is_finite()).count();
+        if let Some(first) = mono.data.iter().position(|v| !v.is_finite()) {
+            return Err(SimError::format(
+                mono_path(),
+                format!(
+                    "mono depth has {bad} non-finite pixels of {} (the first at column {}, row \
+                     {}); the prior must be finite everywhere",
+                    mono.data.len(),
+                    first % w,
+                    first / w
+                ),
+            ));
+        }
         let (lo, hi) = mono
             .data
             .iter()
-            .filter(|v| v.is_finite())
             .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
                 (a.min(v), b.max(v))
             });
         if !(lo.is_finite() && hi.is_finite()) {
-            let path = r.mono_depth.clone().unwrap_or_default();
-            return Err(SimError::format(path, "mono depth has no finite value"));
+            return Err(SimError::format(mono_path(), "mono depth has no pixels"));
+        }
+        if !(hi - lo).is_finite() || hi.abs() > MAX_MONO_MAGNITUDE || lo.abs() > MAX_MONO_MAGNITUDE
+        {
+            return Err(SimError::format(
+                mono_path(),
+                format!(
+                    "mono depth spans [{lo:e}, {hi:e}]: values beyond {MAX_MONO_MAGNITUDE:e} \
+                     overflow its normalisation"
+                ),
+            ));
         }
         let normals = r.load_mono_normal()?;
+        let (unit, normals_normalised) = unit_normals(&normals.data);
+        if normals_normalised > 0 {
+            eprintln!(
+                "{}: {normals_normalised} of {} normals were not unit length; normalised",
+                r.mono_normal.clone().unwrap_or_default().display(),
+                unit.len()
+            );
+        }
         let mut mono_normal = Vec::with_capacity(3 * plane);
         for c in 0..3 {
-            mono_normal.extend(normals.data.iter().map(|n| n[c]));
+            mono_normal.extend(unit.iter().map(|n| n[c]));
         }
         Ok(SceneData {
             images,
@@ -329,6 +366,7 @@ impl SceneData {
                 kind: MonoKind::Inverse,
             },
             mono_normal,
+            normals_normalised,
             stats,
         })
     }
@@ -352,6 +390,33 @@ impl SceneData {
 }
 
 /// A view's camera in the kernel's form (the host camera is already OpenCV world->camera).
+/// The largest mono depth value accepted: beyond it the inverse-depth normalisation of the
+/// prior (differences and ratios of the map's values) leaves the range of f32.
+pub const MAX_MONO_MAGNITUDE: f32 = 1e18;
+
+/// How far from 1 a decoded normal's length may be before it counts as not unit length: the
+/// 16-bit PNG code moves a unit normal's length by about 1e-4.
+const NORMAL_LENGTH_TOLERANCE: f32 = 1e-2;
+
+/// `normals` scaled to unit length where they are not (zero vectors stay zero), and how
+/// many were scaled.
+fn unit_normals(normals: &[[f32; 3]]) -> (Vec<[f32; 3]>, usize) {
+    let mut count = 0;
+    let unit = normals
+        .iter()
+        .map(|n| {
+            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            if len > 0.0 && (len - 1.0).abs() > NORMAL_LENGTH_TOLERANCE {
+                count += 1;
+                [n[0] / len, n[1] / len, n[2] / len]
+            } else {
+                *n
+            }
+        })
+        .collect();
+    (unit, count)
+}
+
 fn kernel_camera(v: &ViewRecord) -> Result<Camera> {
     let c = &v.camera;
     let k: Mat3 = [

@@ -6,8 +6,11 @@
     clippy::needless_range_loop
 )]
 
-use adr_mvs_host_sim::dataset::{load_mono_depth, Dataset};
+use adr_mvs_host_sim::dataset::{
+    load_mono_depth, load_normal_png, write_mono_depth, write_normal_png, Dataset,
+};
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
+use adr_mvs_host_sim::tiling::SceneData;
 use adr_mvs_host_sim::SimError;
 use std::path::{Path, PathBuf};
 
@@ -369,4 +372,70 @@ fn missing_optional_files_are_reported_on_load() {
     );
     let e = r.load_mono_depth().unwrap_err().to_string();
     assert!(e.contains("MonoDepths/scene000/0/000000.pfm"), "{e}");
+}
+
+#[test]
+fn a_reference_among_its_own_sources_names_the_pair_file_line() {
+    let d = dataset("selfsrc");
+    std::fs::write(d.join("pair.txt"), "2\n0\n1 1\n1\n2 0 1\n").unwrap();
+    let e = expect_error(&d, "pair.txt", &["view 1 is listed among its own sources"]);
+    assert!(matches!(e, SimError::Parse { line: 5, .. }), "{e:?}");
+}
+
+/// The scene of `d`'s first sample, or its error.
+fn scene_of(d: &Path) -> Result<SceneData, SimError> {
+    let ds = Dataset::open(d, 2).unwrap();
+    SceneData::from_sample(&ds.samples[0])
+}
+
+fn edit_prior(d: &Path, f: impl Fn(&mut Vec<f32>)) {
+    let p = d.join("MonoDepths/scene000/0/000000.pfm");
+    let mut m = load_mono_depth(&p).unwrap();
+    f(&mut m.data);
+    write_mono_depth(&p, &m).unwrap();
+}
+
+#[test]
+fn a_non_finite_prior_pixel_is_refused_with_its_count_and_place() {
+    let d = dataset("priorinf");
+    assert!(scene_of(&d).is_ok());
+    edit_prior(&d, |v| {
+        v[32 + 5] = f32::INFINITY;
+        v[40] = f32::NAN;
+    });
+    let e = scene_of(&d).unwrap_err().to_string();
+    assert!(e.contains("MonoDepths/scene000/0/000000.pfm"), "{e}");
+    assert!(e.contains("2 non-finite pixels of 512"), "{e}");
+    assert!(e.contains("column 5, row 1"), "{e}");
+}
+
+#[test]
+fn an_absurd_prior_value_is_refused() {
+    let d = dataset("prior3e38");
+    edit_prior(&d, |v| v[7] = 3e38);
+    let e = scene_of(&d).unwrap_err().to_string();
+    assert!(e.contains("000000.pfm") && e.contains("spans"), "{e}");
+}
+
+#[test]
+fn non_unit_normals_are_normalised_and_counted() {
+    let d = dataset("normals");
+    let p = d.join("MonoNormals/scene000/0/000000.png");
+    let mut n = load_normal_png(&p).unwrap();
+    for px in n.data.iter_mut().take(10) {
+        *px = [1.0, 1.0, 1.0];
+    }
+    write_normal_png(&p, &n).unwrap();
+    let scene = scene_of(&d).unwrap();
+    assert_eq!(scene.normals_normalised, 10);
+    let plane = scene.width * scene.height;
+    for i in 0..plane {
+        let len = (0..3)
+            .map(|c| scene.mono_normal[c * plane + i].powi(2))
+            .sum::<f32>()
+            .sqrt();
+        assert!((len - 1.0).abs() < 2e-2, "pixel {i}: |n| = {len}");
+    }
+    let s = 1.0 / 3f32.sqrt();
+    assert!((scene.mono_normal[0] - s).abs() < 1e-4);
 }
