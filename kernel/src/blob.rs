@@ -64,6 +64,11 @@ pub const MAX_CANDIDATES: usize = 256;
 /// Largest int8 scale a blob may hold: `f32::MAX / 128`, so that every dequantised weight
 /// `q * scale` (with `q` in `-128..=127`) is finite.
 pub const MAX_SCALE: f32 = f32::MAX / 128.0;
+/// Largest magnitude an f32 weight may have. Trained weights of this network stay below 10
+/// (the committed model's largest is 7.8); a value near `f32::MAX` is finite but makes every
+/// depth of the network non-finite, so a blob holding one is rejected at load. (An f16 weight
+/// is always below it: the largest f16 is 65504.)
+pub const MAX_WEIGHT: f32 = 1.0e6;
 
 /// Field offsets inside a tensor-table entry.
 pub mod entry {
@@ -589,9 +594,18 @@ fn check_values(b: &[u8], index: usize) -> Result<(), BlobError> {
     };
     let data = region(e.data_offset, e.data_len)?;
     let finite = match dtype_from_code(e.dtype) {
-        Some(DType::F32) => data
-            .chunks_exact(4)
-            .all(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite()),
+        Some(DType::F32) => {
+            let mut values = data
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+            let finite = values.clone().all(f32::is_finite);
+            if finite {
+                if let Some(element) = values.position(|v| v.abs() > MAX_WEIGHT) {
+                    return Err(BlobError::WeightTooLarge { index, element });
+                }
+            }
+            finite
+        }
         // Exponent all ones = infinity or NaN.
         Some(DType::F16) => data
             .chunks_exact(2)

@@ -235,6 +235,13 @@ pub enum BlobError {
         /// Tensor index.
         index: usize,
     },
+    /// An f32 weight is finite but larger in magnitude than `blob::MAX_WEIGHT` (1e6).
+    WeightTooLarge {
+        /// Tensor index.
+        index: usize,
+        /// Position of the first such weight in the tensor's data.
+        element: usize,
+    },
 }
 
 /// Camera validation failures.
@@ -669,6 +676,12 @@ impl fmt::Display for BlobError {
             BlobError::NonFiniteWeight { index } => {
                 write!(f, "tensor {index}: a weight is NaN or infinite")
             }
+            BlobError::WeightTooLarge { index, element } => write!(
+                f,
+                "tensor {index}: weight {element} is larger in magnitude than {:e} (no trained \
+                 weight of this network is near it)",
+                crate::blob::MAX_WEIGHT
+            ),
         }
     }
 }

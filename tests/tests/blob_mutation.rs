@@ -213,7 +213,11 @@ fn random_data_edits_with_crc_fixed_parse_or_report_non_finite() {
         m[at] = rng.next_u64() as u8;
         match parse_fixed(m) {
             Ok(()) => {}
-            Err(BlobError::NonFiniteWeight { .. } | BlobError::BadScale { .. }) => {}
+            Err(
+                BlobError::NonFiniteWeight { .. }
+                | BlobError::WeightTooLarge { .. }
+                | BlobError::BadScale { .. },
+            ) => {}
             Err(e) => panic!("data byte {at}: unexpected {e:?}"),
         }
     }
@@ -240,7 +244,12 @@ fn swapped_and_overlapping_offsets() {
                 // Same size: still disjoint and in bounds, but the weights moved; a f16/f32 swap
                 // can surface a non-finite value.
                 assert!(
-                    matches!(r, Ok(()) | Err(BlobError::NonFiniteWeight { .. })),
+                    matches!(
+                        r,
+                        Ok(())
+                            | Err(BlobError::NonFiniteWeight { .. })
+                            | Err(BlobError::WeightTooLarge { .. })
+                    ),
                     "{i}<->{j}: {r:?}"
                 );
             } else {
@@ -331,6 +340,30 @@ fn nan_and_bad_scales_and_weights() {
             m[at..at + 4].copy_from_slice(&v.to_le_bytes());
         });
         assert_eq!(r, Err(BlobError::NonFiniteWeight { index: F32_W }));
+    }
+    // Finite but absurd: refused with the element's place; the bound itself is allowed.
+    for (v, bad) in [
+        (3e38f32, true),
+        (-1.5e6, true),
+        (1.0e6, false),
+        (-1.0e6, false),
+    ] {
+        let r = edited(|m| {
+            let at = data_at(m, F32_W, 17, 4);
+            m[at..at + 4].copy_from_slice(&v.to_le_bytes());
+        });
+        if bad {
+            assert_eq!(
+                r,
+                Err(BlobError::WeightTooLarge {
+                    index: F32_W,
+                    element: 17
+                }),
+                "{v}"
+            );
+        } else {
+            assert_eq!(r, Ok(()), "{v}");
+        }
     }
     for bits in [0x7C00u16, 0xFC00, 0x7E00, 0x7C01] {
         let r = edited(|m| {
