@@ -185,6 +185,18 @@ pub struct Dataset {
     pub layout: WhuLayout,
     /// Samples in order: set (index order), pair entry, file name.
     pub samples: Vec<Sample>,
+    /// Samples left out because a view's camera or image header could not be read (only
+    /// [`Dataset::open_lenient`] leaves any; [`Dataset::open`] fails instead).
+    pub unreadable: Vec<UnreadableSample>,
+}
+
+/// A sample [`Dataset::open_lenient`] left out, and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UnreadableSample {
+    /// The reference view, `set/view/name`.
+    pub view: String,
+    /// The error, as printed.
+    pub error: String,
 }
 
 impl Dataset {
@@ -197,6 +209,18 @@ impl Dataset {
     /// is parsed and converted, every image header read. Errors name the file: missing folders
     /// or files, empty folders, garbled cameras or pair lists, too few source views.
     pub fn open(root: &Path, n_views: usize) -> Result<Dataset> {
+        Self::open_with(root, n_views, false)
+    }
+
+    /// [`Dataset::open`], except that a sample one of whose views' camera or image header
+    /// cannot be read is left out and listed in [`Dataset::unreadable`] instead of failing
+    /// the whole dataset (what `adr-mvs run` uses, so one bad file costs one view). Errors in
+    /// the dataset's structure (folders, `index.txt`, `pair.txt`) still fail it.
+    pub fn open_lenient(root: &Path, n_views: usize) -> Result<Dataset> {
+        Self::open_with(root, n_views, true)
+    }
+
+    fn open_with(root: &Path, n_views: usize, lenient: bool) -> Result<Dataset> {
         if n_views == 0 {
             return Err(SimError::Usage(
                 "a sample needs at least 1 view (the reference)".into(),
@@ -230,6 +254,7 @@ impl Dataset {
             None
         };
         let mut samples = Vec::new();
+        let mut unreadable = Vec::new();
         for set in &sets {
             let set_dir = images_dir.join(set);
             let pairs = match &global_pairs {
@@ -264,16 +289,31 @@ impl Dataset {
                 let ref_dir = set_dir.join(entry.reference.to_string());
                 let names = png_stems(&ref_dir)?;
                 for name in &names {
-                    let reference = load_view_record(&layout, set, entry.reference, name)?;
-                    let sources = entry.sources[..n_views - 1]
-                        .iter()
-                        .map(|&v| load_view_record(&layout, set, v, name))
-                        .collect::<Result<Vec<_>>>()?;
-                    samples.push(Sample { reference, sources });
+                    let sample = load_view_record(&layout, set, entry.reference, name).and_then(
+                        |reference| {
+                            let sources = entry.sources[..n_views - 1]
+                                .iter()
+                                .map(|&v| load_view_record(&layout, set, v, name))
+                                .collect::<Result<Vec<_>>>()?;
+                            Ok(Sample { reference, sources })
+                        },
+                    );
+                    match sample {
+                        Ok(s) => samples.push(s),
+                        Err(e) if lenient => unreadable.push(UnreadableSample {
+                            view: format!("{set}/{}/{name}", entry.reference),
+                            error: e.to_string(),
+                        }),
+                        Err(e) => return Err(e),
+                    }
                 }
             }
         }
-        Ok(Dataset { layout, samples })
+        Ok(Dataset {
+            layout,
+            samples,
+            unreadable,
+        })
     }
 }
 

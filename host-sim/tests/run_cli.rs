@@ -453,3 +453,64 @@ fn reruns_and_thread_counts_write_byte_identical_files() {
         }
     }
 }
+
+#[test]
+fn a_camera_fault_in_the_last_scene_costs_only_the_views_that_use_it() {
+    let dir = TempDir::new("lastcam");
+    let data = dir.0.join("data");
+    let cfg = SynthConfig {
+        scenes: 2,
+        width: W,
+        height: H,
+        ..SynthConfig::test_preset()
+    };
+    write_dataset(&cfg, &data, |_| {}).unwrap();
+    // Scene 1's view 0 camera loses a matrix row: every scene-1 sample uses that view.
+    let cam = data.join("Cams/scene001/0/000000.txt");
+    let text = std::fs::read_to_string(&cam).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines.remove(2);
+    std::fs::write(&cam, lines.join("\n")).unwrap();
+
+    let out = dir.0.join("out");
+    let mut a = args(&data, &out);
+    a.no_pictures = true;
+    a.ply = false;
+    let err = run(&a).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            SimError::ViewsFailed {
+                failed: 3,
+                total: 6,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().contains("Cams/scene001/0/000000.txt"),
+        "{err}"
+    );
+    for v in 0..3 {
+        assert!(out
+            .join(format!("Depths/scene000/{v}/000000.pfm"))
+            .is_file());
+    }
+    let json = std::fs::read_to_string(out.join("run.json")).unwrap();
+    for v in 0..3 {
+        assert!(
+            json.contains(&format!("\"view\": \"scene001/{v}/000000\"")),
+            "{json}"
+        );
+    }
+    assert_eq!(json_number(&json, "images_scored") as usize, 3, "{json}");
+
+    // --fail-fast: the dataset does not open, and nothing is written.
+    let out = dir.0.join("out-fast");
+    let mut a = args(&data, &out);
+    a.fail_fast = true;
+    let err = run(&a).unwrap_err();
+    assert!(matches!(err, SimError::Parse { .. }), "{err:?}");
+    assert!(!out.join("Depths").exists());
+}

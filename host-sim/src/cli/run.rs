@@ -166,7 +166,11 @@ impl RunTotals {
 pub fn run(args: &RunArgs) -> Result<()> {
     let model = ModelBlob::load(args.weights.as_deref())?;
     let weights = model.weights()?;
-    let dataset = Dataset::open(&args.data, args.views)?;
+    let dataset = if args.fail_fast {
+        Dataset::open(&args.data, args.views)?
+    } else {
+        Dataset::open_lenient(&args.data, args.views)?
+    };
     let config = if args.whole_image {
         TileConfig::whole()
     } else {
@@ -186,6 +190,16 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let mut has_gt = true;
     let mut done = std::collections::HashSet::new();
     let mut failed: Vec<FailedView> = Vec::new();
+    for u in &dataset.unreadable {
+        eprintln!(
+            "{}: FAILED, going on with the other views: {}",
+            u.view, u.error
+        );
+        failed.push(FailedView {
+            view: u.view.clone(),
+            error: u.error.clone(),
+        });
+    }
     for sample in &dataset.samples {
         let r = &sample.reference;
         if !done.insert((r.set.clone(), r.view, r.name.clone())) {
