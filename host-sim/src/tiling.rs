@@ -601,7 +601,7 @@ impl Stitched {
 /// once it has run. A tile enters the blend when every tile before it has.
 struct Stitcher<'m> {
     band: BlendBand<'m>,
-    waiting: BTreeMap<(usize, usize), Option<(TileSpec, CoreBuffers)>>,
+    waiting: BTreeMap<(usize, usize), Option<(TileSpec, TileBuffers)>>,
     out: Stitched,
 }
 
@@ -611,7 +611,7 @@ impl Stitcher<'_> {
     }
 
     /// `tile` has run into `buffers`: blend it and every tile it was holding back.
-    fn finished(&mut self, tile: TileSpec, buffers: CoreBuffers) -> Result<()> {
+    fn finished(&mut self, tile: TileSpec, buffers: TileBuffers) -> Result<()> {
         self.waiting.insert(Self::key(&tile), Some((tile, buffers)));
         while let Some(mut entry) = self.waiting.first_entry() {
             let Some((tile, mut buffers)) = entry.get_mut().take() else {
@@ -635,14 +635,14 @@ impl Stitcher<'_> {
 
 /// One tile's output buffers (its output rectangle's size).
 #[derive(Debug, Default)]
-struct CoreBuffers {
+struct TileBuffers {
     depth_ref: Vec<f32>,
     confidence: Vec<f32>,
     depth: [Vec<f32>; STAGES],
     range: [Vec<f32>; STAGES],
 }
 
-impl CoreBuffers {
+impl TileBuffers {
     fn outputs(&mut self, rect: &Rect) -> TileOutputs<'_> {
         let n = rect.w * rect.h;
         self.depth_ref.resize(4 * n, 0.0);
@@ -926,7 +926,7 @@ fn run_tiled(
                 let mut mem = AlignedBytes::zeroed(arena_bytes);
                 while let Some(tile) = queue.next() {
                     let mut arena = Arena::new(mem.bytes_mut());
-                    let mut buffers = CoreBuffers::default();
+                    let mut buffers = TileBuffers::default();
                     let mut outputs = buffers.outputs(&tile.output);
                     match run_tile(weights, scene, &tile, &limits, &mut arena, &mut outputs) {
                         Ok(_) => {

@@ -406,7 +406,7 @@ impl Job {
     }
 }
 
-/// Owned outputs of `forward` (or of `run_tile`, core-sized).
+/// Owned outputs of `forward` (or of `run_tile`, sized to the tile's output rectangle).
 pub struct Outs {
     /// D_ref `(H, W)`.
     pub d_ref: Vec<f32>,
