@@ -177,6 +177,13 @@ fn tile_err(edit: impl FnOnce(&mut Inputs)) -> Error {
     tile_with(edit, |_| {}, |_| {}, |_| {}, None).err()
 }
 
+/// `run_tile` with `edit` applied, which must succeed: the windows it read.
+fn tile_ok(edit: impl FnOnce(&mut Inputs)) -> TileWindows {
+    tile_with(edit, |_| {}, |_| {}, |_| {}, None)
+        .result
+        .unwrap()
+}
+
 fn tile_spec_err(edit_tile: impl FnOnce(&mut TileSpec)) -> Error {
     tile_with(|_| {}, edit_tile, |_| {}, |_| {}, None).err()
 }
@@ -316,9 +323,10 @@ fn singular_scaled_or_reflected_rotation_is_refused() {
 }
 
 #[test]
-fn run_tile_refuses_a_source_camera_looking_away() {
-    // A valid camera, but the scene lies behind it: the footprint is unbounded.
-    let err = tile_err(|i| {
+fn run_tile_drops_a_source_camera_looking_away() {
+    // A valid camera, but the scene lies behind it: the footprint is unbounded, so the tile
+    // runs without that source.
+    let windows = tile_ok(|i| {
         let c = i.cameras[2];
         let flip: Mat3d = std::array::from_fn(|r| {
             std::array::from_fn(|col| if r == 0 { 1.0 } else { -1.0 } * c.rotation()[r][col])
@@ -326,7 +334,9 @@ fn run_tile_refuses_a_source_camera_looking_away() {
         let t = c.translation();
         i.cameras[2] = Camera::new(*c.intrinsics(), flip, [t[0], -t[1], -t[2]]).unwrap();
     });
-    assert_eq!(err, Error::Tile(TileError::BehindSource));
+    assert_eq!(windows.dropped_behind, 1);
+    assert_eq!(windows.sources[1], None);
+    assert!(windows.sources[0].is_some());
 }
 
 // ---- depth ranges and the interval ------------------------------------------------------------

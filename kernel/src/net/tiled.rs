@@ -268,6 +268,11 @@ pub struct TileWindows {
     pub sources: [Option<Rect>; MAX_VIEWS - 1],
     /// Number of sources, `V - 1`.
     pub count: usize,
+    /// Sources left out of this tile (`None` in [`TileWindows::sources`]) because some of its
+    /// candidates lie behind that source's camera, where the footprint is unbounded. They
+    /// contribute zeros to this tile, as a source the footprint misses does; a whole-image
+    /// run zeros only the candidates behind the camera, so such tiles can differ from it.
+    pub dropped_behind: usize,
 }
 
 impl TileWindows {
@@ -346,13 +351,15 @@ fn check_spec(tile: &TileSpec) -> Result<()> {
 }
 
 /// The windows `tile` reads in `scene` under `limits`, without running anything (a driver
-/// uses this to split tiles whose footprint is too large before it runs them).
+/// uses this to split tiles whose footprint is too large before it runs them). A source some
+/// of whose candidates lie behind its camera is left out of the tile and counted
+/// ([`TileWindows::dropped_behind`]) rather than failing it.
 ///
 /// # Errors
 /// The [`Scene::validate`] and [`TileLimits::validate`] errors; `Tile(InconsistentSpec)` for
 /// a hand-built spec whose output or crop disagrees with its core and window; `Tile(CoreExceedsImage)` if
 /// the tile's window leaves the image's half-resolution grid; `Tile(WindowTooLarge)` if it
-/// exceeds the planned window; `Tile(BehindSource)`; `Tile(FootprintTooLarge)` if a source
+/// exceeds the planned window; `Tile(FootprintTooLarge)` if a source
 /// window (after the feature margin and alignment) exceeds `limits.source`; camera and range
 /// errors from widening the depth range.
 pub fn source_windows(
@@ -394,13 +401,14 @@ pub fn source_windows(
         reference,
         sources: [None; MAX_VIEWS - 1],
         count: scene.views - 1,
+        dropped_behind: 0,
     };
     let (ref_cam, src_cams) = scene
         .cameras
         .split_first()
         .ok_or(ShapeError::ZeroDimension { what: "cameras" })?;
     for (slot, cam) in windows.sources.iter_mut().zip(src_cams) {
-        let raw = source_window(
+        let raw = match source_window(
             tile,
             ref_cam,
             cam,
@@ -408,7 +416,14 @@ pub fn source_windows(
             scene.height,
             depths,
             unlimited,
-        )?;
+        ) {
+            // An unbounded footprint: the tile goes on without this source.
+            Err(Error::Tile(TileError::BehindSource)) => {
+                windows.dropped_behind += 1;
+                None
+            }
+            other => other?,
+        };
         *slot = match raw {
             None => None,
             Some(r) => {
