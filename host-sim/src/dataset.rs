@@ -21,7 +21,7 @@
 use crate::camera::{read_whu_camera, whu_to_host, HostCamera, WhuCamera};
 use crate::error::{Result, SimError};
 use std::fs;
-use std::io::{BufReader, BufWriter, Write};
+use std::io::{BufRead, BufReader, BufWriter, Cursor, Seek, Write};
 use std::path::{Path, PathBuf};
 
 /// GT depth PNG scale: stored value = metres * 64 (1/64 m steps), 0 = invalid.
@@ -443,9 +443,14 @@ impl ViewRecord {
 // ---------------------------------------------------------------------------------------------
 // Text files
 
-/// Reads `index.txt`: whitespace-separated set names.
+/// Reads `index.txt`: whitespace-separated set names ([`parse_index_file`]).
 pub fn read_index_file(path: &Path) -> Result<Vec<String>> {
     let text = fs::read_to_string(path).map_err(|e| SimError::io(path, e))?;
+    parse_index_file(&text, path)
+}
+
+/// Parses the text of `index.txt` (`path` names it in errors).
+pub fn parse_index_file(text: &str, path: &Path) -> Result<Vec<String>> {
     let sets: Vec<String> = text.split_whitespace().map(str::to_string).collect();
     if sets.is_empty() {
         return Err(SimError::parse(path, 0, "index file names no set"));
@@ -573,7 +578,13 @@ fn check_pixels(path: &Path, width: usize, height: usize) -> Result<()> {
 
 fn open_png(path: &Path) -> Result<png::Reader<BufReader<fs::File>>> {
     let file = fs::File::open(path).map_err(|e| SimError::io(path, e))?;
-    let reader = png::Decoder::new(BufReader::new(file))
+    png_reader(BufReader::new(file), path)
+}
+
+/// A PNG decoder on `source` (named `path` in errors), its header checked against
+/// [`max_pixels`] before anything is allocated.
+fn png_reader<R: BufRead + Seek>(source: R, path: &Path) -> Result<png::Reader<R>> {
+    let reader = png::Decoder::new(source)
         .read_info()
         .map_err(|e| SimError::format(path, format!("not a readable PNG: {e}")))?;
     let info = reader.info();
@@ -588,13 +599,34 @@ pub fn png_size(path: &Path) -> Result<(usize, usize)> {
     Ok((info.width as usize, info.height as usize))
 }
 
-/// Decodes a PNG and checks its colour type and bit depth; returns (width, height, bytes).
+/// A decoded PNG: width, height, colour type and the pixel bytes.
+type PngPixels = (usize, usize, png::ColorType, Vec<u8>);
+
+/// Decodes the PNG file at `path` and checks its colour type and bit depth.
 fn read_png(
     path: &Path,
     want: &[(png::ColorType, png::BitDepth)],
     what: &str,
-) -> Result<(usize, usize, png::ColorType, Vec<u8>)> {
-    let mut reader = open_png(path)?;
+) -> Result<PngPixels> {
+    decode_png(open_png(path)?, path, want, what)
+}
+
+/// [`read_png`] on a PNG in memory (named `path` in errors).
+fn read_png_bytes(
+    bytes: &[u8],
+    path: &Path,
+    want: &[(png::ColorType, png::BitDepth)],
+    what: &str,
+) -> Result<PngPixels> {
+    decode_png(png_reader(Cursor::new(bytes), path)?, path, want, what)
+}
+
+fn decode_png<R: BufRead + Seek>(
+    mut reader: png::Reader<R>,
+    path: &Path,
+    want: &[(png::ColorType, png::BitDepth)],
+    what: &str,
+) -> Result<PngPixels> {
     let info = reader.info();
     let (w, h, ct, bd) = (
         info.width as usize,
@@ -630,15 +662,30 @@ fn read_png(
     Ok((w, h, ct, buf))
 }
 
+/// The PNG types an image may have.
+const IMAGE_PNG: [(png::ColorType, png::BitDepth); 2] = [
+    (png::ColorType::Rgb, png::BitDepth::Eight),
+    (png::ColorType::Rgba, png::BitDepth::Eight),
+];
+/// The PNG type of a GT depth map.
+const DEPTH_PNG: [(png::ColorType, png::BitDepth); 1] =
+    [(png::ColorType::Grayscale, png::BitDepth::Sixteen)];
+/// The PNG type of a mono normal map.
+const NORMAL_PNG: [(png::ColorType, png::BitDepth); 1] =
+    [(png::ColorType::Rgb, png::BitDepth::Sixteen)];
+
 /// Loads an 8-bit RGB (or RGBA, alpha dropped) PNG.
 pub fn load_image(path: &Path) -> Result<RgbImage> {
-    use png::{BitDepth::Eight, ColorType};
-    let (width, height, ct, buf) = read_png(
-        path,
-        &[(ColorType::Rgb, Eight), (ColorType::Rgba, Eight)],
-        "an image",
-    )?;
-    let data = if ct == ColorType::Rgba {
+    image_from(read_png(path, &IMAGE_PNG, "an image")?)
+}
+
+/// [`load_image`] on a PNG in memory (`path` names it in errors).
+pub fn decode_image(bytes: &[u8], path: &Path) -> Result<RgbImage> {
+    image_from(read_png_bytes(bytes, path, &IMAGE_PNG, "an image")?)
+}
+
+fn image_from((width, height, ct, buf): PngPixels) -> Result<RgbImage> {
+    let data = if ct == png::ColorType::Rgba {
         buf.chunks_exact(4)
             .flat_map(|p| [p[0], p[1], p[2]])
             .collect()
@@ -654,11 +701,15 @@ pub fn load_image(path: &Path) -> Result<RgbImage> {
 
 /// Loads a GT depth PNG: 16-bit gray, metres = value / 64, 0 stays 0 (invalid).
 pub fn load_depth_png(path: &Path) -> Result<DepthMap> {
-    let (width, height, _, buf) = read_png(
-        path,
-        &[(png::ColorType::Grayscale, png::BitDepth::Sixteen)],
-        "a depth PNG",
-    )?;
+    depth_from(read_png(path, &DEPTH_PNG, "a depth PNG")?)
+}
+
+/// [`load_depth_png`] on a PNG in memory (`path` names it in errors).
+pub fn decode_depth_png(bytes: &[u8], path: &Path) -> Result<DepthMap> {
+    depth_from(read_png_bytes(bytes, path, &DEPTH_PNG, "a depth PNG")?)
+}
+
+fn depth_from((width, height, _, buf): PngPixels) -> Result<DepthMap> {
     let data = buf
         .chunks_exact(2)
         .map(|b| (f64::from(u16::from_be_bytes([b[0], b[1]])) / DEPTH_PNG_SCALE) as f32)
@@ -672,11 +723,15 @@ pub fn load_depth_png(path: &Path) -> Result<DepthMap> {
 
 /// Loads a mono normal PNG: 16-bit RGB storing `(n + 1) / 2`; decoded `n = 2 v - 1`.
 pub fn load_normal_png(path: &Path) -> Result<NormalMap> {
-    let (width, height, _, buf) = read_png(
-        path,
-        &[(png::ColorType::Rgb, png::BitDepth::Sixteen)],
-        "a normal PNG",
-    )?;
+    normal_from(read_png(path, &NORMAL_PNG, "a normal PNG")?)
+}
+
+/// [`load_normal_png`] on a PNG in memory (`path` names it in errors).
+pub fn decode_normal_png(bytes: &[u8], path: &Path) -> Result<NormalMap> {
+    normal_from(read_png_bytes(bytes, path, &NORMAL_PNG, "a normal PNG")?)
+}
+
+fn normal_from((width, height, _, buf): PngPixels) -> Result<NormalMap> {
     let data = buf
         .chunks_exact(6)
         .map(|b| {
