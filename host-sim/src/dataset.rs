@@ -228,7 +228,7 @@ impl Dataset {
         }
         let layout = WhuLayout::new(root);
         let images_dir = root.join(IMAGES_DIR);
-        if !images_dir.is_dir() {
+        if !is_dir_followed(&images_dir)? {
             let hint = if root.join("test").is_dir() || root.join("train").is_dir() {
                 " (for LuoJia-MVS point at its train/ or test/ folder)"
             } else {
@@ -342,23 +342,25 @@ pub fn load_view_record(
 ) -> Result<ViewRecord> {
     let image = layout.image(set, view, name);
     let cam = layout.cam(set, view, name);
-    if !image.is_file() {
+    if !exists_followed(&image)? {
         return Err(SimError::missing(&image, "the view's image"));
     }
-    if !cam.is_file() {
+    if !exists_followed(&cam)? {
         return Err(SimError::missing(&cam, "the view's camera file"));
     }
     let whu = read_whu_camera(&cam)?;
     let camera = whu_to_host(&whu, &cam)?;
     let (width, height) = png_size(&image)?;
-    let existing = |p: PathBuf| if p.is_file() { Some(p) } else { None };
+    // Optional files: absent is fine, a link that cannot be followed is an error.
+    let existing =
+        |p: PathBuf| -> Result<Option<PathBuf>> { Ok(exists_followed(&p)?.then_some(p)) };
     Ok(ViewRecord {
         set: set.to_string(),
         view,
         name: name.to_string(),
-        depth: existing(layout.depth(set, view, name)),
-        mono_depth: existing(layout.mono_depth(set, view, name)),
-        mono_normal: existing(layout.mono_normal(set, view, name)),
+        depth: existing(layout.depth(set, view, name))?,
+        mono_depth: existing(layout.mono_depth(set, view, name))?,
+        mono_normal: existing(layout.mono_normal(set, view, name))?,
         image,
         cam,
         d_min: whu.d_min,
@@ -895,8 +897,9 @@ fn sorted_subdirs(dir: &Path) -> Result<Vec<String>> {
     let mut out = Vec::new();
     for entry in fs::read_dir(dir).map_err(|e| SimError::io(dir, e))? {
         let entry = entry.map_err(|e| SimError::io(dir, e))?;
-        if entry.path().is_dir() {
-            out.push(entry.file_name().to_string_lossy().into_owned());
+        let path = entry.path();
+        if is_dir_followed(&path)? {
+            out.push(utf8_name(&path)?);
         }
     }
     out.sort_by_key(|a| natural_key(a));
@@ -911,8 +914,43 @@ fn natural_key(s: &str) -> (u8, u64, String) {
     }
 }
 
+/// Whether `path` exists (following links; a folder counts, and is refused where it is read
+/// as a file). A link that cannot be followed is an error naming it.
+fn exists_followed(path: &Path) -> Result<bool> {
+    match fs::metadata(path) {
+        Ok(_) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !path.is_symlink() => Ok(false),
+        Err(e) => Err(SimError::io(path, e)),
+    }
+}
+
+/// Whether `path` is a folder, following links. A link that cannot be followed (a loop, a
+/// missing target) is an error naming it, not a folder that silently is not there.
+fn is_dir_followed(path: &Path) -> Result<bool> {
+    match fs::metadata(path) {
+        Ok(m) => Ok(m.is_dir()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !path.is_symlink() => Ok(false),
+        Err(e) => Err(SimError::io(path, e)),
+    }
+}
+
+/// The last component of `path` as text: the layout's names are joined into other paths, so
+/// a name that is not UTF-8 would later look for a different (missing) file.
+fn utf8_name(path: &Path) -> Result<String> {
+    let name = path.file_name().unwrap_or_default();
+    name.to_str().map(str::to_string).ok_or_else(|| {
+        SimError::format(
+            path,
+            format!(
+                "the name {} is not valid UTF-8; rename it",
+                name.to_string_lossy()
+            ),
+        )
+    })
+}
+
 fn png_stems(dir: &Path) -> Result<Vec<String>> {
-    if !dir.is_dir() {
+    if !is_dir_followed(dir)? {
         return Err(SimError::missing(dir, "the reference view's image folder"));
     }
     let mut out = Vec::new();
@@ -920,9 +958,17 @@ fn png_stems(dir: &Path) -> Result<Vec<String>> {
         let entry = entry.map_err(|e| SimError::io(dir, e))?;
         let p = entry.path();
         if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
-            if let Some(stem) = p.file_stem() {
-                out.push(stem.to_string_lossy().into_owned());
-            }
+            let stem = p.file_stem().unwrap_or_default();
+            let stem = stem.to_str().ok_or_else(|| {
+                SimError::format(
+                    &p,
+                    format!(
+                        "the name {} is not valid UTF-8; rename it",
+                        stem.to_string_lossy()
+                    ),
+                )
+            })?;
+            out.push(stem.to_string());
         }
     }
     if out.is_empty() {

@@ -439,3 +439,41 @@ fn non_unit_normals_are_normalised_and_counted() {
     let s = 1.0 / 3f32.sqrt();
     assert!((scene.mono_normal[0] - s).abs() < 1e-4);
 }
+
+#[test]
+fn a_symlink_loop_is_named_as_such_not_missing() {
+    let d = dataset("loop");
+    let c = cam(&d, 1);
+    std::fs::remove_file(&c).unwrap();
+    let other = c.with_extension("loop");
+    std::os::unix::fs::symlink(&other, &c).unwrap();
+    std::os::unix::fs::symlink(&c, &other).unwrap();
+    let e = Dataset::open(&d, 2).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, SimError::Io { .. }), "{e:?}");
+    assert!(msg.contains("1/000000.txt"), "{msg}");
+    assert!(!msg.contains("missing"), "{msg}");
+    // A dangling link to an optional prior is an error too, not a prior that is not there.
+    let d = dataset("dangling");
+    let prior = d.join("MonoDepths/scene000/0/000000.pfm");
+    std::fs::remove_file(&prior).unwrap();
+    std::os::unix::fs::symlink(d.join("nowhere.pfm"), &prior).unwrap();
+    let e = Dataset::open(&d, 2).unwrap_err();
+    assert!(
+        e.to_string().contains("MonoDepths/scene000/0/000000.pfm"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_folder_name_that_is_not_utf8_is_named() {
+    use std::os::unix::ffi::OsStrExt;
+    let d = dataset("utf8");
+    let bad = std::ffi::OsStr::from_bytes(b"scene\xff");
+    std::fs::rename(d.join("Images/scene000"), d.join("Images").join(bad)).unwrap();
+    std::fs::remove_file(d.join("index.txt")).ok();
+    let e = Dataset::open(&d, 2).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, SimError::Format { .. }), "{e:?}");
+    assert!(msg.contains("not valid UTF-8"), "{msg}");
+}
