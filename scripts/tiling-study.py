@@ -13,7 +13,9 @@ whole-image run at the same thread count, reference-window pixels computed per i
 (the stage work overhead), MAE of each run, the MAE difference to the whole-image run and the
 mean / max absolute depth difference over all pixels, and the seam measure (depth steps
 across the tile borders over the steps elsewhere) of each run, with the whole-image run
-scored on the first tiled run's grid as the ratio of a map without seams.
+scored on the first tiled run's grid as the ratio of a map without seams. Every run has
+`--profile`, so the table also gives the multiply-accumulates done, in total and in the FPN,
+as multiples of the whole-image run's.
 """
 
 from __future__ import annotations
@@ -58,6 +60,11 @@ def run(cli: str, args: list[str]) -> dict:
         return json.load(f)
 
 
+def gmac(rep: dict, block: str | None = None) -> float:
+    """GMAC of the run's profile, all blocks or one."""
+    return sum(r["gmac"] for r in rep.get("profile", []) if block is None or r["block"] == block)
+
+
 def window_overhead(width: int, height: int, core: int, halo: int) -> float:
     """Reference-window pixels run per image pixel: sum over tiles of the padded window
     (core + halo each side, clamped, rounded up to 8 at half resolution) over the image."""
@@ -89,7 +96,7 @@ def main() -> None:
     ap.add_argument("--reuse-whole", action="store_true",
                     help="take the whole-image run already in OUT/whole (same data and weights)")
     a = ap.parse_args()
-    common = ["--data", a.data, "--threads", str(a.threads), "--no-pictures"]
+    common = ["--data", a.data, "--threads", str(a.threads), "--no-pictures", "--profile"]
     if a.weights:
         common += ["--weights", a.weights]
     width, height = (int(v) for v in a.size.split("x"))
@@ -130,14 +137,18 @@ def main() -> None:
                      window_overhead(width, height, core, halo), mean, mx))
     print(f"\n{len(ref)} images, {a.threads} threads\n")
     print("| run | arena bytes | MiB | tiles | splits | wall s | x whole | window px / px "
+          "| MACs / whole | FPN MACs / whole "
           "| MAE (m) | MAE - whole (cm) | mean abs diff (cm) | max abs diff (m) | seam ratio |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    ratio = lambda num, den: f"{num / den:.2f}" if den > 0 else "-"  # noqa: E731
     for name, rep, _, over, mean, mx in rows:
         seam = rep.get("seam_ratio")
         seam = "-" if seam is None else f"{seam:.3f}"
         print(f"| {name} | {rep['arena_bytes']} | {rep['arena_bytes'] / 2**20:.1f} "
               f"| {rep['tiles']} | {rep['tiles_split']} | {rep['wall_s']:.1f} "
-              f"| {rep['wall_s'] / whole['wall_s']:.2f} | {over:.2f} | {rep['mae_m']:.4f} "
+              f"| {rep['wall_s'] / whole['wall_s']:.2f} | {over:.2f} "
+              f"| {ratio(gmac(rep), gmac(whole))} | {ratio(gmac(rep, 'FPN'), gmac(whole, 'FPN'))} "
+              f"| {rep['mae_m']:.4f} "
               f"| {100 * (rep['mae_m'] - whole['mae_m']):+.3f} | {100 * mean:.3f} | {mx:.3f} "
               f"| {seam} |")
 
