@@ -43,6 +43,17 @@ pub enum Error {
     Model(ModelError),
     /// A tile layout or a tile's source footprint cannot be built (`net::tile`).
     Tile(TileError),
+    /// The network produced non-finite values: its inputs (depth range, priors, cameras) or
+    /// weights lie outside what it can resolve. Checked after every stage and the refinement.
+    NonFiniteOutput {
+        /// Which output: `"stage 1 depth"`, `"stage 2 depth"`, `"stage 3 depth"` or
+        /// `"refined depth"`.
+        what: &'static str,
+        /// Non-finite values.
+        count: usize,
+        /// Values in the output.
+        of: usize,
+    },
 }
 
 /// Shape and length problems in operator arguments.
@@ -579,6 +590,11 @@ impl fmt::Display for Error {
             Error::InvalidParameter { what } => write!(f, "invalid parameter: {what}"),
             Error::Model(e) => write!(f, "model error: {e}"),
             Error::Tile(e) => write!(f, "tile error: {e}"),
+            Error::NonFiniteOutput { what, count, of } => write!(
+                f,
+                "{what}: {count} of {of} values are not finite (the depth range, priors, \
+                 cameras or weights are outside what the network resolves)"
+            ),
         }
     }
 }

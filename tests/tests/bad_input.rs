@@ -10,7 +10,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use adr_mvs_kernel::arena::Arena;
-use adr_mvs_kernel::blob::{Architecture, Blob, ModelConfig};
+use adr_mvs_kernel::blob::{write_checksum, Architecture, Blob, ModelConfig};
 use adr_mvs_kernel::error::{BlobError, CameraError, Error, ModelError, ShapeError, TensorPart};
 use adr_mvs_kernel::error::{Result, TileError};
 use adr_mvs_kernel::geometry::{Camera, DepthRange, Intrinsics, Mat3, Mat3d};
@@ -412,6 +412,39 @@ fn run_tile_refuses_a_zero_interval() {
 fn forward_refuses_a_nan_mono_range() {
     let err = forward_err(|i| i.mono_range.r_max = f32::NAN);
     assert!(matches!(err, Error::InvalidParameter { .. }), "{err:?}");
+}
+
+#[test]
+fn a_non_finite_depth_is_an_error_naming_the_first_stage() {
+    // Every f32 weight at 1e5 (below the blob's bound) overflows inside the network: the
+    // kernel refuses to hand back a map with non-finite values, naming the first stage.
+    let paper = paper_f32_blob();
+    let mut bytes = paper.bytes().to_vec();
+    {
+        let blob = Blob::parse(paper.bytes()).unwrap();
+        let base = paper.bytes().as_ptr() as usize;
+        for t in blob.tensors().filter(|t| t.dtype() == DType::F32) {
+            let d = t.data_bytes();
+            let at = d.as_ptr() as usize - base;
+            for c in bytes[at..at + d.len()].chunks_exact_mut(4) {
+                c.copy_from_slice(&1.0e5f32.to_le_bytes());
+            }
+        }
+    }
+    write_checksum(&mut bytes).unwrap();
+    let buf = AlignedBuf::new(&bytes);
+    // Found after the work (unlike the input checks), so not through `Outcome::err`.
+    let err = forward_with(Some(&buf), |_| {}, |_| {}, |_| {}, None)
+        .result
+        .unwrap_err();
+    match err {
+        Error::NonFiniteOutput { what, count, of } => {
+            assert_eq!(what, "stage 1 depth");
+            assert!(count > 0 && count <= of, "{count} of {of}");
+        }
+        other => panic!("expected NonFiniteOutput, got {other:?}"),
+    }
+    assert!(err.to_string().contains("stage 1 depth"), "{err}");
 }
 
 #[test]

@@ -534,5 +534,6 @@ pub(crate) fn forward_from_features(
         d_max,
         &mut s,
         depth_ref,
-    )
+    )?;
+    super::stages::check_finite("refined depth", depth_ref)
 }

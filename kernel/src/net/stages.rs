@@ -239,6 +239,24 @@ pub const fn stages_plan(
     parent.join(joined)
 }
 
+/// How [`Error::NonFiniteOutput`] names each stage's depth.
+const STAGE_DEPTH: [&str; STAGES] = ["stage 1 depth", "stage 2 depth", "stage 3 depth"];
+
+/// `Error::NonFiniteOutput` naming `what` if any value of `values` is not finite: a NaN
+/// would otherwise flow into the next stage's candidates and come out as a plausible-looking
+/// map of garbage.
+pub(crate) fn check_finite(what: &'static str, values: &[f32]) -> Result<()> {
+    let count = values.iter().filter(|v| !v.is_finite()).count();
+    if count == 0 {
+        return Ok(());
+    }
+    Err(Error::NonFiniteOutput {
+        what,
+        count,
+        of: values.len(),
+    })
+}
+
 /// Stages 1..3 from the prior offset `prior_offset` `(h, w)` (D_m - d_min, as
 /// [`prior_depth_offset`] writes it): each stage's range, depth (absolute metres) and
 /// confidence into `out`, its depth the next stage's D_cur. Scratch: exactly [`stages_plan`].
@@ -248,7 +266,8 @@ pub const fn stages_plan(
 ///
 /// # Errors
 /// `ZeroDimension` without sources; `LengthMismatch` for a wrong slice length;
-/// `ArenaTooSmall` (checked before any work); the layers' errors otherwise.
+/// `ArenaTooSmall` (checked before any work); `NonFiniteOutput` naming the stage whose depth
+/// is not finite everywhere; the layers' errors otherwise.
 pub fn run_stages(
     weights: &NetworkWeights<'_>,
     inputs: &StageInputs<'_>,
@@ -403,6 +422,10 @@ pub fn run_stages(
             Hypotheses::PerPixel(cand),
             depth_k,
             Some((Confidence::MaxProb, conf_k)),
+        )?;
+        check_finite(
+            STAGE_DEPTH.get(k).copied().unwrap_or("stage depth"),
+            depth_k,
         )?;
     }
     for d in depth.iter_mut() {
