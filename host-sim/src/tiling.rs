@@ -267,7 +267,10 @@ impl SceneData {
         }
         let plane = w * h;
         let views: Vec<&ViewRecord> = std::iter::once(r).chain(&sample.sources).collect();
-        let mut images = Vec::with_capacity(views.len() * 3 * plane);
+        let mut images: Vec<f32> = Vec::new();
+        images
+            .try_reserve_exact(views.len() * 3 * plane)
+            .map_err(|_| cannot_allocate(views.len() * 3 * plane * 4, "the scene's images"))?;
         let mut cameras = Vec::with_capacity(views.len());
         let mut stats = Vec::with_capacity(views.len());
         for v in &views {
@@ -347,7 +350,10 @@ impl SceneData {
                 unit.len()
             );
         }
-        let mut mono_normal = Vec::with_capacity(3 * plane);
+        let mut mono_normal = Vec::new();
+        mono_normal
+            .try_reserve_exact(3 * plane)
+            .map_err(|_| cannot_allocate(3 * plane * 4, "the mono normals"))?;
         for c in 0..3 {
             mono_normal.extend(unit.iter().map(|n| n[c]));
         }
@@ -390,6 +396,24 @@ impl SceneData {
 }
 
 /// A view's camera in the kernel's form (the host camera is already OpenCV world->camera).
+/// `len` copies of `value`, or `Usage` naming `what` if the machine cannot provide them (an
+/// error instead of an abort on the failed allocation).
+fn filled_vec<T: Clone>(len: usize, value: T, what: &str) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(len)
+        .map_err(|_| cannot_allocate(len.saturating_mul(std::mem::size_of::<T>()), what))?;
+    v.resize(len, value);
+    Ok(v)
+}
+
+/// The error for an allocation of `bytes` for `what` that failed.
+fn cannot_allocate(bytes: usize, what: &str) -> SimError {
+    SimError::Usage(format!(
+        "cannot allocate {bytes} bytes ({:.1} MiB) for {what}",
+        bytes as f64 / MIB
+    ))
+}
+
 /// The largest mono depth value accepted: beyond it the inverse-depth normalisation of the
 /// prior (differences and ratios of the map's values) leaves the range of f32.
 pub const MAX_MONO_MAGNITUDE: f32 = 1e18;
@@ -550,16 +574,18 @@ impl Stitched {
         }
     }
 
-    fn empty(width: usize, height: usize) -> Self {
+    /// Maps of a `width x height` image, all NaN, or `Usage` if the machine cannot hold them.
+    fn empty(width: usize, height: usize) -> Result<Self> {
         let n = (width / 2) * (height / 2);
-        Stitched {
+        let map = |len: usize| filled_vec(len, f32::NAN, "the stitched depth maps");
+        Ok(Stitched {
             width,
             height,
-            depth_ref: vec![f32::NAN; width * height],
-            confidence: vec![f32::NAN; n],
-            depth: std::array::from_fn(|_| vec![f32::NAN; n]),
-            range: std::array::from_fn(|_| vec![f32::NAN; n]),
-            coverage: vec![0; n],
+            depth_ref: map(width * height)?,
+            confidence: map(n)?,
+            depth: [map(n)?, map(n)?, map(n)?],
+            range: [map(n)?, map(n)?, map(n)?],
+            coverage: filled_vec(n, 0, "the coverage count")?,
             cores: Vec::new(),
             report: RunReport {
                 tiles: 0,
@@ -568,7 +594,7 @@ impl Stitched {
                 threads: 1,
                 wall_s: 0.0,
             },
-        }
+        })
     }
 
     /// Records one tile's core and counts its coverage.
@@ -838,7 +864,7 @@ fn run_whole(
         mono_normal: scene.mono_normal,
         stats: scene.stats,
     };
-    let mut out = Stitched::empty(w, h);
+    let mut out = Stitched::empty(w, h)?;
     {
         let [d1, d2, d3] = &mut out.depth;
         let [r1, r2, r3] = &mut out.range;
@@ -899,7 +925,7 @@ fn run_tiled(
     let stitcher = Mutex::new(Stitcher {
         band: BlendBand::new(&mut band_memory, gw, gh, gh)?,
         waiting: tiles.iter().map(|t| (Stitcher::key(t), None)).collect(),
-        out: Stitched::empty(w, h),
+        out: Stitched::empty(w, h)?,
     });
     let queue = WorkQueue {
         state: Mutex::new(Queue {
@@ -923,7 +949,13 @@ fn run_tiled(
         for _ in 0..threads {
             s.spawn(|| {
                 // The worker's one arena, at the plan's exact size, reused for every tile.
-                let mut mem = AlignedBytes::zeroed(arena_bytes);
+                let mut mem = match AlignedBytes::try_zeroed(arena_bytes, "a worker's arena") {
+                    Ok(m) => m,
+                    Err(e) => {
+                        fail(e);
+                        return;
+                    }
+                };
                 while let Some(tile) = queue.next() {
                     let mut arena = Arena::new(mem.bytes_mut());
                     let mut buffers = TileBuffers::default();
