@@ -303,8 +303,21 @@ impl SceneData {
             );
             cameras.push(kernel_camera(v)?);
         }
+        if r.d_max > MAX_DEPTH_M {
+            return Err(SimError::format(
+                &r.cam,
+                format!(
+                    "depth range [{}, {:e}] m reaches beyond {MAX_DEPTH_M:e} m, which no aerial \
+                     view has; the camera file's range is wrong",
+                    r.d_min, r.d_max
+                ),
+            ));
+        }
         let range = DepthRange::new(r.d_min as f32, r.d_max as f32)
             .map_err(|e| SimError::format(&r.cam, e.to_string()))?;
+        for warning in parallax_warnings(sample) {
+            eprintln!("{}: {warning}", r.cam.display());
+        }
         let mono = r.load_mono_depth()?;
         let mono_path = || r.mono_depth.clone().unwrap_or_default();
         // A non-finite prior pixel would spread through the network's convolutions into a
@@ -396,6 +409,57 @@ impl SceneData {
 }
 
 /// A view's camera in the kernel's form (the host camera is already OpenCV world->camera).
+/// The largest `d_max` a camera file may give (metres): beyond any aerial or orbital view.
+pub const MAX_DEPTH_M: f64 = 1e7;
+
+/// Parallax below this (pixels) across the whole depth range cannot be resolved.
+const MIN_RESOLVABLE_PARALLAX_PX: f64 = 0.5;
+
+/// Warnings for a depth range that does not fit the cameras: the parallax `f B / d` of a
+/// point at depth `d` between the reference and a source `B` metres away. If even the
+/// nearest depth gives every source under half a pixel, the range (or the cameras) cannot
+/// be right for stereo; if even the farthest gives every source more than the image width,
+/// the views cannot overlap.
+pub fn parallax_warnings(sample: &Sample) -> Vec<String> {
+    let r = &sample.reference;
+    let c = r.camera.center();
+    let baselines: Vec<f64> = sample
+        .sources
+        .iter()
+        .map(|v| {
+            let s = v.camera.center();
+            ((s[0] - c[0]).powi(2) + (s[1] - c[1]).powi(2) + (s[2] - c[2]).powi(2)).sqrt()
+        })
+        .collect();
+    let (Some(&largest), Some(&smallest)) = (
+        baselines.iter().max_by(|a, b| a.total_cmp(b)),
+        baselines.iter().min_by(|a, b| a.total_cmp(b)),
+    ) else {
+        return Vec::new();
+    };
+    let f = r.camera.f;
+    let mut out = Vec::new();
+    let most = f * largest / r.d_min;
+    if most < MIN_RESOLVABLE_PARALLAX_PX {
+        out.push(format!(
+            "the depth range [{}, {}] m gives at most {most:.3} px of parallax to any source \
+             (largest baseline {largest:.3} m): depth cannot be resolved; check the range and the \
+             cameras",
+            r.d_min, r.d_max
+        ));
+    }
+    let least = f * smallest / r.d_max;
+    if least > r.width as f64 {
+        out.push(format!(
+            "the depth range [{}, {}] m gives every source at least {least:.0} px of parallax, \
+             more than the image width {}: the views cannot overlap; check the range and the \
+             cameras",
+            r.d_min, r.d_max, r.width
+        ));
+    }
+    out
+}
+
 /// `len` copies of `value`, or `Usage` naming `what` if the machine cannot provide them (an
 /// error instead of an abort on the failed allocation).
 fn filled_vec<T: Clone>(len: usize, value: T, what: &str) -> Result<Vec<T>> {

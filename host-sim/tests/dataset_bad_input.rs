@@ -10,7 +10,7 @@ use adr_mvs_host_sim::dataset::{
     load_mono_depth, load_normal_png, write_mono_depth, write_normal_png, Dataset,
 };
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use adr_mvs_host_sim::tiling::SceneData;
+use adr_mvs_host_sim::tiling::{parallax_warnings, SceneData};
 use adr_mvs_host_sim::SimError;
 use std::path::{Path, PathBuf};
 
@@ -476,4 +476,37 @@ fn a_folder_name_that_is_not_utf8_is_named() {
     let msg = e.to_string();
     assert!(matches!(e, SimError::Format { .. }), "{e:?}");
     assert!(msg.contains("not valid UTF-8"), "{msg}");
+}
+
+/// Sets view 0's camera range line to `line`.
+fn set_range(d: &Path, line: &str) {
+    let p = cam(d, 0);
+    let text = std::fs::read_to_string(&p).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    lines[8] = line.into();
+    std::fs::write(&p, lines.join("\n")).unwrap();
+}
+
+#[test]
+fn an_absurd_depth_range_is_refused_and_one_the_cameras_cannot_resolve_is_warned() {
+    let d = dataset("range1e30");
+    let ds = Dataset::open(&d, 2).unwrap();
+    assert!(parallax_warnings(&ds.samples[0]).is_empty());
+    set_range(&d, "500 1e30 0.1");
+    let e = scene_of(&d).unwrap_err().to_string();
+    assert!(
+        e.contains("Cams/scene000/0/000000.txt") && e.contains("1e7"),
+        "{e}"
+    );
+    // Far beyond any parallax the baselines give.
+    set_range(&d, "900000 950000 0.1");
+    let ds = Dataset::open(&d, 2).unwrap();
+    let w = parallax_warnings(&ds.samples[0]);
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert!(w[0].contains("cannot be resolved"), "{w:?}");
+    // So near that every source is shifted past the image.
+    set_range(&d, "0.01 0.02 0.001");
+    let ds = Dataset::open(&d, 2).unwrap();
+    let w = parallax_warnings(&ds.samples[0]);
+    assert!(w.iter().any(|m| m.contains("cannot overlap")), "{w:?}");
 }
