@@ -899,7 +899,7 @@ fn sorted_subdirs(dir: &Path) -> Result<Vec<String>> {
         let entry = entry.map_err(|e| SimError::io(dir, e))?;
         let path = entry.path();
         if is_dir_followed(&path)? {
-            out.push(utf8_name(&path)?);
+            out.push(utf8_name(path.file_name().unwrap_or_default(), &path)?.to_string());
         }
     }
     out.sort_by_key(|a| natural_key(a));
@@ -914,31 +914,31 @@ fn natural_key(s: &str) -> (u8, u64, String) {
     }
 }
 
-/// Whether `path` exists (following links; a folder counts, and is refused where it is read
-/// as a file). A link that cannot be followed is an error naming it.
+/// What `path` is, following links; `None` if nothing is there. A link that cannot be
+/// followed (a loop, a missing target) is an error naming it, not a file or folder that
+/// silently is not there.
+fn metadata_followed(path: &Path) -> Result<Option<fs::Metadata>> {
+    match fs::metadata(path) {
+        Ok(m) => Ok(Some(m)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !path.is_symlink() => Ok(None),
+        Err(e) => Err(SimError::io(path, e)),
+    }
+}
+
+/// Whether `path` exists (a folder counts, and is refused where it is read as a file).
 fn exists_followed(path: &Path) -> Result<bool> {
-    match fs::metadata(path) {
-        Ok(_) => Ok(true),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !path.is_symlink() => Ok(false),
-        Err(e) => Err(SimError::io(path, e)),
-    }
+    Ok(metadata_followed(path)?.is_some())
 }
 
-/// Whether `path` is a folder, following links. A link that cannot be followed (a loop, a
-/// missing target) is an error naming it, not a folder that silently is not there.
+/// Whether `path` is a folder.
 fn is_dir_followed(path: &Path) -> Result<bool> {
-    match fs::metadata(path) {
-        Ok(m) => Ok(m.is_dir()),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !path.is_symlink() => Ok(false),
-        Err(e) => Err(SimError::io(path, e)),
-    }
+    Ok(metadata_followed(path)?.is_some_and(|m| m.is_dir()))
 }
 
-/// The last component of `path` as text: the layout's names are joined into other paths, so
-/// a name that is not UTF-8 would later look for a different (missing) file.
-fn utf8_name(path: &Path) -> Result<String> {
-    let name = path.file_name().unwrap_or_default();
-    name.to_str().map(str::to_string).ok_or_else(|| {
+/// `name` (a component of `path`) as text: the layout's names are joined into other paths,
+/// so a name that is not UTF-8 would later look for a different (missing) file.
+fn utf8_name<'n>(name: &'n std::ffi::OsStr, path: &Path) -> Result<&'n str> {
+    name.to_str().ok_or_else(|| {
         SimError::format(
             path,
             format!(
@@ -958,17 +958,7 @@ fn png_stems(dir: &Path) -> Result<Vec<String>> {
         let entry = entry.map_err(|e| SimError::io(dir, e))?;
         let p = entry.path();
         if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
-            let stem = p.file_stem().unwrap_or_default();
-            let stem = stem.to_str().ok_or_else(|| {
-                SimError::format(
-                    &p,
-                    format!(
-                        "the name {} is not valid UTF-8; rename it",
-                        stem.to_string_lossy()
-                    ),
-                )
-            })?;
-            out.push(stem.to_string());
+            out.push(utf8_name(p.file_stem().unwrap_or_default(), &p)?.to_string());
         }
     }
     if out.is_empty() {

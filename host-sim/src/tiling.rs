@@ -64,15 +64,7 @@ impl AlignedBytes {
     /// `len` zero bytes, or `Usage` naming `what` and the size if the machine cannot
     /// provide them (an error instead of an abort on the failed allocation).
     pub fn try_zeroed(len: usize, what: &str) -> Result<Self> {
-        let total = len.saturating_add(ARENA_ALIGN);
-        let mut storage = Vec::new();
-        storage.try_reserve_exact(total).map_err(|_| {
-            SimError::Usage(format!(
-                "cannot allocate {total} bytes ({:.1} MiB) for {what}",
-                total as f64 / MIB
-            ))
-        })?;
-        storage.resize(total, 0);
+        let storage = filled_vec(len.saturating_add(ARENA_ALIGN), 0u8, what)?;
         let addr = storage.as_ptr() as usize;
         let start = (ARENA_ALIGN - addr % ARENA_ALIGN) % ARENA_ALIGN;
         Ok(AlignedBytes {
@@ -267,10 +259,7 @@ impl SceneData {
         }
         let plane = w * h;
         let views: Vec<&ViewRecord> = std::iter::once(r).chain(&sample.sources).collect();
-        let mut images: Vec<f32> = Vec::new();
-        images
-            .try_reserve_exact(views.len() * 3 * plane)
-            .map_err(|_| cannot_allocate(views.len() * 3 * plane * 4, "the scene's images"))?;
+        let mut images: Vec<f32> = reserved_vec(views.len() * 3 * plane, "the scene's images")?;
         let mut cameras = Vec::with_capacity(views.len());
         let mut stats = Vec::with_capacity(views.len());
         for v in &views {
@@ -363,10 +352,7 @@ impl SceneData {
                 unit.len()
             );
         }
-        let mut mono_normal = Vec::new();
-        mono_normal
-            .try_reserve_exact(3 * plane)
-            .map_err(|_| cannot_allocate(3 * plane * 4, "the mono normals"))?;
+        let mut mono_normal = reserved_vec(3 * plane, "the mono normals")?;
         for c in 0..3 {
             mono_normal.extend(unit.iter().map(|n| n[c]));
         }
@@ -460,22 +446,25 @@ pub fn parallax_warnings(sample: &Sample) -> Vec<String> {
     out
 }
 
-/// `len` copies of `value`, or `Usage` naming `what` if the machine cannot provide them (an
-/// error instead of an abort on the failed allocation).
-fn filled_vec<T: Clone>(len: usize, value: T, what: &str) -> Result<Vec<T>> {
+/// An empty `Vec` with room for `len` values, or `Usage` naming `what` and the bytes if the
+/// machine cannot provide them (an error instead of an abort on the failed allocation).
+fn reserved_vec<T>(len: usize, what: &str) -> Result<Vec<T>> {
     let mut v = Vec::new();
-    v.try_reserve_exact(len)
-        .map_err(|_| cannot_allocate(len.saturating_mul(std::mem::size_of::<T>()), what))?;
-    v.resize(len, value);
+    v.try_reserve_exact(len).map_err(|_| {
+        let bytes = len.saturating_mul(std::mem::size_of::<T>());
+        SimError::Usage(format!(
+            "cannot allocate {bytes} bytes ({:.1} MiB) for {what}",
+            bytes as f64 / MIB
+        ))
+    })?;
     Ok(v)
 }
 
-/// The error for an allocation of `bytes` for `what` that failed.
-fn cannot_allocate(bytes: usize, what: &str) -> SimError {
-    SimError::Usage(format!(
-        "cannot allocate {bytes} bytes ({:.1} MiB) for {what}",
-        bytes as f64 / MIB
-    ))
+/// `len` copies of `value` ([`reserved_vec`]'s errors).
+fn filled_vec<T: Clone>(len: usize, value: T, what: &str) -> Result<Vec<T>> {
+    let mut v = reserved_vec(len, what)?;
+    v.resize(len, value);
+    Ok(v)
 }
 
 /// The largest mono depth value accepted: beyond it the inverse-depth normalisation of the
@@ -976,16 +965,7 @@ fn run_tiled(
     let tiles: VecDeque<TileSpec> = grid.iter().collect();
     // One blend band over the whole grid: tiles finish in any order and splits change the
     // layout, so no row is final before the end.
-    let mut band_memory = Vec::new();
-    band_memory
-        .try_reserve_exact(BlendBand::elems(gw, gh))
-        .map_err(|_| {
-            SimError::Usage(format!(
-                "cannot allocate the {:.1} MiB blend buffer for a {w}x{h} image",
-                (BlendBand::elems(gw, gh) * 4) as f64 / MIB
-            ))
-        })?;
-    band_memory.resize(BlendBand::elems(gw, gh), 0.0);
+    let mut band_memory = filled_vec(BlendBand::elems(gw, gh), 0.0, "the blend buffer")?;
     let stitcher = Mutex::new(Stitcher {
         band: BlendBand::new(&mut band_memory, gw, gh, gh)?,
         waiting: tiles.iter().map(|t| (Stitcher::key(t), None)).collect(),

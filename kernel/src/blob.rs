@@ -594,17 +594,18 @@ fn check_values(b: &[u8], index: usize) -> Result<(), BlobError> {
     };
     let data = region(e.data_offset, e.data_len)?;
     let finite = match dtype_from_code(e.dtype) {
+        // One pass: the first value that is not finite, or finite but too large, decides.
         Some(DType::F32) => {
-            let mut values = data
+            let first_bad = data
                 .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
-            let finite = values.clone().all(f32::is_finite);
-            if finite {
-                if let Some(element) = values.position(|v| v.abs() > MAX_WEIGHT) {
-                    return Err(BlobError::WeightTooLarge { index, element });
-                }
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .enumerate()
+                .find(|(_, v)| !v.is_finite() || v.abs() > MAX_WEIGHT);
+            match first_bad {
+                None => true,
+                Some((_, v)) if !v.is_finite() => false,
+                Some((element, _)) => return Err(BlobError::WeightTooLarge { index, element }),
             }
-            finite
         }
         // Exponent all ones = infinity or NaN.
         Some(DType::F16) => data

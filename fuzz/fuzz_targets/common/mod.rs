@@ -1,13 +1,15 @@
-//! A tiny tiled scene (64 x 32, 2 or 3 views) whose numbers come from the fuzzer: cameras,
+//! A tiny tiled scene (64 x 32, 2 or 3 views; host-sim's `SceneData`, so `scene()` gives the
+//! kernel's `Scene`) whose numbers come from the fuzzer: cameras,
 //! depth range, interval, mono range, tile core, halo, overlap and limits. Images and priors
 //! are plain values of the right lengths, so the numbers reach the validators and the
 //! footprint geometry.
 
+use adr_mvs_host_sim::tiling::SceneData;
 use adr_mvs_kernel::geometry::{Camera, DepthRange, Intrinsics};
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
 use adr_mvs_kernel::net::tile::{Rect, TileSpec};
-use adr_mvs_kernel::net::tiled::{Scene, TileLimits};
+use adr_mvs_kernel::net::tiled::TileLimits;
 
 pub const W: usize = 64;
 pub const H: usize = 32;
@@ -24,37 +26,6 @@ impl Numbers<'_> {
 
     pub fn f32(&mut self) -> f32 {
         f32::from_le_bytes([self.byte(), self.byte(), self.byte(), self.byte()])
-    }
-}
-
-/// The owned buffers a fuzzed [`Scene`] borrows.
-pub struct SceneData {
-    pub images: Vec<f32>,
-    pub cameras: Vec<Camera>,
-    pub range: DepthRange,
-    pub interval: f32,
-    pub mono_depth: Vec<f32>,
-    pub mono_range: MonoRange,
-    pub mono_normal: Vec<f32>,
-    pub stats: Vec<ImageStats>,
-    pub views: usize,
-}
-
-impl SceneData {
-    pub fn scene(&self) -> Scene<'_> {
-        Scene {
-            images: &self.images,
-            views: self.views,
-            height: H,
-            width: W,
-            cameras: &self.cameras,
-            range: self.range,
-            interval: self.interval,
-            mono_depth: &self.mono_depth,
-            mono_range: self.mono_range,
-            mono_normal: &self.mono_normal,
-            stats: &self.stats,
-        }
     }
 }
 
@@ -92,6 +63,9 @@ pub fn scene(n: &mut Numbers<'_>) -> Option<SceneData> {
     let range = DepthRange::new(n.f32(), n.f32()).ok()?;
     Some(SceneData {
         images,
+        views,
+        height: H,
+        width: W,
         cameras,
         range,
         interval: n.f32(),
@@ -104,8 +78,8 @@ pub fn scene(n: &mut Numbers<'_>) -> Option<SceneData> {
         mono_normal: (0..3 * plane)
             .map(|i| if i >= 2 * plane { -1.0 } else { 0.0 })
             .collect(),
+        normals_normalised: 0,
         stats,
-        views,
     })
 }
 

@@ -205,8 +205,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         if !done.insert((r.set.clone(), r.view, r.name.clone())) {
             continue; // the same reference in two pair entries
         }
+        // Non-finite depths come back as the kernel's `NonFiniteOutput`, naming the stage.
         let view = run_view(&weights, sample, &config, threads)
-            .and_then(|out| check_finite(&out).map(|()| out))
             .and_then(|out| write_outputs(&args.out, r, &out, options).map(|()| out));
         match view {
             Ok(out) => {
@@ -271,20 +271,6 @@ pub struct FailedView {
     pub view: String,
     /// The error, as printed.
     pub error: String,
-}
-
-/// A view whose depth is not finite everywhere failed: the network met input it cannot
-/// resolve (absurd priors, ranges or weights), and writing those maps would score garbage.
-fn check_finite(out: &Stitched) -> Result<()> {
-    let bad = out.depth_ref.iter().filter(|v| !v.is_finite()).count();
-    if bad == 0 {
-        return Ok(());
-    }
-    Err(SimError::Usage(format!(
-        "{bad} of {} depth pixels are not finite (check the view's depth range, priors and the \
-         weights)",
-        out.depth_ref.len()
-    )))
 }
 
 /// One line per view: its name, tiles and time.
