@@ -5,13 +5,15 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 
-TIMEOUT_S="${TIMEOUT_S:-60}"
+# The two network tiles take about 27 G instructions each: 80 s under QEMU on the 2-core VM.
+TIMEOUT_S="${TIMEOUT_S:-900}"
 # Fewest passed checks a good run may report: every line `Report::check`/`within` records in a
 # passing run of `checks::CHECKS` (firmware/src/checks.rs): camera validation 7, homography 3
 # (source views), depth to normal 4 (maps), weight dot products 3 (dtypes), operator chain 3 x
-# 10 (blob parse, 7 stages, arena run, corrupted copy), arena sizing 3 = 50. A tally below it
-# means checks were dropped or stopped early; raise it when a check is added.
-MIN_PASSED=50
+# 10 (blob parse, 7 stages, arena run, corrupted copy), arena sizing 3, network tile 2 x 6
+# (blob, D_ref, stage depths, stage ranges, confidence, arena) = 62. A tally below it means
+# checks were dropped or stopped early; raise it when a check is added.
+MIN_PASSED=62
 ELF=target/thumbv7em-none-eabihf/release/adr-mvs-firmware
 
 if ! command -v qemu-system-arm >/dev/null 2>&1; then
@@ -31,7 +33,9 @@ fi
 log="$(mktemp)"
 trap 'rm -f "$log"' EXIT
 set +e
-timeout "$TIMEOUT_S" qemu-system-arm -cpu cortex-m7 -machine mps2-an500 -nographic \
+# -icount shift=0: virtual time advances 1 ns per instruction, so the firmware's SysTick
+# clock counts instructions (src/clock.rs).
+timeout "$TIMEOUT_S" qemu-system-arm -cpu cortex-m7 -machine mps2-an500 -nographic -icount shift=0 \
     -semihosting-config enable=on,target=native -kernel "$ELF" </dev/null | tee "$log"
 status="${PIPESTATUS[0]}"
 set -e

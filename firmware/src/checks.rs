@@ -30,6 +30,12 @@ pub const CHECKS: &[(&str, Check)] = &[
     ("operator chain, f16 blob", |a, r| chain_check(a, r, 1)),
     ("operator chain, int8 blob", |a, r| chain_check(a, r, 2)),
     ("arena sizing", arena_sizing),
+    ("network tile, edge f16 blob", |a, r| {
+        crate::tile::network_tile(a, r, 0)
+    }),
+    ("network tile, edge int8 blob", |a, r| {
+        crate::tile::network_tile(a, r, 1)
+    }),
 ];
 
 /// Arena use of [`depth_to_normal_maps`]: one depth map and its normals.

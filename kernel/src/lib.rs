@@ -12,7 +12,7 @@
 //! - [`geometry`]: cameras, projection, homographies, depth-to-normal.
 //! - [`math`]: no_std elementary functions with measured accuracy.
 //! - [`simd`]: instruction-set variants of the hot loops and the choice between them.
-//! - [`profile`]: block and MAC hooks for a host profiler (no-ops on bare metal).
+//! - [`profile`]: block and MAC hooks for a profiler (on bare metal with the `profile` feature).
 //! - [`error`]: the error types.
 #![cfg_attr(not(test), no_std)]
 #![deny(missing_docs)]

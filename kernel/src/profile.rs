@@ -1,9 +1,13 @@
-//! Hooks for a host profiler (`adr-mvs run --profile`): the network tells a caller-installed
-//! function when each block starts and ends and how many multiply-accumulates its operators
-//! do, so the host can time the blocks with its own clock.
+//! Hooks for a profiler (`adr-mvs run --profile`, the firmware's per-block instruction
+//! counts): the network tells a caller-installed function when each block starts and ends and
+//! how many multiply-accumulates its operators do, so the caller can time the blocks with its
+//! own clock.
 //!
-//! With the `std` feature a hook is installed once per process ([`set_hook`]); without it
-//! (bare metal) every call here compiles to nothing. The kernel never reads a clock itself.
+//! With the `std` feature a hook is installed once per process ([`set_hook`]). On bare metal
+//! the `profile` feature provides the same [`set_hook`], kept behind a `critical-section`
+//! mutex (the board crate supplies the implementation, e.g. cortex-m's single-core one);
+//! without either feature every call here compiles to nothing. The kernel never reads a
+//! clock itself.
 
 /// The network blocks a profile is split into.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -65,7 +69,7 @@ pub enum Event {
 }
 
 /// Installs `hook` for the rest of the process; `false` if one was installed already (the
-/// first stays). Only with the `std` feature.
+/// first stays). With the `std` or the `profile` feature.
 #[cfg(feature = "std")]
 pub fn set_hook(hook: fn(Event)) -> bool {
     HOOK.set(hook).is_ok()
@@ -74,14 +78,55 @@ pub fn set_hook(hook: fn(Event)) -> bool {
 #[cfg(feature = "std")]
 static HOOK: std::sync::OnceLock<fn(Event)> = std::sync::OnceLock::new();
 
+#[cfg(feature = "std")]
+#[inline(always)]
+fn hook() -> Option<fn(Event)> {
+    HOOK.get().copied()
+}
+
+/// Installs `hook` for the rest of the program; `false` if one was installed already (the
+/// first stays). With the `std` or the `profile` feature.
+#[cfg(all(feature = "profile", not(feature = "std")))]
+pub fn set_hook(hook: fn(Event)) -> bool {
+    critical_section::with(|cs| {
+        let slot = BARE_HOOK.borrow(cs);
+        if slot.get().is_some() {
+            return false;
+        }
+        slot.set(Some(hook));
+        true
+    })
+}
+
+// A `Cell` behind a critical section: bare-metal targets such as thumbv7em have no
+// `OnceLock`, and a function pointer cannot live in an atomic without unsafe code.
+#[cfg(all(feature = "profile", not(feature = "std")))]
+static BARE_HOOK: critical_section::Mutex<core::cell::Cell<Option<Hook>>> =
+    critical_section::Mutex::new(core::cell::Cell::new(None));
+
+/// What [`set_hook`] installs.
+#[cfg(all(feature = "profile", not(feature = "std")))]
+type Hook = fn(Event);
+
+#[cfg(all(feature = "profile", not(feature = "std")))]
+#[inline(always)]
+fn hook() -> Option<fn(Event)> {
+    // The hook runs after the critical section ends, so it may read timers whose wrap
+    // interrupts must be able to fire.
+    critical_section::with(|cs| BARE_HOOK.borrow(cs).get())
+}
+
+#[cfg(not(any(feature = "std", feature = "profile")))]
+#[inline(always)]
+fn hook() -> Option<fn(Event)> {
+    None
+}
+
 #[inline(always)]
 fn emit(event: Event) {
-    #[cfg(feature = "std")]
-    if let Some(hook) = HOOK.get() {
+    if let Some(hook) = hook() {
         hook(event);
     }
-    #[cfg(not(feature = "std"))]
-    let _ = event;
 }
 
 /// A block in progress; its end is reported when it is dropped (also on an early `?`).
@@ -107,13 +152,10 @@ pub(crate) fn span(block: Block, stage: Option<usize>) -> Span {
 /// sizes; only meaningful as a profile figure).
 #[inline(always)]
 pub(crate) fn macs(factors: &[usize]) {
-    #[cfg(feature = "std")]
-    if HOOK.get().is_some() {
+    if let Some(hook) = hook() {
         let n = factors
             .iter()
             .fold(1u64, |a, &f| a.saturating_mul(f as u64));
-        emit(Event::Macs(n));
+        hook(Event::Macs(n));
     }
-    #[cfg(not(feature = "std"))]
-    let _ = factors;
 }
