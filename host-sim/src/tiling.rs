@@ -21,7 +21,9 @@ use adr_mvs_kernel::blob::{Blob, ModelConfig};
 use adr_mvs_kernel::error::{Error as KernelError, TileError};
 use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3};
 use adr_mvs_kernel::net::blend::BlendBand;
-use adr_mvs_kernel::net::forward::{forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage};
+use adr_mvs_kernel::net::forward::{
+    forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage, SIZE_DIVISOR,
+};
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
 use adr_mvs_kernel::net::tile::{Rect, TileGrid, TileSpec};
@@ -235,31 +237,34 @@ pub struct SceneData {
 impl SceneData {
     /// Loads the reference and its sources of `sample`.
     ///
+    /// Images whose sides are not multiples of 16 (the network's [`SIZE_DIVISOR`]) are padded
+    /// on the right and at the bottom to the next multiple by repeating the last column and
+    /// row (images, mono depth and normals alike; the principal point does not move), so
+    /// [`SceneData::width`] and [`SceneData::height`] are the padded size; the statistics and
+    /// the mono range are the unpadded images'. Crop the outputs back with
+    /// [`Stitched::cropped`] to the reference's own size.
+    ///
     /// # Errors
-    /// The dataset loaders' errors (missing priors included); `Format` naming the file for a
-    /// reference whose sides are not multiples of 16, a source whose size differs from the
-    /// reference, a camera or range the kernel rejects, or a mono depth with a non-finite
-    /// pixel or a span too wide for f32 (its inverse-depth normalisation would overflow).
+    /// The dataset loaders' errors (missing priors included); `Format` naming the file for an
+    /// empty reference, a source whose size differs from the reference, a camera or range the
+    /// kernel rejects, or a mono depth with a non-finite pixel or a span too wide for f32
+    /// (its inverse-depth normalisation would overflow).
     pub fn from_sample(sample: &Sample) -> Result<Self> {
         let r = &sample.reference;
         let (w, h) = (r.width, r.height);
-        let d = adr_mvs_kernel::net::forward::SIZE_DIVISOR;
-        if !w.is_multiple_of(d) || !h.is_multiple_of(d) || w == 0 || h == 0 {
-            // The kernel says the same without the file; name it and what would fit.
-            return Err(SimError::format(
-                &r.image,
-                format!(
-                    "image is {w}x{h}; the network needs both sides positive multiples of {d} \
-                     (crop to {}x{}, shifting the principal point in the camera file by the \
-                     pixels removed on the left and top)",
-                    w / d * d,
-                    h / d * d
-                ),
-            ));
+        if w == 0 || h == 0 {
+            return Err(SimError::format(&r.image, format!("image is {w}x{h}")));
         }
+        let (pw, ph) = (
+            w.next_multiple_of(SIZE_DIVISOR),
+            h.next_multiple_of(SIZE_DIVISOR),
+        );
         let plane = w * h;
+        let padded_plane = pw * ph;
         let views: Vec<&ViewRecord> = std::iter::once(r).chain(&sample.sources).collect();
-        let mut images: Vec<f32> = reserved_vec(views.len() * 3 * plane, "the scene's images")?;
+        let mut images: Vec<f32> =
+            reserved_vec(views.len() * 3 * padded_plane, "the scene's images")?;
+        let mut planar: Vec<f32> = reserved_vec(3 * plane, "an image's planes")?;
         let mut cameras = Vec::with_capacity(views.len());
         let mut stats = Vec::with_capacity(views.len());
         for v in &views {
@@ -275,9 +280,9 @@ impl SceneData {
                 ));
             }
             let img = v.load_image()?;
-            let start = images.len();
+            planar.clear();
             for c in 0..3 {
-                images.extend(
+                planar.extend(
                     img.data
                         .iter()
                         .skip(c)
@@ -285,11 +290,18 @@ impl SceneData {
                         .map(|&p| f32::from(p) / 255.0),
                 );
             }
-            let planar = &images[start..];
             stats.push(
-                ImageStats::of(planar, h, w)
+                ImageStats::of(&planar, h, w)
                     .map_err(|e| SimError::format(&v.image, e.to_string()))?,
             );
+            for c in 0..3 {
+                pad_plane(
+                    &planar[c * plane..(c + 1) * plane],
+                    (w, h),
+                    (pw, ph),
+                    &mut images,
+                );
+            }
             cameras.push(kernel_camera(v)?);
         }
         if r.d_max > MAX_DEPTH_M {
@@ -352,19 +364,24 @@ impl SceneData {
                 unit.len()
             );
         }
-        let mut mono_normal = reserved_vec(3 * plane, "the mono normals")?;
+        let mut mono_normal = reserved_vec(3 * padded_plane, "the mono normals")?;
+        let mut channel = reserved_vec(plane, "a mono normal channel")?;
         for c in 0..3 {
-            mono_normal.extend(unit.iter().map(|n| n[c]));
+            channel.clear();
+            channel.extend(unit.iter().map(|n| n[c]));
+            pad_plane(&channel, (w, h), (pw, ph), &mut mono_normal);
         }
+        let mut mono_depth = reserved_vec(padded_plane, "the mono depth")?;
+        pad_plane(&mono.data, (w, h), (pw, ph), &mut mono_depth);
         Ok(SceneData {
             images,
             views: views.len(),
-            height: h,
-            width: w,
+            height: ph,
+            width: pw,
             cameras,
             range,
             interval: r.interval as f32,
-            mono_depth: mono.data,
+            mono_depth,
             mono_range: MonoRange {
                 r_min: lo,
                 r_max: hi,
@@ -391,6 +408,19 @@ impl SceneData {
             mono_normal: &self.mono_normal,
             stats: &self.stats,
         }
+    }
+}
+
+/// Appends the `(w, h)` plane `src` to `out` as a `(pw, ph)` plane (`pw >= w`, `ph >= h`),
+/// repeating its last column and last row into the padding.
+fn pad_plane(src: &[f32], (w, h): (usize, usize), (pw, ph): (usize, usize), out: &mut Vec<f32>) {
+    for row in src
+        .chunks_exact(w)
+        .chain(src.chunks_exact(w).skip(h - 1).cycle().take(ph - h))
+    {
+        out.extend_from_slice(row);
+        let last = row[w - 1];
+        out.extend(std::iter::repeat_n(last, pw - w));
     }
 }
 
@@ -625,6 +655,48 @@ impl Stitched {
                 .map(|c| [2 * c.x0, 2 * c.y0, 2 * c.w, 2 * c.h])
                 .collect(),
         }
+    }
+
+    /// These maps cut to the top-left `width x height` (full resolution; the half-resolution
+    /// maps to `width / 2 x height / 2`): the outputs of a scene [`SceneData::from_sample`]
+    /// padded, back at the image's own size. Sizes at or above the current ones change
+    /// nothing.
+    pub fn cropped(mut self, width: usize, height: usize) -> Stitched {
+        let (w, h) = (width.min(self.width), height.min(self.height));
+        if (w, h) == (self.width, self.height) {
+            return self;
+        }
+        fn cut<T: Copy>(map: &mut Vec<T>, from_w: usize, (w, h): (usize, usize)) {
+            let kept: Vec<T> = map
+                .chunks_exact(from_w.max(1))
+                .take(h)
+                .flat_map(|row| &row[..w])
+                .copied()
+                .collect();
+            *map = kept;
+        }
+        let half_from = self.width / 2;
+        let half = (w / 2, h / 2);
+        cut(&mut self.depth_ref, self.width, (w, h));
+        cut(&mut self.confidence, half_from, half);
+        for m in self.depth.iter_mut().chain(self.range.iter_mut()) {
+            cut(m, half_from, half);
+        }
+        cut(&mut self.coverage, half_from, half);
+        // Cores reaching into the padding end at the image's edge.
+        self.cores = self
+            .cores
+            .iter()
+            .filter(|c| c.x0 < half.0 && c.y0 < half.1)
+            .map(|c| Rect {
+                w: c.w.min(half.0 - c.x0),
+                h: c.h.min(half.1 - c.y0),
+                ..*c
+            })
+            .collect();
+        self.width = w;
+        self.height = h;
+        self
     }
 
     /// Maps of a `width x height` image, all NaN, or `Usage` if the machine cannot hold them.

@@ -9,12 +9,13 @@ mod support;
 use adr_mvs_host_sim::cli::eval::{core_grid_path, evaluate, prediction_path};
 use adr_mvs_host_sim::cli::plan::plan_rows;
 use adr_mvs_host_sim::cli::run::{run, RunArgs, TileArgs};
-use adr_mvs_host_sim::dataset::{load_depth_png, load_image};
+use adr_mvs_host_sim::dataset::{load_depth_png, load_image, Dataset};
 use adr_mvs_host_sim::seams::CoreGrid;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use adr_mvs_host_sim::tiling::TileConfig;
+use adr_mvs_host_sim::tiling::{SceneData, TileConfig};
 use adr_mvs_host_sim::{pfm, SimError};
 use adr_mvs_kernel::blob::ModelConfig;
+use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::tiled::tile_plan;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -280,7 +281,7 @@ fn an_output_folder_that_cannot_be_written_is_reported_before_any_view_runs() {
 }
 
 #[test]
-fn an_image_size_the_network_cannot_take_names_the_file_both_sides_and_a_fit() {
+fn an_image_size_that_is_not_a_multiple_of_16_is_padded_and_cropped_back() {
     let dir = TempDir::new("size16");
     let data = dir.0.join("data");
     let cfg = SynthConfig {
@@ -290,23 +291,48 @@ fn an_image_size_the_network_cannot_take_names_the_file_both_sides_and_a_fit() {
         ..SynthConfig::test_preset()
     };
     write_dataset(&cfg, &data, |_| {}).unwrap();
-    // Every view fails the same way; each is reported, the first in the closing error.
-    let err = run(&args(&data, &dir.0.join("out"))).unwrap_err();
-    let text = err.to_string();
-    assert!(
-        matches!(
-            err,
-            SimError::ViewsFailed {
-                failed: 3,
-                total: 3,
-                ..
-            }
-        ),
-        "{err:?}"
-    );
-    assert!(text.contains("Images/scene000/0/000000.png"), "{text}");
-    assert!(text.contains("72x50"), "{text}");
-    assert!(text.contains("crop to 64x48"), "{text}");
+
+    // The scene the kernel sees: padded to 80 x 64 by repeating the last column and row,
+    // with the statistics of the unpadded image.
+    let ds = Dataset::open(&data, 3).unwrap();
+    let scene = SceneData::from_sample(&ds.samples[0]).unwrap();
+    assert_eq!((scene.width, scene.height), (80, 64));
+    let (pw, ph) = (80, 64);
+    let image = load_image(&ds.samples[0].reference.image).unwrap();
+    let red = |x: usize, y: usize| f32::from(image.data[3 * (y * 72 + x)]) / 255.0;
+    for y in 0..ph {
+        for x in 0..pw {
+            let want = red(x.min(71), y.min(49));
+            assert_eq!(scene.images[y * pw + x], want, "pixel ({x}, {y})");
+        }
+    }
+    let mut planes = vec![0.0f32; 3 * 72 * 50];
+    for (i, px) in image.data.chunks_exact(3).enumerate() {
+        for c in 0..3 {
+            planes[c * 72 * 50 + i] = f32::from(px[c]) / 255.0;
+        }
+    }
+    assert_eq!(scene.stats[0], ImageStats::of(&planes, 50, 72).unwrap());
+    let mono_row_49 = &scene.mono_depth[49 * pw..50 * pw];
+    assert_eq!(&scene.mono_depth[63 * pw..64 * pw], mono_row_49);
+
+    // The outputs come back at the image's own size, finite, and eval scores them.
+    let out = dir.0.join("out");
+    run(&args(&data, &out)).unwrap();
+    let r = &ds.samples[0].reference;
+    let depth = pfm::read(prediction_path(&out, &r.set, r.view, &r.name, "pfm")).unwrap();
+    assert_eq!((depth.width, depth.height), (72, 50));
+    assert!(depth.data.iter().all(|v| v.is_finite()));
+    let conf = pfm::read(
+        out.join("Confidence")
+            .join(&r.set)
+            .join(r.view.to_string())
+            .join(format!("{}.pfm", r.name)),
+    )
+    .unwrap();
+    assert_eq!((conf.width, conf.height), (36, 25));
+    let eval = evaluate(&out, &data, false).unwrap();
+    assert!(eval.mean.mae_m.is_finite(), "{:?}", eval.mean);
 }
 
 #[test]

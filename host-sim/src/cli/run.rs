@@ -309,7 +309,8 @@ pub fn run_view(
         bar.update(d, t)
     });
     bar.finish();
-    out
+    // The scene was padded to multiples of 16 where the image is not: back to its own size.
+    out.map(|s| s.cropped(r.width, r.height))
 }
 
 /// A one-line progress bar on stderr: `label [#####.....] done/total tiles`.
