@@ -19,8 +19,9 @@ mkdir -p "$work"
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER="${CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER:-aarch64-linux-gnu-gcc}"
 cargo build --release --quiet -p adr-mvs-host-sim
 cargo build --release --quiet -p adr-mvs-host-sim --target aarch64-unknown-linux-gnu
-host=target/release/adr-mvs
-arm=target/aarch64-unknown-linux-gnu/release/adr-mvs
+target_dir="${CARGO_TARGET_DIR:-target}"
+host="$target_dir/release/adr-mvs"
+arm="$target_dir/aarch64-unknown-linux-gnu/release/adr-mvs"
 
 # 256 x 128, 3 views; only the middle view as reference (pair.txt), so QEMU's user mode,
 # about 80 times slower than the host, takes about a minute.
