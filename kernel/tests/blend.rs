@@ -425,3 +425,51 @@ fn misuse_is_a_typed_error() {
     ));
     assert_eq!(rows.all().len(), BLEND_CHANNELS * gw * 4);
 }
+
+#[test]
+fn a_band_resumed_after_every_call_matches_one_kept_alive() {
+    for (grid, _) in grids() {
+        let (gw, gh) = grid.grid_size();
+        let (cols, rows) = grid.dims();
+        let tiles: Vec<TileSpec> = grid.iter().collect();
+        let whole = blend_whole(&tiles, &tile_field, (gw, gh), f32::NAN);
+        let band_rows = grid.band_rows();
+        let mut memory = vec![f32::NAN; BlendBand::elems(gw, band_rows)];
+        let mut top = BlendBand::new(&mut memory, gw, gh, band_rows)
+            .unwrap()
+            .top();
+        let mut rolled = Owned::filled(gw, gh, -1.0);
+        for r in 0..rows {
+            for c in 0..cols {
+                let t = tiles[r * cols + c];
+                let mut o = tile_field(&t);
+                // A fresh borrow for every call, as the C API makes one.
+                let mut band = BlendBand::resume(&mut memory, gw, gh, band_rows, top).unwrap();
+                band.add(&t, &o.outputs()).unwrap();
+            }
+            let until = grid.rows_final_after(r);
+            let mut chunk = Owned::filled(gw, until - top, -1.0);
+            let mut band = BlendBand::resume(&mut memory, gw, gh, band_rows, top).unwrap();
+            band.take_rows(until, &mut chunk.outputs()).unwrap();
+            let n = (until - top) * gw;
+            rolled.confidence[top * gw..top * gw + n].copy_from_slice(&chunk.confidence);
+            for k in 0..3 {
+                rolled.depth[k][top * gw..top * gw + n].copy_from_slice(&chunk.depth[k]);
+                rolled.range[k][top * gw..top * gw + n].copy_from_slice(&chunk.range[k]);
+            }
+            rolled.depth_ref[4 * top * gw..4 * top * gw + 4 * n].copy_from_slice(&chunk.depth_ref);
+            top = band.top();
+        }
+        assert_eq!(top, gh);
+        let (a, b) = (whole.all(), rolled.all());
+        assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+    }
+    // Misuse: past the grid, a zero band, too little memory.
+    let mut memory = vec![0.0; BlendBand::elems(8, 4)];
+    assert!(matches!(
+        BlendBand::resume(&mut memory, 8, 8, 4, 8),
+        Err(Error::Tile(TileError::OutsideBand { .. }))
+    ));
+    assert!(BlendBand::resume(&mut memory, 8, 8, 0, 0).is_err());
+    assert!(BlendBand::resume(&mut memory, 9, 8, 4, 0).is_err());
+}

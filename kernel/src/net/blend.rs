@@ -119,6 +119,57 @@ impl<'m> BlendBand<'m> {
         })
     }
 
+    /// The band that [`BlendBand::new`] (or an earlier `resume`) made with these parameters in
+    /// `memory`, after [`take_rows`](BlendBand::take_rows) moved its first row to `top`:
+    /// picks the band up again without clearing it. For callers that cannot keep the borrow
+    /// between tiles (the C API keeps `top` in a plain struct and the memory with the
+    /// caller); memory that is not such a band gives wrong values, never unsafety.
+    ///
+    /// # Errors
+    /// As [`BlendBand::new`]; `Tile(OutsideBand)` if `top` is past the grid's last row.
+    pub fn resume(
+        memory: &'m mut [f32],
+        grid_w: usize,
+        grid_h: usize,
+        rows: usize,
+        top: usize,
+    ) -> Result<Self> {
+        if grid_w == 0 || grid_h == 0 {
+            return Err(TileError::ZeroSize { what: "blend grid" }.into());
+        }
+        if rows == 0 {
+            return Err(TileError::ZeroSize { what: "blend band" }.into());
+        }
+        if rows > grid_h {
+            return Err(ShapeError::Unsupported {
+                what: "blend band taller than the grid",
+                got: rows,
+            }
+            .into());
+        }
+        if top >= grid_h {
+            return Err(TileError::OutsideBand {
+                need_start: top,
+                need_end: top,
+                band_start: 0,
+                band_end: grid_h,
+            }
+            .into());
+        }
+        let need = Self::elems(grid_w, rows);
+        let have = memory.len();
+        let memory = memory
+            .get_mut(..need)
+            .ok_or(ShapeError::ScratchTooSmall { need, have })?;
+        Ok(BlendBand {
+            memory,
+            grid_w,
+            grid_h,
+            rows,
+            top,
+        })
+    }
+
     /// The first grid row the band holds (every row above it has been taken).
     pub const fn top(&self) -> usize {
         self.top

@@ -1,0 +1,254 @@
+/*
+ * The ADR-MVS kernel from C: one view, tile by tile, blended in row bands, as a firmware
+ * loop would run it (docs/integration.md). Host example: the inputs come from files that
+ * `cargo run -p adr-mvs-capi --example export_scene` writes; the library itself allocates
+ * nothing (this program owns every buffer).
+ *
+ * Usage: tile_loop BLOB SCENE_DIR OUT_PFM
+ * Writes D_ref (full resolution, metres) as a PFM; exits 0 on success, 1 on any error,
+ * printing the library's status text.
+ */
+#include "adr_mvs.h"
+
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* The host default tile configuration (`adr-mvs run` without tile options). */
+#define CORE 48
+#define HALO 24
+#define OVERLAP 12
+#define SOURCE_EXTRA 384
+#define DEPTH_MARGIN 0.5f
+#define VIEWS 3
+
+static int fail(const char *what, AdrStatus status) {
+    fprintf(stderr, "tile_loop: %s: %s (status %d)\n", what, adr_status_message((int32_t)status),
+            (int)status);
+    return 1;
+}
+
+/* Reads a whole file into 16-byte aligned memory; returns NULL on failure. */
+static void *read_file(const char *path, size_t *len) {
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        perror(path);
+        return NULL;
+    }
+    if (fseek(f, 0, SEEK_END) != 0) {
+        fclose(f);
+        return NULL;
+    }
+    long n = ftell(f);
+    rewind(f);
+    if (n <= 0) {
+        fprintf(stderr, "tile_loop: %s is empty\n", path);
+        fclose(f);
+        return NULL;
+    }
+    size_t rounded = ((size_t)n + 15) / 16 * 16;
+    void *buf = aligned_alloc(16, rounded);
+    if (buf && fread(buf, 1, (size_t)n, f) != (size_t)n) {
+        free(buf);
+        buf = NULL;
+    }
+    fclose(f);
+    *len = (size_t)n;
+    return buf;
+}
+
+static float *read_floats(const char *dir, const char *name, size_t want) {
+    char path[4096];
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    size_t len = 0;
+    float *v = read_file(path, &len);
+    if (v && len != want * sizeof(float)) {
+        fprintf(stderr, "tile_loop: %s has %zu bytes, want %zu\n", path, len, want * sizeof(float));
+        free(v);
+        return NULL;
+    }
+    return v;
+}
+
+/* Buffers for the outputs of `n` half-resolution pixels. */
+typedef struct {
+    float *mem;
+    AdrOutputs out;
+} Outputs;
+
+static int outputs_alloc(Outputs *o, size_t n) {
+    o->mem = calloc(11 * n, sizeof(float));
+    if (!o->mem) {
+        return 0;
+    }
+    o->out.depth_ref = o->mem;
+    o->out.confidence = o->mem + 4 * n;
+    for (int k = 0; k < 3; k++) {
+        o->out.depth[k] = o->mem + (5 + k) * n;
+        o->out.range[k] = o->mem + (8 + k) * n;
+    }
+    return 1;
+}
+
+static int write_pfm(const char *path, const float *map, uint32_t w, uint32_t h) {
+    FILE *f = fopen(path, "wb");
+    if (!f) {
+        perror(path);
+        return 0;
+    }
+    fprintf(f, "Pf\n%u %u\n-1\n", w, h);
+    for (uint32_t y = h; y-- > 0;) { /* PFM: bottom row first, little-endian (scale < 0) */
+        fwrite(map + (size_t)y * w, sizeof(float), w, f);
+    }
+    return fclose(f) == 0;
+}
+
+int main(int argc, char **argv) {
+    if (argc != 4) {
+        fprintf(stderr, "usage: tile_loop BLOB SCENE_DIR OUT_PFM\n");
+        return 2;
+    }
+    const char *dir = argv[2];
+
+    /* Once per boot: the blob, checked (header, CRC-32, every tensor, bound to the network). */
+    size_t blob_len = 0;
+    uint8_t *blob = read_file(argv[1], &blob_len);
+    if (!blob) {
+        return 1;
+    }
+    AdrStatus s = adr_blob_validate(blob, blob_len);
+    if (s != ADR_STATUS_OK) {
+        return fail("blob", s);
+    }
+    AdrTileLimits limits = {CORE, HALO, SOURCE_EXTRA, DEPTH_MARGIN};
+    size_t arena_len = 0;
+    s = adr_tile_arena_bytes(blob, blob_len, &limits, VIEWS, &arena_len);
+    if (s != ADR_STATUS_OK) {
+        return fail("arena size", s);
+    }
+    uint8_t *arena = aligned_alloc(16, (arena_len + 15) / 16 * 16);
+    if (!arena) {
+        return 1;
+    }
+
+    /* Once per frame: cameras, range, images and priors. */
+    char path[4096];
+    snprintf(path, sizeof path, "%s/scene.txt", dir);
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        perror(path);
+        return 1;
+    }
+    unsigned views = 0, height = 0, width = 0;
+    AdrScene scene;
+    memset(&scene, 0, sizeof scene);
+    AdrCamera cams[ADR_MAX_VIEWS];
+    int ok = fscanf(f, "%u %u %u", &views, &height, &width) == 3 && views == VIEWS &&
+             fscanf(f, "%f %f %f", &scene.d_min, &scene.d_max, &scene.interval) == 3;
+    for (unsigned v = 0; ok && v < views; v++) {
+        AdrCamera *c = &cams[v];
+        ok = fscanf(f, "%f %f %f %f", &c->fx, &c->fy, &c->cx, &c->cy) == 4;
+        for (int i = 0; ok && i < 9; i++) {
+            ok = fscanf(f, "%lf", &c->rotation[i]) == 1;
+        }
+        for (int i = 0; ok && i < 3; i++) {
+            ok = fscanf(f, "%lf", &c->translation[i]) == 1;
+        }
+    }
+    fclose(f);
+    if (!ok) {
+        fprintf(stderr, "tile_loop: %s: cannot read sizes, range and %d cameras\n", path, VIEWS);
+        return 1;
+    }
+    size_t plane = (size_t)height * width;
+    float *images = read_floats(dir, "images.f32", views * 3 * plane);
+    float *mono_depth = read_floats(dir, "mono_depth.f32", plane);
+    float *mono_normal = read_floats(dir, "mono_normal.f32", 3 * plane);
+    if (!images || !mono_depth || !mono_normal) {
+        return 1;
+    }
+    AdrImageStats stats[ADR_MAX_VIEWS];
+    for (unsigned v = 0; v < views; v++) {
+        s = adr_image_stats(images + v * 3 * plane, height, width, &stats[v]);
+        if (s != ADR_STATUS_OK) {
+            return fail("image statistics", s);
+        }
+    }
+    float mono_min = mono_depth[0], mono_max = mono_depth[0];
+    for (size_t i = 1; i < plane; i++) {
+        mono_min = mono_depth[i] < mono_min ? mono_depth[i] : mono_min;
+        mono_max = mono_depth[i] > mono_max ? mono_depth[i] : mono_max;
+    }
+    scene.images = images;
+    scene.views = views;
+    scene.height = height;
+    scene.width = width;
+    scene.cameras = cams;
+    scene.mono_depth = mono_depth;
+    scene.mono_min = mono_min;
+    scene.mono_max = mono_max;
+    scene.mono_inverse = 1;
+    scene.mono_normal = mono_normal;
+    scene.stats = stats;
+
+    /* The grid, a blend band of band_rows rows, one tile's outputs, one band of rows out. */
+    AdrTileGrid grid;
+    s = adr_tile_grid(width, height, CORE, HALO, OVERLAP, &grid);
+    if (s != ADR_STATUS_OK) {
+        return fail("tile grid", s);
+    }
+    size_t band_len = adr_blend_elems(grid.grid_w, grid.band_rows);
+    float *band = malloc(band_len * sizeof(float));
+    AdrBlend blend;
+    if (!band) {
+        return 1;
+    }
+    s = adr_blend_init(band, band_len, &grid, &blend);
+    if (s != ADR_STATUS_OK) {
+        return fail("blend band", s);
+    }
+    size_t side = CORE + 2 * OVERLAP;
+    Outputs tile_out, rows_out;
+    float *depth_ref = malloc(plane * sizeof(float));
+    if (!depth_ref || !outputs_alloc(&tile_out, side * side) ||
+        !outputs_alloc(&rows_out, (size_t)grid.band_rows * grid.grid_w)) {
+        return 1;
+    }
+
+    /* Per tile, row by row: run, blend, and after each row stream out the final rows. */
+    for (uint32_t r = 0; r < grid.rows; r++) {
+        for (uint32_t c = 0; c < grid.cols; c++) {
+            AdrTile tile;
+            s = adr_tile_at(&grid, r * grid.cols + c, &tile);
+            if (s != ADR_STATUS_OK) {
+                return fail("tile", s);
+            }
+            s = adr_run_tile(blob, blob_len, &scene, &grid, &tile, &limits, arena, arena_len,
+                             &tile_out.out);
+            if (s != ADR_STATUS_OK) {
+                fprintf(stderr, "tile_loop: tile %u of row %u\n", c, r);
+                return fail("run_tile", s);
+            }
+            s = adr_blend_add(band, band_len, &blend, &grid, &tile, &tile_out.out);
+            if (s != ADR_STATUS_OK) {
+                return fail("blend add", s);
+            }
+        }
+        uint32_t top = blend.top;
+        uint32_t until = adr_tile_rows_final_after(&grid, r);
+        s = adr_blend_take_rows(band, band_len, &blend, until, &rows_out.out);
+        if (s != ADR_STATUS_OK) {
+            return fail("blend take rows", s);
+        }
+        /* D_ref of half-res rows top..until is full-res rows 2 top..2 until. */
+        memcpy(depth_ref + (size_t)2 * top * width, rows_out.out.depth_ref,
+               (size_t)4 * (until - top) * grid.grid_w * sizeof(float));
+    }
+    if (!write_pfm(argv[3], depth_ref, width, height)) {
+        return 1;
+    }
+    printf("tile_loop: %u tiles (%u x %u), arena %zu bytes, band %zu floats -> %s\n", grid.count,
+           grid.cols, grid.rows, arena_len, band_len, argv[3]);
+    return 0;
+}
