@@ -14,7 +14,7 @@ TIMEOUT_S="${TIMEOUT_S:-900}"
 # (blob, D_ref, stage depths, stage ranges, confidence, arena) = 62. A tally below it means
 # checks were dropped or stopped early; raise it when a check is added.
 MIN_PASSED=62
-ELF=target/thumbv7em-none-eabihf/release/adr-mvs-firmware
+ELF="${CARGO_TARGET_DIR:-target}/thumbv7em-none-eabihf/release/adr-mvs-firmware"
 
 if ! command -v qemu-system-arm >/dev/null 2>&1; then
     echo "run.sh: qemu-system-arm not found (Debian: apt-get install qemu-system-arm)" >&2
