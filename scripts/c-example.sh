@@ -4,8 +4,15 @@
 # system C compiler against the header, runs a small synthetic view tile by tile with the
 # blend band and must give the depth `adr-mvs run` writes for it (within TOL metres).
 #
-# Needs: cc, python3, cbindgen (`cargo install cbindgen --locked`; .ci/run installs it) and
-# the thumbv7em-none-eabihf Rust target. Usage: scripts/c-example.sh [WORKDIR]
+# Then the same loop (examples/c/view_loop.c) cross-compiled with arm-none-eabi-gcc, linked
+# with the bare-metal staticlib into a QEMU mps2-an500 image (examples/c/board/), runs a
+# 64x32 view on the emulated Cortex-M7 and must give `adr-mvs run`'s depth on the portable
+# path (the one the board compiles).
+#
+# Needs: cc, python3, cbindgen (`cargo install cbindgen --locked`), the thumbv7em-none-eabihf
+# Rust target, arm-none-eabi-gcc with newlib (Debian gcc-arm-none-eabi
+# libnewlib-arm-none-eabi) and qemu-system-arm; .ci/run installs them.
+# Usage: scripts/c-example.sh [WORKDIR]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -44,7 +51,7 @@ fi
 
 echo "-- examples/c/tile_loop.c with ${CC:-cc}"
 "${CC:-cc}" -std=c11 -O2 -Wall -Wextra -Werror -pedantic -I capi/include \
-    examples/c/tile_loop.c "$target_dir/release/libadr_mvs.a" -lm -lpthread -ldl \
+    examples/c/tile_loop.c examples/c/view_loop.c "$target_dir/release/libadr_mvs.a" -lm -lpthread -ldl \
     -o "$work/tile_loop"
 
 echo "-- a 256x128 synthetic view: the C loop against adr-mvs run"
@@ -56,8 +63,9 @@ printf '1\n1\n2 0 2\n' >"$work/data/pair.txt"
 "$target_dir/release/examples/export_scene" "$work/data" 0 "$work/scene"
 "$work/tile_loop" models/edge.f32.blob "$work/scene" "$work/c_depth.pfm"
 
-python3 - "$work/host/Depths/scene000/1/000000.pfm" "$work/c_depth.pfm" "$TOL" <<'PY'
-"""Compare the two depth maps pixel by pixel."""
+compare() {
+python3 - "$@" <<'PY'
+"""Compare a PFM (bottom row first) with a PFM or a raw top-row-first f32 map."""
 import struct
 import sys
 
@@ -69,7 +77,18 @@ def read_pfm(path):
         scale = float(f.readline())
         return (w, h), struct.unpack(("<" if scale < 0 else ">") + f"{w * h}f", f.read(4 * w * h))
 
-(size_a, a), (size_b, b) = read_pfm(sys.argv[1]), read_pfm(sys.argv[2])
+def read_raw_top_first(path, size):
+    w, h = size
+    with open(path, "rb") as f:
+        v = struct.unpack(f"<{w * h}f", f.read())
+    return size, [x for y in range(h - 1, -1, -1) for x in v[y * w:(y + 1) * w]]
+
+label = sys.argv[4]
+size_a, a = read_pfm(sys.argv[1])
+if sys.argv[2].endswith(".pfm"):
+    size_b, b = read_pfm(sys.argv[2])
+else:
+    size_b, b = read_raw_top_first(sys.argv[2], size_a)
 tol = float(sys.argv[3])
 if size_a != size_b:
     sys.exit(f"sizes differ: adr-mvs run {size_a}, C {size_b}")
@@ -78,8 +97,36 @@ if any(d != d for d in diff):
     sys.exit("a pixel is finite in one map and not in the other")
 worst = max(diff)
 same = sum(1 for d in diff if d == 0)
-print(f"C tile loop against adr-mvs run: {size_a[0]}x{size_a[1]} px, max |difference| {worst:.3g} m, "
+print(f"{label} against adr-mvs run: {size_a[0]}x{size_a[1]} px, max |difference| {worst:.3g} m, "
       f"{same} of {len(diff)} pixels identical (tolerance {tol})")
 if worst > tol:
-    sys.exit(f"the C loop's depth differs from adr-mvs run by {worst:.3g} m")
+    sys.exit(f"{label}: the depth differs from adr-mvs run by {worst:.3g} m")
 PY
+}
+compare "$work/host/Depths/scene000/1/000000.pfm" "$work/c_depth.pfm" "$TOL" "C tile loop (host)"
+
+echo "-- the same loop on QEMU mps2-an500 (Cortex-M7): arm-none-eabi-gcc + the bare-metal staticlib"
+board="$work/board"
+rm -rf "$board"
+mkdir -p "$board"
+"$host" synth --scenes 1 --views 3 --width 64 --height 32 --seed 5 --out "$board/data" >/dev/null 2>&1
+printf '1\n1\n2 0 2\n' >"$board/data/pair.txt"
+"$target_dir/release/examples/export_scene" "$board/data" 0 "$board/scene" 2>/dev/null
+python3 examples/c/board/scene_header.py "$board/scene/scene.txt" "$board/scene.h"
+arm-none-eabi-gcc -mcpu=cortex-m7 -mthumb -mfloat-abi=hard -mfpu=fpv5-sp-d16 -O2 -std=c11 \
+    -Wall -Wextra -Werror -ffreestanding -nostartfiles --specs=nosys.specs -Wl,-z,noexecstack \
+    -T examples/c/board/board.ld -I capi/include -I examples/c -I examples/c/board -I "$board" \
+    -DOUT_PATH="\"$board/board_depth.f32\"" -DBLOB_FILE="\"$PWD/models/edge.f32.blob\"" \
+    -DIMAGES_FILE="\"$board/scene/images.f32\"" \
+    -DMONO_DEPTH_FILE="\"$board/scene/mono_depth.f32\"" \
+    -DMONO_NORMAL_FILE="\"$board/scene/mono_normal.f32\"" \
+    examples/c/board/startup.c examples/c/board/board_main.c examples/c/view_loop.c \
+    examples/c/board/inputs.S "$target_dir/thumbv7em-none-eabihf/release/libadr_mvs.a" -lgcc \
+    -o "$board/board.elf"
+arm-none-eabi-size "$board/board.elf"
+timeout 300 qemu-system-arm -cpu cortex-m7 -machine mps2-an500 -nographic \
+    -semihosting-config enable=on,target=native -kernel "$board/board.elf" </dev/null
+ADR_MVS_ISA=portable "$host" run --data "$board/data" --out "$board/host" --no-pictures \
+    --tile-core 16 --halo 8 --overlap 4 --source-extra 64 2>/dev/null | tail -n 1
+compare "$board/host/Depths/scene000/1/000000.pfm" "$board/board_depth.f32" "$TOL" \
+    "C tile loop on the Cortex-M7"

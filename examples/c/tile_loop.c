@@ -4,11 +4,14 @@
  * `cargo run -p adr-mvs-capi --example export_scene` writes; the library itself allocates
  * nothing (this program owns every buffer).
  *
+ * The loop itself is view_loop.c, shared with the bare-metal caller (board/).
+ *
  * Usage: tile_loop BLOB SCENE_DIR OUT_PFM
  * Writes D_ref (full resolution, metres) as a PFM; exits 0 on success, 1 on any error,
  * printing the library's status text.
  */
 #include "adr_mvs.h"
+#include "view_loop.h"
 
 #include <stdint.h>
 #include <stdio.h>
@@ -69,26 +72,6 @@ static float *read_floats(const char *dir, const char *name, size_t want) {
         return NULL;
     }
     return v;
-}
-
-/* Buffers for the outputs of `n` half-resolution pixels. */
-typedef struct {
-    float *mem;
-    AdrOutputs out;
-} Outputs;
-
-static int outputs_alloc(Outputs *o, size_t n) {
-    o->mem = calloc(11 * n, sizeof(float));
-    if (!o->mem) {
-        return 0;
-    }
-    o->out.depth_ref = o->mem;
-    o->out.confidence = o->mem + 4 * n;
-    for (int k = 0; k < 3; k++) {
-        o->out.depth[k] = o->mem + (5 + k) * n;
-        o->out.range[k] = o->mem + (8 + k) * n;
-    }
-    return 1;
 }
 
 static int write_pfm(const char *path, const float *map, uint32_t w, uint32_t h) {
@@ -192,63 +175,36 @@ int main(int argc, char **argv) {
     scene.mono_normal = mono_normal;
     scene.stats = stats;
 
-    /* The grid, a blend band of band_rows rows, one tile's outputs, one band of rows out. */
+    /* The grid and the loop's buffers, then every tile. */
     AdrTileGrid grid;
     s = adr_tile_grid(width, height, CORE, HALO, OVERLAP, &grid);
     if (s != ADR_STATUS_OK) {
         return fail("tile grid", s);
     }
-    size_t band_len = adr_blend_elems(grid.grid_w, grid.band_rows);
-    float *band = malloc(band_len * sizeof(float));
-    AdrBlend blend;
-    if (!band) {
-        return 1;
-    }
-    s = adr_blend_init(band, band_len, &grid, &blend);
-    if (s != ADR_STATUS_OK) {
-        return fail("blend band", s);
-    }
     size_t side = CORE + 2 * OVERLAP;
-    Outputs tile_out, rows_out;
-    float *depth_ref = malloc(plane * sizeof(float));
-    if (!depth_ref || !outputs_alloc(&tile_out, side * side) ||
-        !outputs_alloc(&rows_out, (size_t)grid.band_rows * grid.grid_w)) {
+    ViewBuffers buffers = {
+        .arena = arena,
+        .arena_len = arena_len,
+        .band_len = adr_blend_elems(grid.grid_w, grid.band_rows),
+    };
+    buffers.band = malloc(buffers.band_len * sizeof(float));
+    buffers.tile_out = malloc(11 * side * side * sizeof(float));
+    buffers.rows_out = malloc((size_t)11 * grid.band_rows * grid.grid_w * sizeof(float));
+    buffers.depth_ref = malloc(plane * sizeof(float));
+    if (!buffers.band || !buffers.tile_out || !buffers.rows_out || !buffers.depth_ref) {
         return 1;
     }
-
-    /* Per tile, row by row: run, blend, and after each row stream out the final rows. */
-    for (uint32_t r = 0; r < grid.rows; r++) {
-        for (uint32_t c = 0; c < grid.cols; c++) {
-            AdrTile tile;
-            s = adr_tile_at(&grid, r * grid.cols + c, &tile);
-            if (s != ADR_STATUS_OK) {
-                return fail("tile", s);
-            }
-            s = adr_run_tile(blob, blob_len, &scene, &grid, &tile, &limits, arena, arena_len,
-                             &tile_out.out);
-            if (s != ADR_STATUS_OK) {
-                fprintf(stderr, "tile_loop: tile %u of row %u\n", c, r);
-                return fail("run_tile", s);
-            }
-            s = adr_blend_add(band, band_len, &blend, &grid, &tile, &tile_out.out);
-            if (s != ADR_STATUS_OK) {
-                return fail("blend add", s);
-            }
-        }
-        uint32_t top = blend.top;
-        uint32_t until = adr_tile_rows_final_after(&grid, r);
-        s = adr_blend_take_rows(band, band_len, &blend, until, &rows_out.out);
-        if (s != ADR_STATUS_OK) {
-            return fail("blend take rows", s);
-        }
-        /* D_ref of half-res rows top..until is full-res rows 2 top..2 until. */
-        memcpy(depth_ref + (size_t)2 * top * width, rows_out.out.depth_ref,
-               (size_t)4 * (until - top) * grid.grid_w * sizeof(float));
+    ViewFailure where;
+    s = view_loop(blob, blob_len, &scene, &grid, &limits, &buffers, &where);
+    if (s != ADR_STATUS_OK) {
+        fprintf(stderr, "tile_loop: tile row %u, column %u\n", where.row, where.col);
+        return fail(where.call, s);
     }
+    float *depth_ref = buffers.depth_ref;
     if (!write_pfm(argv[3], depth_ref, width, height)) {
         return 1;
     }
     printf("tile_loop: %u tiles (%u x %u), arena %zu bytes, band %zu floats -> %s\n", grid.count,
-           grid.cols, grid.rows, arena_len, band_len, argv[3]);
+           grid.cols, grid.rows, arena_len, buffers.band_len, argv[3]);
     return 0;
 }
