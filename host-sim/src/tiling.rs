@@ -431,46 +431,59 @@ pub const MAX_DEPTH_M: f64 = 1e7;
 /// Parallax below this (pixels) across the whole depth range cannot be resolved.
 const MIN_RESOLVABLE_PARALLAX_PX: f64 = 0.5;
 
-/// Warnings for a depth range that does not fit the cameras: the parallax `f B / d` of a
-/// point at depth `d` between the reference and a source `B` metres away. If even the
-/// nearest depth gives every source under half a pixel, the range (or the cameras) cannot
-/// be right for stereo; if even the farthest gives every source more than the image width,
-/// the views cannot overlap.
+/// Warnings for a depth range that does not fit the cameras, from the reference's centre
+/// pixel followed along its ray over the range and projected into each source: if even the
+/// source it moves most in moves under half a pixel from `d_min` to `d_max`, depth cannot be
+/// resolved; if at no depth of the range it lands inside any source image, the views cannot
+/// overlap. (Projecting, not `f B / d`: aerial views are tilted towards a common area, so a
+/// centre-to-centre baseline alone says nothing about where the point lands.)
 pub fn parallax_warnings(sample: &Sample) -> Vec<String> {
     let r = &sample.reference;
-    let c = r.camera.center();
-    let baselines: Vec<f64> = sample
-        .sources
-        .iter()
-        .map(|v| {
-            let s = v.camera.center();
-            ((s[0] - c[0]).powi(2) + (s[1] - c[1]).powi(2) + (s[2] - c[2]).powi(2)).sqrt()
-        })
-        .collect();
-    let (Some(&largest), Some(&smallest)) = (
-        baselines.iter().max_by(|a, b| a.total_cmp(b)),
-        baselines.iter().min_by(|a, b| a.total_cmp(b)),
-    ) else {
-        return Vec::new();
+    let cam = &r.camera;
+    let (u, v) = (r.width as f64 / 2.0, r.height as f64 / 2.0);
+    // The world point at depth `d` on the reference's centre ray.
+    let point = |d: f64| -> [f64; 3] {
+        let p = [(u - cam.cx) / cam.f * d, (v - cam.cy) / cam.f * d, d];
+        let q = [p[0] - cam.t[0], p[1] - cam.t[1], p[2] - cam.t[2]];
+        // R^T q: world = R^T (p_cam - t).
+        [0, 1, 2].map(|i| cam.r[0][i] * q[0] + cam.r[1][i] * q[1] + cam.r[2][i] * q[2])
     };
-    let f = r.camera.f;
+    let project = |src: &crate::camera::HostCamera, x: [f64; 3]| -> Option<[f64; 2]> {
+        let p = [0, 1, 2]
+            .map(|i| src.r[i][0] * x[0] + src.r[i][1] * x[1] + src.r[i][2] * x[2] + src.t[i]);
+        (p[2] > 0.0).then(|| [src.f * p[0] / p[2] + src.cx, src.f * p[1] / p[2] + src.cy])
+    };
+    if sample.sources.is_empty() || !(r.d_min > 0.0 && r.d_max >= r.d_min) {
+        return Vec::new();
+    }
+    let depths = [r.d_min, 0.5 * (r.d_min + r.d_max), r.d_max];
+    let mut most = 0.0f64;
+    let mut lands_inside = false;
+    for s in &sample.sources {
+        let hits: Vec<Option<[f64; 2]>> = depths
+            .iter()
+            .map(|&d| project(&s.camera, point(d)))
+            .collect();
+        if let (Some(a), Some(b)) = (hits[0], hits[2]) {
+            most = most.max(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt());
+        }
+        lands_inside |= hits.iter().flatten().any(|p| {
+            (0.0..s.width as f64).contains(&p[0]) && (0.0..s.height as f64).contains(&p[1])
+        });
+    }
     let mut out = Vec::new();
-    let most = f * largest / r.d_min;
     if most < MIN_RESOLVABLE_PARALLAX_PX {
         out.push(format!(
-            "the depth range [{}, {}] m gives at most {most:.3} px of parallax to any source \
-             (largest baseline {largest:.3} m): depth cannot be resolved; check the range and the \
-             cameras",
+            "the depth range [{}, {}] m moves the image centre's point by at most {most:.3} px \
+             in any source: depth cannot be resolved; check the range and the cameras",
             r.d_min, r.d_max
         ));
     }
-    let least = f * smallest / r.d_max;
-    if least > r.width as f64 {
+    if !lands_inside {
         out.push(format!(
-            "the depth range [{}, {}] m gives every source at least {least:.0} px of parallax, \
-             more than the image width {}: the views cannot overlap; check the range and the \
-             cameras",
-            r.d_min, r.d_max, r.width
+            "the image centre's point at depths [{}, {}] m lands in no source image: the views \
+             cannot overlap; check the range and the cameras",
+            r.d_min, r.d_max
         ));
     }
     out

@@ -509,4 +509,26 @@ fn an_absurd_depth_range_is_refused_and_one_the_cameras_cannot_resolve_is_warned
     let ds = Dataset::open(&d, 2).unwrap();
     let w = parallax_warnings(&ds.samples[0]);
     assert!(w.iter().any(|m| m.contains("cannot overlap")), "{w:?}");
+
+    // A small synthetic view whose sources fly a few metres higher or lower: height
+    // differences along the optical axis make no parallax, so nothing is warned (the 3D
+    // distance between the centres once gave "at least 184 px ... cannot overlap" here).
+    let small = d.with_file_name(format!(
+        "{}-small",
+        d.file_name().unwrap().to_string_lossy()
+    ));
+    let cfg = SynthConfig {
+        scenes: 1,
+        width: 64,
+        height: 32,
+        seed: 5,
+        ..SynthConfig::test_preset()
+    };
+    write_dataset(&cfg, &small, |_| {}).unwrap();
+    let ds = Dataset::open(&small, 3).unwrap();
+    for sample in &ds.samples {
+        let w = parallax_warnings(sample);
+        assert!(w.is_empty(), "{w:?}");
+    }
+    let _ = std::fs::remove_dir_all(&small);
 }
