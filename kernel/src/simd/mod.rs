@@ -283,8 +283,15 @@ pub(crate) fn run_task<T: VectorTask>(isa: Isa, task: T) -> Result<T::Output> {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Portable;
 
-/// Rows per tile of the portable GEMM.
+/// Rows per tile of the portable GEMM: 4 x 8 accumulators where the target has 16 vector
+/// registers (SSE2 on x86-64, aarch64); 2 x 8 on 32-bit Arm, whose FPU has 32
+/// single-precision registers in all, so the tile, a row of `w` and the `a` values fit
+/// (5 % fewer instructions per network tile on a Cortex-M7, docs/firmware.md). The tile
+/// shape does not change any output's summation order.
+#[cfg(not(target_arch = "arm"))]
 const PORTABLE_ROWS: usize = 4;
+#[cfg(target_arch = "arm")]
+const PORTABLE_ROWS: usize = 2;
 
 impl Vectors for Portable {
     #[inline(always)]
