@@ -630,6 +630,9 @@ pub struct RunReport {
     pub threads: usize,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
+    /// Full-resolution pixels whose depth came out non-positive and were marked invalid
+    /// ([`Stitched::mark_invalid`]).
+    pub invalid_pixels: usize,
 }
 
 /// Whole-image outputs stitched from the tiles' cores.
@@ -712,6 +715,29 @@ impl Stitched {
         self
     }
 
+    /// Marks the pixels whose D_ref is not positive (the network's candidates are not clamped,
+    /// so where it cannot resolve a pixel it can regress through zero) as invalid: depth 0,
+    /// the value GT depth maps use for "no depth", and confidence 0 on the half-resolution
+    /// pixel that holds them. Counts them in [`RunReport::invalid_pixels`].
+    pub fn mark_invalid(&mut self) {
+        let (w, hw) = (self.width, self.width / 2);
+        let mut count = 0;
+        for (i, d) in self.depth_ref.iter_mut().enumerate() {
+            if *d > 0.0 {
+                continue;
+            }
+            *d = 0.0;
+            count += 1;
+            let (x, y) = (i % w.max(1), i / w.max(1));
+            if let Some(c) = self.confidence.get_mut((y / 2) * hw + x / 2) {
+                if x / 2 < hw {
+                    *c = 0.0;
+                }
+            }
+        }
+        self.report.invalid_pixels = count;
+    }
+
     /// Maps of a `width x height` image, all NaN, or `Usage` if the machine cannot hold them.
     fn empty(width: usize, height: usize) -> Result<Self> {
         let n = (width / 2) * (height / 2);
@@ -731,6 +757,7 @@ impl Stitched {
                 arena_bytes: 0,
                 threads: 1,
                 wall_s: 0.0,
+                invalid_pixels: 0,
             },
         })
     }
@@ -1021,6 +1048,7 @@ fn run_whole(
         arena_bytes: plan.bytes(),
         threads: 1,
         wall_s: 0.0,
+        invalid_pixels: 0,
     };
     progress(1, 1);
     Ok(out)
@@ -1165,6 +1193,7 @@ fn run_tiled(
         arena_bytes,
         threads,
         wall_s: 0.0,
+        invalid_pixels: 0,
     };
     Ok(out)
 }
@@ -1189,4 +1218,29 @@ fn split_tile(
 /// The default worker count: every available core.
 pub fn default_threads() -> usize {
     std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::Stitched;
+
+    #[test]
+    fn non_positive_depths_become_invalid_with_zero_confidence() {
+        let mut s = Stitched::empty(4, 4).unwrap();
+        s.depth_ref = vec![
+            5.0, -1.0, 5.0, 5.0, //
+            5.0, 5.0, 5.0, 0.0, //
+            5.0, 5.0, 5.0, 5.0, //
+            5.0, 5.0, 5.0, 5.0,
+        ];
+        s.confidence = vec![0.9; 4];
+        s.mark_invalid();
+        assert_eq!(s.report.invalid_pixels, 2);
+        assert_eq!(s.depth_ref[1], 0.0);
+        assert_eq!(s.depth_ref[7], 0.0);
+        assert!(s.depth_ref.iter().all(|&d| d >= 0.0));
+        // (1, 0) is in half-res pixel (0, 0); (3, 1) in (1, 0); the bottom row is untouched.
+        assert_eq!(s.confidence, vec![0.0, 0.0, 0.9, 0.9]);
+    }
 }

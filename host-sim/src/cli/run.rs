@@ -3,7 +3,8 @@
 //!
 //! Outputs under `--out` (per reference view, the layout `adr-mvs baseline` writes):
 //! - `Depths/<set>/<view>/<name>.pfm`: D_ref in metres, full resolution (what `eval --pred`
-//!   reads);
+//!   reads); 0 marks a pixel without a positive depth (invalid, as in the GT maps), and its
+//!   half-resolution confidence is 0 ([`crate::tiling::Stitched::mark_invalid`]);
 //! - `Depths16/<set>/<view>/<name>.png`: the same as a 16-bit PNG of metres x 64 (the WHU GT
 //!   encoding), 0 where invalid or beyond 1023.98 m;
 //! - `Confidence/<set>/<view>/<name>.pfm`: stage-3 confidence, half resolution;
@@ -148,6 +149,8 @@ pub struct RunTotals {
     pub threads: usize,
     /// Wall time of the network runs, seconds.
     pub wall_s: f64,
+    /// Depth pixels marked invalid (non-positive), over every view.
+    pub invalid_pixels: usize,
 }
 
 impl RunTotals {
@@ -159,6 +162,7 @@ impl RunTotals {
         self.arena_bytes = self.arena_bytes.max(r.arena_bytes);
         self.threads = self.threads.max(r.threads);
         self.wall_s += r.wall_s;
+        self.invalid_pixels += r.invalid_pixels;
     }
 }
 
@@ -275,8 +279,16 @@ pub struct FailedView {
 
 /// One line per view: its name, tiles and time.
 pub fn view_line(r: &ViewRecord, rep: &RunReport) -> String {
+    let invalid = if rep.invalid_pixels > 0 {
+        format!(
+            ", {} px without a positive depth (written as 0, invalid)",
+            rep.invalid_pixels
+        )
+    } else {
+        String::new()
+    };
     format!(
-        "{}/{}/{}: {} tiles ({} split), {:.2} s",
+        "{}/{}/{}: {} tiles ({} split), {:.2} s{invalid}",
         r.set, r.view, r.name, rep.tiles, rep.tiles_split, rep.wall_s
     )
 }
@@ -309,8 +321,13 @@ pub fn run_view(
         bar.update(d, t)
     });
     bar.finish();
-    // The scene was padded to multiples of 16 where the image is not: back to its own size.
-    out.map(|s| s.cropped(r.width, r.height))
+    // The scene was padded to multiples of 16 where the image is not: back to its own size;
+    // then non-positive depths are marked invalid (depth 0, confidence 0).
+    out.map(|s| {
+        let mut s = s.cropped(r.width, r.height);
+        s.mark_invalid();
+        s
+    })
 }
 
 /// A one-line progress bar on stderr: `label [#####.....] done/total tiles`.
@@ -461,12 +478,13 @@ pub fn json_with_totals(
         .collect();
     let extra = format!(
         "  \"arena_bytes\": {},\n  \"tiles\": {},\n  \"tiles_split\": {},\n  \"wall_s\": {:.6},\n  \
-         \"threads\": {},\n  \"failed_views\": [{}]\n}}\n",
+         \"threads\": {},\n  \"invalid_pixels\": {},\n  \"failed_views\": [{}]\n}}\n",
         t.arena_bytes,
         t.tiles,
         t.tiles_split,
         t.wall_s,
         t.threads,
+        t.invalid_pixels,
         failed.join(", ")
     );
     match report {
