@@ -333,6 +333,22 @@ fn an_image_size_that_is_not_a_multiple_of_16_is_padded_and_cropped_back() {
     assert_eq!((conf.width, conf.height), (36, 25));
     let eval = evaluate(&out, &data, false).unwrap();
     assert!(eval.mean.mae_m.is_finite(), "{:?}", eval.mean);
+
+    // The size real image sets come in (540 x 360): the scene is 544 x 368.
+    let data = dir.0.join("data540");
+    let cfg = SynthConfig {
+        scenes: 1,
+        width: 540,
+        height: 360,
+        ..SynthConfig::test_preset()
+    };
+    write_dataset(&cfg, &data, |_| {}).unwrap();
+    let ds = Dataset::open(&data, 3).unwrap();
+    let scene = SceneData::from_sample(&ds.samples[0]).unwrap();
+    assert_eq!((scene.width, scene.height), (544, 368));
+    assert_eq!(scene.mono_depth.len(), 544 * 368);
+    assert_eq!(scene.mono_normal.len(), 3 * 544 * 368);
+    scene.scene().validate().unwrap();
 }
 
 #[test]
