@@ -343,12 +343,32 @@ fn an_image_size_that_is_not_a_multiple_of_16_is_padded_and_cropped_back() {
         ..SynthConfig::test_preset()
     };
     write_dataset(&cfg, &data, |_| {}).unwrap();
+    // One reference (the middle view) keeps the run short.
+    std::fs::write(data.join("pair.txt"), "1\n1\n2 0 2\n").unwrap();
     let ds = Dataset::open(&data, 3).unwrap();
     let scene = SceneData::from_sample(&ds.samples[0]).unwrap();
     assert_eq!((scene.width, scene.height), (544, 368));
     assert_eq!(scene.mono_depth.len(), 544 * 368);
     assert_eq!(scene.mono_normal.len(), 3 * 544 * 368);
-    scene.scene().validate().unwrap();
+    let out = dir.0.join("out540");
+    let mut a = args(&data, &out);
+    a.tiles = TileArgs {
+        tile_core: 48,
+        halo: 24,
+        overlap: None,
+        source_extra: 384,
+        depth_margin: 0.5,
+    };
+    a.ply = false;
+    a.no_pictures = true;
+    run(&a).unwrap();
+    let r = &ds.samples[0].reference;
+    let depth = pfm::read(prediction_path(&out, &r.set, r.view, &r.name, "pfm")).unwrap();
+    assert_eq!((depth.width, depth.height), (540, 360));
+    assert!(depth.data.iter().all(|v| v.is_finite() && *v >= 0.0));
+    let eval = evaluate(&out, &data, true).unwrap();
+    assert_eq!(eval.rows.len(), 1);
+    assert!(eval.mean.mae_m.is_finite(), "{:?}", eval.mean);
 }
 
 #[test]
