@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 
-# The two network tiles take about 27 G instructions each: 80 s under QEMU on the 2-core VM.
+# The two network tiles take about 8 G instructions each: about a minute under QEMU on the 2-core VM.
 TIMEOUT_S="${TIMEOUT_S:-900}"
 # Fewest passed checks a good run may report: every line `Report::check`/`within` records in a
 # passing run of `checks::CHECKS` (firmware/src/checks.rs): camera validation 7, homography 3

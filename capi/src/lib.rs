@@ -18,7 +18,7 @@
 //!
 //! The blob is parsed (CRC included) on every call that takes it, so no handle into it has to
 //! live between calls: about 1 ms per tile for the edge blob on a desktop, a few million
-//! instructions on a Cortex-M7 against the tile's 27 G (docs/firmware.md).
+//! instructions on a Cortex-M7 against the tile's 8 G (docs/firmware.md).
 #![cfg_attr(not(feature = "std"), no_std)]
 
 mod ffi;
