@@ -16,6 +16,7 @@
 
 pub mod aligned;
 pub mod convert;
+pub mod data_check;
 pub mod float;
 pub mod report;
 

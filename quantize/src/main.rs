@@ -1,13 +1,17 @@
 //! `quantize`: the twin's float export to kernel blobs, and blob inspection / checks.
 //!
 //! Exit codes: 0 ok; 1 an error (one line on stderr: I/O, a bad export or blob, a tensor
-//! the writer rejects); 2 a usage error (clap); 3 `check` found a missing, extra, reshaped
-//! or out-of-bound tensor, or a config mismatch.
+//! the writer rejects, a dataset view that cannot be run); 2 a usage error (clap); 3 `check`
+//! found a missing, extra, reshaped or out-of-bound tensor, or a config mismatch, or (with
+//! `--data`) a depth change above `--max-mae-delta-cm` / `--max-p99-delta-cm`.
 
-use adr_mvs_kernel::blob::Blob;
+use adr_mvs_host_sim::dataset::Dataset;
+use adr_mvs_host_sim::tiling::{default_threads, ModelBlob, TileConfig};
+use adr_mvs_kernel::blob::{Blob, MAGIC};
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::aligned::AlignedBytes;
 use adr_mvs_quantize::convert::{convert, dtype_name};
+use adr_mvs_quantize::data_check::run_check;
 use adr_mvs_quantize::float::read_export;
 use adr_mvs_quantize::report::{check, inspect};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -62,15 +66,60 @@ enum Command {
         #[arg(long)]
         blob: PathBuf,
     },
-    /// Compare a blob's dequantised tensors with the float export.
+    /// Compare a blob's dequantised tensors with the float export and, with `--data`, the
+    /// depth it gives against the reference's over a dataset, end to end.
     Check {
-        /// The float export.
-        #[arg(long = "in")]
+        /// The reference: the float export (safetensors; the weight comparison runs) or a
+        /// reference blob (with `--data` only).
+        #[arg(long = "in", visible_alias = "reference")]
         input: PathBuf,
-        /// The blob.
+        /// The blob to check.
         #[arg(long)]
         blob: PathBuf,
+        /// WHU-layout dataset: run both models over its reference views as `adr-mvs run`
+        /// does and compare depth and confidence per view (and against GT where it exists).
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Check at most this many reference views (default: all).
+        #[arg(long)]
+        views: Option<usize>,
+        /// Views per sample, reference included (as `adr-mvs run --views`).
+        #[arg(long, default_value_t = 3)]
+        sample_views: usize,
+        /// Write the comparison as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Fail (exit 3) if the mean MAE against GT grows by more than this (centimetres).
+        #[arg(long)]
+        max_mae_delta_cm: Option<f64>,
+        /// Fail (exit 3) if any view's 99th percentile of |depth delta| exceeds this (cm).
+        #[arg(long)]
+        max_p99_delta_cm: Option<f64>,
+        /// Tile core side, half-resolution pixels (as `adr-mvs run`).
+        #[arg(long, default_value_t = TileConfig::default().core)]
+        tile_core: usize,
+        /// Halo, half-resolution pixels.
+        #[arg(long, default_value_t = TileConfig::default().halo)]
+        halo: usize,
+        /// Source windows may exceed the reference window by this many full-res pixels.
+        #[arg(long, default_value_t = TileConfig::default().source_extra)]
+        source_extra: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
     },
+}
+
+/// What `check --data` was asked for.
+struct DataArgs {
+    data: PathBuf,
+    views: Option<usize>,
+    sample_views: usize,
+    json: Option<PathBuf>,
+    max_mae_delta_cm: Option<f64>,
+    max_p99_delta_cm: Option<f64>,
+    tiles: TileConfig,
+    threads: usize,
 }
 
 /// A failure: its one-line message and exit code.
@@ -108,18 +157,46 @@ fn run(cli: Cli) -> Result<String, Failure> {
             let bytes = read_blob(&blob)?;
             Ok(inspect(&parse(&blob, &bytes)?))
         }
-        Command::Check { input, blob } => {
-            let model = read_export(&read(&input)?)
-                .map_err(|e| Failure(format!("{}: {e}", input.display()), 1))?;
-            let bytes = read_blob(&blob)?;
-            let report = check(&model, &parse(&blob, &bytes)?);
-            let text = report.render();
-            if report.passed() {
-                Ok(text)
+        Command::Check {
+            input,
+            blob,
+            data,
+            views,
+            sample_views,
+            json,
+            max_mae_delta_cm,
+            max_p99_delta_cm,
+            tile_core,
+            halo,
+            source_extra,
+            threads,
+        } => {
+            let reference = read(&input)?;
+            let is_blob = reference.get(..4) == Some(&MAGIC[..]);
+            let mut text = String::new();
+            let mut failed = None;
+            // The weight comparison needs the float export; with a reference blob only the
+            // data comparison runs.
+            let reference_blob = if is_blob {
+                if data.is_none() {
+                    return Err(Failure(
+                        format!(
+                            "{}: a reference blob needs --data (the weight comparison reads a \
+                             float export)",
+                            input.display()
+                        ),
+                        1,
+                    ));
+                }
+                ModelBlob::from_bytes(&reference, &input).map_err(|e| Failure(e.to_string(), 1))?
             } else {
-                println!("{text}");
-                Err(Failure(
-                    format!(
+                let model = read_export(&reference)
+                    .map_err(|e| Failure(format!("{}: {e}", input.display()), 1))?;
+                let bytes = read_blob(&blob)?;
+                let report = check(&model, &parse(&blob, &bytes)?);
+                text.push_str(&report.render());
+                if !report.passed() {
+                    failed = Some(format!(
                         "check failed: {} tensor(s) not ok{}",
                         report.failures(),
                         if report.config_matches {
@@ -127,12 +204,92 @@ fn run(cli: Cli) -> Result<String, Failure> {
                         } else {
                             ", config differs"
                         }
-                    ),
-                    3,
-                ))
+                    ));
+                }
+                let (f32_blob, _) =
+                    convert(&model, DType::F32).map_err(|e| Failure(format!("convert: {e}"), 1))?;
+                ModelBlob::from_bytes(&f32_blob, &input).map_err(|e| Failure(e.to_string(), 1))?
+            };
+            if let Some(data) = data {
+                let tiles = TileConfig {
+                    core: tile_core,
+                    halo,
+                    overlap: halo / 2,
+                    source_extra,
+                    ..TileConfig::default()
+                };
+                let args = DataArgs {
+                    data,
+                    views,
+                    sample_views,
+                    json,
+                    max_mae_delta_cm,
+                    max_p99_delta_cm,
+                    tiles,
+                    threads: threads.unwrap_or_else(default_threads).max(1),
+                };
+                let quantised = ModelBlob::read(&blob).map_err(|e| Failure(e.to_string(), 1))?;
+                let (table, over) = data_check(&reference_blob, &quantised, &args)?;
+                text.push_str(&table);
+                failed = failed.or(over);
+            }
+            match failed {
+                None => Ok(text),
+                Some(why) => {
+                    println!("{text}");
+                    Err(Failure(why, 3))
+                }
             }
         }
     }
+}
+
+/// Runs the data comparison; returns its table and, if a gate was exceeded, why.
+fn data_check(
+    reference: &ModelBlob,
+    quantised: &ModelBlob,
+    args: &DataArgs,
+) -> Result<(String, Option<String>), Failure> {
+    let dataset =
+        Dataset::open(&args.data, args.sample_views).map_err(|e| Failure(e.to_string(), 1))?;
+    let result = run_check(
+        reference,
+        quantised,
+        &dataset,
+        args.views,
+        &args.tiles,
+        args.threads,
+    )
+    .map_err(|e| Failure(e.to_string(), 1))?;
+    let mut text = format!(
+        "\nend to end over {} view(s) of {} ({} against {}):\n",
+        result.views.len(),
+        args.data.display(),
+        quantised.source.display(),
+        reference.source.display()
+    );
+    text.push_str(&result.render());
+    if let Some(path) = &args.json {
+        let body = serde_json::to_string_pretty(&result.to_json())
+            .map_err(|e| Failure(format!("json: {e}"), 1))?;
+        std::fs::write(path, body + "\n")
+            .map_err(|e| Failure(format!("{}: {e}", path.display()), 1))?;
+    }
+    let mut over = Vec::new();
+    if let Some(limit) = args.max_mae_delta_cm {
+        let d = result.mae_delta_cm();
+        // A run without GT has no MAE: the gate cannot pass on nothing.
+        if d.is_nan() || d > limit {
+            over.push(format!("MAE change {d:+.3} cm exceeds {limit} cm"));
+        }
+    }
+    if let Some(limit) = args.max_p99_delta_cm {
+        let d = result.worst_p99_cm();
+        if d.is_nan() || d > limit {
+            over.push(format!("p99 |depth delta| {d:.3} cm exceeds {limit} cm"));
+        }
+    }
+    Ok((text, (!over.is_empty()).then(|| over.join("; "))))
 }
 
 fn main() -> ExitCode {

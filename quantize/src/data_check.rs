@@ -1,0 +1,263 @@
+//! `quantize check --data`: a quantised blob against its reference on a dataset, end to end.
+//!
+//! Both models run over the same reference views exactly as `adr-mvs run` runs them (host-sim's
+//! loader, tiles in one fixed arena per worker, blending, invalid marking), one view at a
+//! time; per view the quantised model's depth (D_ref) and confidence are compared with the
+//! reference's pixel by pixel (percentiles of |delta|) and, where the dataset has ground
+//! truth, both are scored as `adr-mvs eval` scores them (MAE, < 0.6 m, < 3 intervals).
+
+use adr_mvs_host_sim::cli::run::run_view;
+use adr_mvs_host_sim::dataset::{Dataset, Sample};
+use adr_mvs_host_sim::metrics::{image_metrics, ImageMetrics, ScoreRange};
+use adr_mvs_host_sim::tiling::{ModelBlob, Stitched, TileConfig};
+use adr_mvs_host_sim::SimError;
+use serde_json::json;
+use std::fmt::Write as _;
+
+/// Percentiles of `|delta|` reported per view.
+pub const PERCENTILES: [f64; 3] = [50.0, 90.0, 99.0];
+
+/// One view's comparison.
+#[derive(Debug, Clone)]
+pub struct ViewDelta {
+    /// `set/view/name`.
+    pub view: String,
+    /// Pixels compared (finite and valid in both depth maps).
+    pub pixels: usize,
+    /// Pixels valid in one map and invalid (0 or not finite) in the other.
+    pub validity_changed: usize,
+    /// |quantised - reference| D_ref percentiles ([`PERCENTILES`]), metres.
+    pub depth_delta_m: [f64; 3],
+    /// Largest |quantised - reference| D_ref, metres.
+    pub depth_delta_max_m: f64,
+    /// |quantised - reference| confidence percentiles.
+    pub confidence_delta: [f64; 3],
+    /// Scores against GT (reference, quantised) where the view has GT.
+    pub gt: Option<(ImageMetrics, ImageMetrics)>,
+}
+
+/// The whole comparison.
+#[derive(Debug, Clone)]
+pub struct DataCheck {
+    /// Per view, in dataset order.
+    pub views: Vec<ViewDelta>,
+}
+
+/// The `p`-th percentile (nearest rank) of `v`, sorted here; NaN for an empty slice.
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
+fn percentiles(mut v: Vec<f64>) -> [f64; 3] {
+    v.sort_by(f64::total_cmp);
+    PERCENTILES.map(|p| percentile(&v, p))
+}
+
+fn valid(d: f32) -> bool {
+    d.is_finite() && d > 0.0
+}
+
+/// Compares one view's two runs.
+pub fn compare_view(
+    sample: &Sample,
+    reference: &Stitched,
+    quantised: &Stitched,
+) -> Result<ViewDelta, SimError> {
+    let r = &sample.reference;
+    let view = format!("{}/{}/{}", r.set, r.view, r.name);
+    if reference.depth_ref.len() != quantised.depth_ref.len() {
+        return Err(SimError::Usage(format!(
+            "{view}: the two runs wrote maps of different sizes"
+        )));
+    }
+    let mut deltas = Vec::with_capacity(reference.depth_ref.len());
+    let mut validity_changed = 0;
+    for (&a, &b) in reference.depth_ref.iter().zip(&quantised.depth_ref) {
+        match (valid(a), valid(b)) {
+            (true, true) => deltas.push((f64::from(b) - f64::from(a)).abs()),
+            (false, false) => {}
+            _ => validity_changed += 1,
+        }
+    }
+    let pixels = deltas.len();
+    let depth_delta_max_m = deltas.iter().copied().fold(0.0, f64::max);
+    let conf: Vec<f64> = reference
+        .confidence
+        .iter()
+        .zip(&quantised.confidence)
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .map(|(&a, &b)| (f64::from(b) - f64::from(a)).abs())
+        .collect();
+    let gt = match &r.depth {
+        None => None,
+        Some(_) => {
+            let gt = r.load_depth()?;
+            let range = ScoreRange {
+                d_min: r.d_min,
+                d_max: r.d_max,
+                interval: r.interval,
+            };
+            let score = |pred: &[f32]| {
+                image_metrics(pred, &gt.data, &range)
+                    .map_err(|e| SimError::Usage(format!("{view}: GT {e}")))
+            };
+            Some((score(&reference.depth_ref)?, score(&quantised.depth_ref)?))
+        }
+    };
+    Ok(ViewDelta {
+        view,
+        pixels,
+        validity_changed,
+        depth_delta_m: percentiles(deltas),
+        depth_delta_max_m,
+        confidence_delta: percentiles(conf),
+        gt,
+    })
+}
+
+/// Runs `reference` and `quantised` over at most `max_views` samples of `dataset` with
+/// `tiles` and `threads`, comparing each view as it finishes.
+///
+/// # Errors
+/// The first view that fails to load or run, named.
+pub fn run_check(
+    reference: &ModelBlob,
+    quantised: &ModelBlob,
+    dataset: &Dataset,
+    max_views: Option<usize>,
+    tiles: &TileConfig,
+    threads: usize,
+) -> Result<DataCheck, SimError> {
+    let ref_w = reference.weights()?;
+    let q_w = quantised.weights()?;
+    if reference.config()? != quantised.config()? {
+        return Err(SimError::Usage(format!(
+            "{} and {} are different network configurations",
+            reference.source.display(),
+            quantised.source.display()
+        )));
+    }
+    let mut views = Vec::new();
+    for sample in dataset.samples.iter().take(max_views.unwrap_or(usize::MAX)) {
+        let a = run_view(&ref_w, sample, tiles, threads)?;
+        let b = run_view(&q_w, sample, tiles, threads)?;
+        views.push(compare_view(sample, &a, &b)?);
+    }
+    Ok(DataCheck { views })
+}
+
+/// Mean of `f` over the views where it is finite (NaN if none).
+fn mean_of(views: &[ViewDelta], f: impl Fn(&ViewDelta) -> Option<f64>) -> f64 {
+    let v: Vec<f64> = views
+        .iter()
+        .filter_map(f)
+        .filter(|x| x.is_finite())
+        .collect();
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+impl DataCheck {
+    /// Mean over views of the MAE change (quantised - reference) against GT, centimetres.
+    pub fn mae_delta_cm(&self) -> f64 {
+        mean_of(&self.views, |v| {
+            v.gt.as_ref().map(|(a, b)| (b.mae_m - a.mae_m) * 100.0)
+        })
+    }
+
+    /// The largest per-view 99th percentile of |depth delta|, centimetres.
+    pub fn worst_p99_cm(&self) -> f64 {
+        self.views
+            .iter()
+            .map(|v| v.depth_delta_m[2] * 100.0)
+            .fold(0.0, f64::max)
+    }
+
+    /// The table: one row per view and the means.
+    pub fn render(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "{:<22} {:>9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>10} {:>10} {:>9}",
+            "view",
+            "pixels",
+            "p50 cm",
+            "p90 cm",
+            "p99 cm",
+            "max cm",
+            "conf p99",
+            "MAE ref m",
+            "MAE q m",
+            "<0.6m d"
+        );
+        for v in &self.views {
+            let (mae_a, mae_b, near) = match &v.gt {
+                Some((a, b)) => (
+                    format!("{:.4}", a.mae_m),
+                    format!("{:.4}", b.mae_m),
+                    format!("{:+.4}", b.within_0_6m - a.within_0_6m),
+                ),
+                None => ("-".into(), "-".into(), "-".into()),
+            };
+            let _ = writeln!(
+                out,
+                "{:<22} {:>9} {:>8.3} {:>8.3} {:>8.3} {:>9.3} {:>9.5} {:>10} {:>10} {:>9}",
+                v.view,
+                v.pixels,
+                v.depth_delta_m[0] * 100.0,
+                v.depth_delta_m[1] * 100.0,
+                v.depth_delta_m[2] * 100.0,
+                v.depth_delta_max_m * 100.0,
+                v.confidence_delta[2],
+                mae_a,
+                mae_b,
+                near
+            );
+        }
+        let _ = writeln!(
+            out,
+            "mean MAE change {:+.3} cm (quantised - reference); worst p99 |delta| {:.3} cm; {} \
+             pixel(s) valid in one run only",
+            self.mae_delta_cm(),
+            self.worst_p99_cm(),
+            self.views.iter().map(|v| v.validity_changed).sum::<usize>()
+        );
+        out
+    }
+
+    /// The same as JSON.
+    pub fn to_json(&self) -> serde_json::Value {
+        let views: Vec<serde_json::Value> = self
+            .views
+            .iter()
+            .map(|v| {
+                let gt = v.gt.as_ref().map(|(a, b)| {
+                    json!({
+                        "reference": {"mae_m": a.mae_m, "within_0_6m": a.within_0_6m, "within_3_intervals": a.within_3_interval},
+                        "quantised": {"mae_m": b.mae_m, "within_0_6m": b.within_0_6m, "within_3_intervals": b.within_3_interval},
+                    })
+                });
+                json!({
+                    "view": v.view,
+                    "pixels": v.pixels,
+                    "validity_changed": v.validity_changed,
+                    "depth_delta_m": {"p50": v.depth_delta_m[0], "p90": v.depth_delta_m[1], "p99": v.depth_delta_m[2], "max": v.depth_delta_max_m},
+                    "confidence_delta": {"p50": v.confidence_delta[0], "p90": v.confidence_delta[1], "p99": v.confidence_delta[2]},
+                    "gt": gt,
+                })
+            })
+            .collect();
+        json!({
+            "views": views,
+            "mae_delta_cm": self.mae_delta_cm(),
+            "worst_p99_delta_cm": self.worst_p99_cm(),
+        })
+    }
+}
