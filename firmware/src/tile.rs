@@ -69,22 +69,35 @@ fn blob(index: usize) -> &'static [u8] {
     }
 }
 
-/// The tile's inputs and the host's outputs, in flash: the images as bytes, the rest as
-/// little-endian f32.
-fn data(name: &str) -> &'static [u8] {
-    match name {
-        "images" => include_blob!(concat!(env!("OUT_DIR"), "/tile_images.u8")),
-        "mono_depth" => include_blob!(concat!(env!("OUT_DIR"), "/tile_mono_depth.bin")),
-        "mono_normal" => include_blob!(concat!(env!("OUT_DIR"), "/tile_mono_normal.bin")),
-        "expect_f16" => include_blob!(concat!(env!("OUT_DIR"), "/tile_expect_f16.bin")),
-        _ => include_blob!(concat!(env!("OUT_DIR"), "/tile_expect_i8.bin")),
+/// What `build.rs` wrote for the tile.
+#[derive(Clone, Copy)]
+enum Data {
+    /// The images, as the bytes they were decoded from.
+    Images,
+    /// The mono depth, f32.
+    MonoDepth,
+    /// The mono normals, f32.
+    MonoNormal,
+    /// The host's outputs for the blob of [`cases::TILE_CASES`] index `0` (f16) or `1`
+    /// (int8), f32.
+    Expected(usize),
+}
+
+/// `data`'s bytes in flash (16-aligned; little-endian f32 except the images).
+fn bytes(data: Data) -> &'static [u8] {
+    match data {
+        Data::Images => include_blob!(concat!(env!("OUT_DIR"), "/tile_images.u8")),
+        Data::MonoDepth => include_blob!(concat!(env!("OUT_DIR"), "/tile_mono_depth.bin")),
+        Data::MonoNormal => include_blob!(concat!(env!("OUT_DIR"), "/tile_mono_normal.bin")),
+        Data::Expected(0) => include_blob!(concat!(env!("OUT_DIR"), "/tile_expect_f16.bin")),
+        Data::Expected(_) => include_blob!(concat!(env!("OUT_DIR"), "/tile_expect_i8.bin")),
     }
 }
 
-fn floats(name: &str) -> &'static [f32] {
+fn floats(data: Data) -> &'static [f32] {
     // 16-aligned by include_blob! and written as whole f32s: the cast only fails if build.rs
     // wrote a partial value, and then the empty slice fails the length checks below.
-    bytemuck::try_cast_slice(data(name)).unwrap_or(&[])
+    bytemuck::try_cast_slice(bytes(data)).unwrap_or(&[])
 }
 
 /// Instructions and multiply-accumulates per block and stage, summed over the tile.
@@ -202,7 +215,7 @@ pub fn network_tile(arena: &mut Arena<'_>, report: &mut Report, index: usize) {
             bytes.len()
         ),
     );
-    match run_case(arena, case, &weights) {
+    match run_case(arena, index, &weights) {
         Ok(m) => report_measured(report, case, &m),
         Err(e) => report.check("tile", false, format_args!("{} blob: {e}", case.dtype)),
     }
@@ -305,7 +318,7 @@ fn report_measured(report: &mut Report, case: &TileCase, m: &Measured) {
 
 fn run_case(
     arena: &mut Arena<'_>,
-    case: &TileCase,
+    index: usize,
     weights: &NetworkWeights<'_>,
 ) -> Result<Measured, adr_mvs_kernel::Error> {
     let cameras = scene_cameras()?;
@@ -313,7 +326,7 @@ fn run_case(
     let stats = cases::TILE_STATS.map(|(mean, std)| ImageStats { mean, std });
     let mut s = arena.scope();
     // The loader's conversion, so the board's images are the host's bits.
-    let image_bytes = data("images");
+    let image_bytes = bytes(Data::Images);
     let images = s.alloc::<f32>(image_bytes.len())?;
     for (dst, &b) in images.iter_mut().zip(image_bytes) {
         *dst = f32::from(b) / 255.0;
@@ -326,13 +339,13 @@ fn run_case(
         cameras: &cameras,
         range: DepthRange::new(d_min, d_max)?,
         interval,
-        mono_depth: floats("mono_depth"),
+        mono_depth: floats(Data::MonoDepth),
         mono_range: MonoRange {
             r_min: cases::TILE_MONO_RANGE.0,
             r_max: cases::TILE_MONO_RANGE.1,
             kind: MonoKind::Inverse,
         },
-        mono_normal: floats("mono_normal"),
+        mono_normal: floats(Data::MonoNormal),
         stats: &stats,
     };
     let (x0, y0, w, h) = cases::TILE_CORE;
@@ -364,11 +377,7 @@ fn run_case(
     let instructions = clock::instructions().saturating_sub(start);
     let profile = critical_section::with(|cs| *PROFILE.borrow(cs).borrow());
 
-    let want = floats(if case.dtype == "f16" {
-        "expect_f16"
-    } else {
-        "expect_i8"
-    });
+    let want = floats(Data::Expected(index));
     let part = |i: usize, len: usize| want.get(i..i + len).unwrap_or(&[]);
     let worst_depth_ref = worst_abs(outputs.depth_ref, part(0, 4 * OUT_N));
     let worst_confidence = worst_abs(outputs.confidence, part(4 * OUT_N, OUT_N));

@@ -188,7 +188,10 @@ fn run(cli: Cli) -> Result<String, Failure> {
                         1,
                     ));
                 }
-                ModelBlob::from_bytes(&reference, &input).map_err(|e| Failure(e.to_string(), 1))?
+                Some(
+                    ModelBlob::from_bytes(&reference, &input)
+                        .map_err(|e| Failure(e.to_string(), 1))?,
+                )
             } else {
                 let model = read_export(&reference)
                     .map_err(|e| Failure(format!("{}: {e}", input.display()), 1))?;
@@ -206,11 +209,19 @@ fn run(cli: Cli) -> Result<String, Failure> {
                         }
                     ));
                 }
-                let (f32_blob, _) =
-                    convert(&model, DType::F32).map_err(|e| Failure(format!("convert: {e}"), 1))?;
-                ModelBlob::from_bytes(&f32_blob, &input).map_err(|e| Failure(e.to_string(), 1))?
+                if data.is_none() {
+                    None
+                } else {
+                    // The reference network for the data run: the export as an f32 blob.
+                    let (f32_blob, _) = convert(&model, DType::F32)
+                        .map_err(|e| Failure(format!("convert: {e}"), 1))?;
+                    Some(
+                        ModelBlob::from_bytes(&f32_blob, &input)
+                            .map_err(|e| Failure(e.to_string(), 1))?,
+                    )
+                }
             };
-            if let Some(data) = data {
+            if let (Some(data), Some(reference_blob)) = (data, reference_blob) {
                 let tiles = TileConfig {
                     core: tile_core,
                     halo,
