@@ -177,3 +177,66 @@ pub fn normal_picture(normals: &[f32], width: usize, height: usize) -> Result<Rg
         [ch(n[0]), ch(n[1]), ch(n[2])]
     }))
 }
+
+/// Each pixel of `image` repeated `factor x factor` times (half-resolution maps shown at the
+/// full resolution beside full-resolution ones).
+pub fn upsample(image: &RgbImage, factor: usize) -> RgbImage {
+    let f = factor.max(1);
+    let (w, h) = (image.width * f, image.height * f);
+    let mut data = Vec::with_capacity(3 * w * h);
+    for y in 0..h {
+        for x in 0..w {
+            data.extend_from_slice(&pixel(image, x / f, y / f).unwrap_or(INVALID));
+        }
+    }
+    RgbImage {
+        width: w,
+        height: h,
+        data,
+    }
+}
+
+/// The colour of the gaps between a [`panel`]'s pictures.
+pub const GAP_COLOUR: [u8; 3] = [255, 255, 255];
+
+/// `pictures` side by side in rows of `cols`, `gap` pixels of [`GAP_COLOUR`] between them; every
+/// picture must have the first one's size (a missing one, `None`, leaves its cell white).
+///
+/// # Errors
+/// `Usage` if the pictures differ in size or there are none.
+pub fn panel(pictures: &[Option<&RgbImage>], cols: usize, gap: usize) -> Result<RgbImage> {
+    let first = pictures
+        .iter()
+        .flatten()
+        .next()
+        .ok_or_else(|| SimError::Usage("panel: no pictures".into()))?;
+    let (pw, ph) = (first.width, first.height);
+    if let Some(p) = pictures
+        .iter()
+        .flatten()
+        .find(|p| (p.width, p.height) != (pw, ph))
+    {
+        return Err(SimError::Usage(format!(
+            "panel: a {}x{} picture beside {pw}x{ph} ones",
+            p.width, p.height
+        )));
+    }
+    let cols = cols.clamp(1, pictures.len());
+    let rows = pictures.len().div_ceil(cols);
+    let (w, h) = (cols * pw + (cols - 1) * gap, rows * ph + (rows - 1) * gap);
+    let mut out = RgbImage {
+        width: w,
+        height: h,
+        data: GAP_COLOUR.repeat(w * h),
+    };
+    for (i, p) in pictures.iter().enumerate() {
+        let Some(p) = p else { continue };
+        let (x0, y0) = ((i % cols) * (pw + gap), (i / cols) * (ph + gap));
+        for y in 0..ph {
+            let src = &p.data[3 * y * pw..3 * (y + 1) * pw];
+            let at = 3 * ((y0 + y) * w + x0);
+            out.data[at..at + 3 * pw].copy_from_slice(src);
+        }
+    }
+    Ok(out)
+}

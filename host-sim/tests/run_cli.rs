@@ -96,6 +96,21 @@ fn run_writes_depths_pictures_points_and_a_json_with_the_arena() {
             let img = load_image(&p).unwrap();
             assert!(img.width == W || img.width == W / 2, "{}", p.display());
         }
+        // The panel: 3 x 2 full-resolution cells with 8-pixel gaps; its first cell is the
+        // input image, its third the depth picture.
+        let panel =
+            load_image(&out.join(format!("Pictures/{set}/{view}/000000_panel.png"))).unwrap();
+        assert_eq!((panel.width, panel.height), (3 * W + 16, 2 * H + 8));
+        let image = load_image(&data.join(format!("Images/{set}/{view}/000000.png"))).unwrap();
+        let depth_pic =
+            load_image(&out.join(format!("Pictures/{set}/{view}/000000_depth.png"))).unwrap();
+        for y in [0, H / 2, H - 1] {
+            let row = |img: &adr_mvs_host_sim::pictures::RgbImage, x0: usize, w: usize| {
+                img.data[3 * (y * img.width + x0)..3 * (y * img.width + x0 + w)].to_vec()
+            };
+            assert_eq!(row(&panel, 0, W), row(&image, 0, W));
+            assert_eq!(row(&panel, 2 * (W + 8), W), row(&depth_pic, 0, W));
+        }
         let ply = std::fs::read(out.join(format!("Points/{set}/{view}/000000.ply"))).unwrap();
         assert!(ply.starts_with(b"ply\n"));
     }

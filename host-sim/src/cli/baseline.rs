@@ -19,7 +19,7 @@ use crate::dataset::{write_image_png, Dataset, DepthMap, ViewRecord};
 use crate::error::{Result, SimError};
 use crate::metrics::{in_mask, ScoreRange};
 use crate::pfm;
-use crate::pictures::{confidence_picture, depth_picture, error_picture};
+use crate::pictures::{confidence_picture, depth_picture, error_picture, RgbImage};
 use crate::pointcloud::{back_project, write_ply, PlyFormat};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -217,12 +217,32 @@ fn write_pfm(path: &Path, map: &DepthMap) -> Result<()> {
     pfm::write(path, map)
 }
 
+/// What [`write_depth_pictures`] drew.
+pub struct DepthPictures {
+    /// The depth over the view's range.
+    pub depth: RgbImage,
+    /// The GT depth on the same scale, where the view has GT.
+    pub gt: Option<RgbImage>,
+    /// |e - g| over the benchmark mask, where the view has GT.
+    pub error: Option<RgbImage>,
+}
+
 /// `Pictures/<set>/<view>/<name>_depth.png` of `depth` over the view's range and, where the
-/// view has GT depth, `_error.png` (|e - g| over the benchmark mask).
-pub fn write_depth_pictures(out: &Path, view: &ViewRecord, depth: &DepthMap) -> Result<()> {
+/// view has GT depth, `_error.png` (|e - g| over the benchmark mask); returns the pictures
+/// (and the GT on the depth's scale) for panels.
+pub fn write_depth_pictures(
+    out: &Path,
+    view: &ViewRecord,
+    depth: &DepthMap,
+) -> Result<DepthPictures> {
     let (w, h) = (depth.width, depth.height);
     let pic = depth_picture(&depth.data, w, h, view.d_min, view.d_max)?;
     write_image_png(&output_path(out, "Pictures", view, "_depth.png"), &pic)?;
+    let mut pictures = DepthPictures {
+        depth: pic,
+        gt: None,
+        error: None,
+    };
     if view.depth.is_some() {
         let gt = view.load_depth()?;
         let range = ScoreRange {
@@ -234,8 +254,10 @@ pub fn write_depth_pictures(out: &Path, view: &ViewRecord, depth: &DepthMap) -> 
             in_mask(g, &range)
         })?;
         write_image_png(&output_path(out, "Pictures", view, "_error.png"), &pic)?;
+        pictures.error = Some(pic);
+        pictures.gt = Some(depth_picture(&gt.data, w, h, view.d_min, view.d_max)?);
     }
-    Ok(())
+    Ok(pictures)
 }
 
 fn write_outputs(
@@ -254,7 +276,7 @@ fn write_outputs(
     }
     let (w, h) = (depth.width, depth.height);
     if !args.no_pictures {
-        write_depth_pictures(out, view, depth)?;
+        let _ = write_depth_pictures(out, view, depth)?;
         if let Some(c) = confidence {
             let pic = confidence_picture(&c.data, w, h)?;
             write_image_png(&output_path(out, "Pictures", view, "_confidence.png"), &pic)?;

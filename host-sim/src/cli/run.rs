@@ -11,7 +11,8 @@
 //! - `Tiles/<set>/<view>/<name>.txt`: the tile cores the run placed ([`crate::seams`]), so
 //!   `eval` can measure the seams;
 //! - `Pictures/<set>/<view>/<name>_depth.png`, `_error.png` (where GT exists),
-//!   `_confidence.png`, `_range.png` (stage-3 R_k over `[0, max]`);
+//!   `_confidence.png`, `_range.png` (stage-3 R_k over `[0, max]`), and `_panel.png`: input |
+//!   GT | depth over error | confidence | mono normals, one picture per view;
 //! - with `--ply`: `Points/<set>/<view>/<name>.ply`.
 //!
 //! Then the eval table when the dataset has GT, the arena bytes per worker and the wall time.
@@ -23,7 +24,7 @@ use crate::cli::eval::{
 use crate::dataset::{write_depth_png, write_image_png, Dataset, DepthMap, Sample, ViewRecord};
 use crate::error::{Result, SimError};
 use crate::pfm;
-use crate::pictures::{confidence_picture, depth_picture};
+use crate::pictures::{confidence_picture, depth_picture, normal_picture, panel, upsample};
 use crate::pointcloud::{back_project, write_ply, PlyFormat};
 use crate::tiling::{
     default_threads, run_scene, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
@@ -392,6 +393,39 @@ fn write_pfm(path: &Path, map: &DepthMap) -> Result<()> {
     pfm::write(path, map)
 }
 
+/// `Pictures/<set>/<view>/<name>_panel.png`: the view at a glance, two rows of three at full
+/// resolution: input image | ground truth | network depth (both on the view's depth range),
+/// then error (where GT exists) | confidence | the mono normal prior. A cell without its
+/// input (no GT, no normal prior) stays white.
+fn write_panel(
+    out: &Path,
+    view: &ViewRecord,
+    depth: &crate::cli::baseline::DepthPictures,
+    confidence_half: &crate::pictures::RgbImage,
+) -> Result<()> {
+    let image = view.load_image()?;
+    let normals = match &view.mono_normal {
+        Some(_) => {
+            let n = view.load_mono_normal()?;
+            let flat: Vec<f32> = n.data.iter().flatten().copied().collect();
+            Some(normal_picture(&flat, n.width, n.height)?)
+        }
+        None => None,
+    };
+    let confidence = upsample(confidence_half, 2);
+    let cells = [
+        Some(&image),
+        depth.gt.as_ref(),
+        Some(&depth.depth),
+        depth.error.as_ref(),
+        (confidence.width == image.width && confidence.height == image.height)
+            .then_some(&confidence),
+        normals.as_ref(),
+    ];
+    let pic = panel(&cells, 3, 8)?;
+    write_image_png(&output_path(out, "Pictures", view, "_panel.png"), &pic)
+}
+
 /// Writes one view's outputs under `out` (see the module docs for the layout).
 pub fn write_outputs(
     out: &Path,
@@ -435,9 +469,10 @@ pub fn write_outputs(
     let grid_path = core_grid_path(out, &view.set, view.view, &view.name);
     crate::dataset::write_bytes(&grid_path, result.core_grid().to_text().as_bytes())?;
     if options.pictures {
-        write_depth_pictures(out, view, &depth)?;
+        let depth_pics = write_depth_pictures(out, view, &depth)?;
         let pic = confidence_picture(&confidence.data, hw, hh)?;
         write_image_png(&output_path(out, "Pictures", view, "_confidence.png"), &pic)?;
+        write_panel(out, view, &depth_pics, &pic)?;
         let r3 = &result.range[2];
         let max_r = r3
             .iter()
