@@ -151,29 +151,19 @@ int main(int argc, char **argv) {
     if (!images || !mono_depth || !mono_normal) {
         return 1;
     }
-    AdrImageStats stats[ADR_MAX_VIEWS];
-    for (unsigned v = 0; v < views; v++) {
-        s = adr_image_stats(images + v * 3 * plane, height, width, &stats[v]);
-        if (s != ADR_STATUS_OK) {
-            return fail("image statistics", s);
-        }
-    }
-    float mono_min = mono_depth[0], mono_max = mono_depth[0];
-    for (size_t i = 1; i < plane; i++) {
-        mono_min = mono_depth[i] < mono_min ? mono_depth[i] : mono_min;
-        mono_max = mono_depth[i] > mono_max ? mono_depth[i] : mono_max;
-    }
     scene.images = images;
     scene.views = views;
     scene.height = height;
     scene.width = width;
     scene.cameras = cams;
     scene.mono_depth = mono_depth;
-    scene.mono_min = mono_min;
-    scene.mono_max = mono_max;
     scene.mono_inverse = 1;
     scene.mono_normal = mono_normal;
-    scene.stats = stats;
+    AdrImageStats stats[ADR_MAX_VIEWS];
+    s = view_scene_stats(&scene, stats);
+    if (s != ADR_STATUS_OK) {
+        return fail("image statistics", s);
+    }
 
     /* The grid and the loop's buffers, then every tile. */
     AdrTileGrid grid;

@@ -23,6 +23,27 @@ static AdrStatus failed(ViewFailure *f, const char *call, uint32_t row, uint32_t
     return s;
 }
 
+AdrStatus view_scene_stats(AdrScene *scene, AdrImageStats *stats) {
+    size_t plane = (size_t)scene->height * scene->width;
+    for (uint32_t v = 0; v < scene->views; v++) {
+        AdrStatus s = adr_image_stats(scene->images + (size_t)v * 3 * plane, scene->height,
+                                      scene->width, &stats[v]);
+        if (s != ADR_STATUS_OK) {
+            return s;
+        }
+    }
+    const float *mono = scene->mono_depth;
+    float lo = mono[0], hi = mono[0];
+    for (size_t i = 1; i < plane; i++) {
+        lo = mono[i] < lo ? mono[i] : lo;
+        hi = mono[i] > hi ? mono[i] : hi;
+    }
+    scene->mono_min = lo;
+    scene->mono_max = hi;
+    scene->stats = stats;
+    return ADR_STATUS_OK;
+}
+
 AdrStatus view_loop(const uint8_t *blob, size_t blob_len, const AdrScene *scene,
                     const AdrTileGrid *grid, const AdrTileLimits *limits,
                     const ViewBuffers *b, ViewFailure *failure) {

@@ -28,6 +28,11 @@ typedef struct {
     uint32_t row, col;
 } ViewFailure;
 
+/* The per-frame statistics of `scene` (its images, sizes and mono depth set): each image's
+ * normalisation statistics into `stats` (`scene->views` entries, then `scene->stats` points
+ * there) and the mono map's range. */
+AdrStatus view_scene_stats(AdrScene *scene, AdrImageStats *stats);
+
 /* Runs every tile of `grid` over `scene` into buffers->depth_ref. On failure returns the
  * status and fills `failure`. */
 AdrStatus view_loop(const uint8_t *blob, size_t blob_len, const AdrScene *scene,

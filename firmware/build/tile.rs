@@ -17,12 +17,11 @@
 
 use adr_mvs_host_sim::dataset::Dataset;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use adr_mvs_host_sim::tiling::{AlignedBytes, ModelBlob, SceneData};
+use adr_mvs_host_sim::tiling::{AlignedBytes, ModelBlob, SceneData, TileBuffers};
 use adr_mvs_kernel::arena::Arena;
 use adr_mvs_kernel::geometry::{Camera, Intrinsics};
 use adr_mvs_kernel::net::tile::{Rect, TileGrid, TileSpec};
-use adr_mvs_kernel::net::tiled::{run_tile, source_windows, tile_plan, TileLimits, TileOutputs};
-use adr_mvs_kernel::net::weights::STAGES;
+use adr_mvs_kernel::net::tiled::{run_tile, source_windows, tile_plan, TileLimits};
 use adr_mvs_kernel::simd::ISA_ENV;
 use std::fmt::Write as _;
 use std::fs;
@@ -40,32 +39,14 @@ const REFERENCE_VIEW: usize = 1;
 /// The committed blobs the board runs, in its order.
 pub const BLOBS: [(&str, &str); 2] = [("f16", "edge.f16.blob"), ("i8", "edge.int8.blob")];
 
-/// One tile's outputs, flattened: D_ref, confidence, the stages' depths, then their ranges.
-struct Outputs {
-    depth_ref: Vec<f32>,
-    confidence: Vec<f32>,
-    depth: [Vec<f32>; STAGES],
-    range: [Vec<f32>; STAGES],
-}
-
-impl Outputs {
-    fn new(output: &Rect) -> Outputs {
-        let n = output.w * output.h;
-        Outputs {
-            depth_ref: vec![0.0; 4 * n],
-            confidence: vec![0.0; n],
-            depth: std::array::from_fn(|_| vec![0.0; n]),
-            range: std::array::from_fn(|_| vec![0.0; n]),
-        }
-    }
-
-    fn flat(&self) -> Vec<f32> {
-        let mut v = self.depth_ref.clone();
-        v.extend_from_slice(&self.confidence);
-        self.depth.iter().for_each(|d| v.extend_from_slice(d));
-        self.range.iter().for_each(|r| v.extend_from_slice(r));
-        v
-    }
+/// A tile's outputs flattened as the board reads them: D_ref, confidence, the stages' depths,
+/// then their ranges.
+fn flat(out: &TileBuffers) -> Vec<f32> {
+    let mut v = out.depth_ref.clone();
+    v.extend_from_slice(&out.confidence);
+    out.depth.iter().for_each(|d| v.extend_from_slice(d));
+    out.range.iter().for_each(|r| v.extend_from_slice(r));
+    v
 }
 
 fn run(
@@ -73,21 +54,14 @@ fn run(
     data: &SceneData,
     tile: &TileSpec,
     limits: &TileLimits,
-) -> (Outputs, usize) {
+) -> (TileBuffers, usize) {
     let weights = blob.weights().expect("committed blob binds");
     let scene = data.scene();
     let plan = tile_plan(&weights.model.config, limits, scene.views);
     let mut mem = AlignedBytes::zeroed(plan.bytes());
     let mut arena = Arena::new(mem.bytes_mut());
-    let mut out = Outputs::new(&tile.output);
-    let [d0, d1, d2] = &mut out.depth;
-    let [r0, r1, r2] = &mut out.range;
-    let mut outputs = TileOutputs {
-        depth_ref: &mut out.depth_ref,
-        confidence: &mut out.confidence,
-        depth: [d0, d1, d2],
-        range: [r0, r1, r2],
-    };
+    let mut out = TileBuffers::default();
+    let mut outputs = out.outputs(&tile.output);
     run_tile(&weights, &scene, tile, limits, &mut arena, &mut outputs).expect("host tile runs");
     let high = arena.high_water();
     (out, high)
@@ -251,7 +225,7 @@ pub fn tile_cases(src: &mut String, out: &Path, models: &Path) {
         let blob = ModelBlob::read(&models.join(file)).expect("read committed blob");
         let (whole, _) = run(&blob, &full, &tile, &limits);
         let (cut, high) = run(&blob, &cropped, &crop_tile, &limits);
-        let (a, b) = (whole.flat(), cut.flat());
+        let (a, b) = (flat(&whole), flat(&cut));
         let diff = max_abs_diff(&a, &b);
         assert!(
             diff <= 1e-4,

@@ -824,17 +824,22 @@ impl Stitcher<'_> {
     }
 }
 
-/// One tile's output buffers (its output rectangle's size).
+/// One tile's output buffers, grown to its output rectangle by [`TileBuffers::outputs`].
 #[derive(Debug, Default)]
-struct TileBuffers {
-    depth_ref: Vec<f32>,
-    confidence: Vec<f32>,
-    depth: [Vec<f32>; STAGES],
-    range: [Vec<f32>; STAGES],
+pub struct TileBuffers {
+    /// D_ref, `4 n` for `n` output pixels.
+    pub depth_ref: Vec<f32>,
+    /// Stage-3 confidence, `n`.
+    pub confidence: Vec<f32>,
+    /// Stage depths, `n` each.
+    pub depth: [Vec<f32>; STAGES],
+    /// Stage ranges, `n` each.
+    pub range: [Vec<f32>; STAGES],
 }
 
 impl TileBuffers {
-    fn outputs(&mut self, rect: &Rect) -> TileOutputs<'_> {
+    /// The buffers sized for `rect` (half-resolution pixels), as [`run_tile`] writes them.
+    pub fn outputs(&mut self, rect: &Rect) -> TileOutputs<'_> {
         let n = rect.w * rect.h;
         self.depth_ref.resize(4 * n, 0.0);
         self.confidence.resize(n, 0.0);

@@ -33,6 +33,18 @@ impl Owned {
         }
     }
 
+    /// Copies `rows` (whole grid rows, as `take_rows` writes them) into these whole-grid
+    /// maps from half-res pixel `at` on.
+    fn put_rows(&mut self, rows: &Owned, at: usize) {
+        let n = rows.confidence.len();
+        self.confidence[at..at + n].copy_from_slice(&rows.confidence);
+        for k in 0..3 {
+            self.depth[k][at..at + n].copy_from_slice(&rows.depth[k]);
+            self.range[k][at..at + n].copy_from_slice(&rows.range[k]);
+        }
+        self.depth_ref[4 * at..4 * (at + n)].copy_from_slice(&rows.depth_ref);
+    }
+
     fn outputs(&mut self) -> TileOutputs<'_> {
         let [d1, d2, d3] = &mut self.depth;
         let [r1, r2, r3] = &mut self.range;
@@ -244,13 +256,7 @@ fn rolling_band_matches_whole_band_bit_for_bit() {
             let (top, until) = (band.top(), grid.rows_final_after(r));
             let mut chunk = Owned::filled(gw, until - top, -1.0);
             band.take_rows(until, &mut chunk.outputs()).unwrap();
-            let n = (until - top) * gw;
-            rolled.confidence[top * gw..top * gw + n].copy_from_slice(&chunk.confidence);
-            for k in 0..3 {
-                rolled.depth[k][top * gw..top * gw + n].copy_from_slice(&chunk.depth[k]);
-                rolled.range[k][top * gw..top * gw + n].copy_from_slice(&chunk.range[k]);
-            }
-            rolled.depth_ref[4 * top * gw..4 * top * gw + 4 * n].copy_from_slice(&chunk.depth_ref);
+            rolled.put_rows(&chunk, top * gw);
         }
         assert_eq!(band.top(), gh);
         // The same additions in the same order: the same bits.
@@ -451,13 +457,7 @@ fn a_band_resumed_after_every_call_matches_one_kept_alive() {
             let mut chunk = Owned::filled(gw, until - top, -1.0);
             let mut band = BlendBand::resume(&mut memory, gw, gh, band_rows, top).unwrap();
             band.take_rows(until, &mut chunk.outputs()).unwrap();
-            let n = (until - top) * gw;
-            rolled.confidence[top * gw..top * gw + n].copy_from_slice(&chunk.confidence);
-            for k in 0..3 {
-                rolled.depth[k][top * gw..top * gw + n].copy_from_slice(&chunk.depth[k]);
-                rolled.range[k][top * gw..top * gw + n].copy_from_slice(&chunk.range[k]);
-            }
-            rolled.depth_ref[4 * top * gw..4 * top * gw + 4 * n].copy_from_slice(&chunk.depth_ref);
+            rolled.put_rows(&chunk, top * gw);
             top = band.top();
         }
         assert_eq!(top, gh);

@@ -56,19 +56,6 @@ int main(void) {
         board_print("board: the arena does not fit the PSRAM\n");
         return 1;
     }
-    AdrImageStats stats[SCENE_VIEWS];
-    for (int v = 0; v < SCENE_VIEWS; v++) {
-        s = adr_image_stats(board_images + (size_t)v * 3 * PLANE, SCENE_HEIGHT, SCENE_WIDTH,
-                            &stats[v]);
-        if (s != ADR_STATUS_OK) {
-            return fail("image statistics", s);
-        }
-    }
-    float mono_min = board_mono_depth[0], mono_max = board_mono_depth[0];
-    for (size_t i = 1; i < PLANE; i++) {
-        mono_min = board_mono_depth[i] < mono_min ? board_mono_depth[i] : mono_min;
-        mono_max = board_mono_depth[i] > mono_max ? board_mono_depth[i] : mono_max;
-    }
     AdrScene scene = {
         .images = board_images,
         .views = SCENE_VIEWS,
@@ -79,12 +66,14 @@ int main(void) {
         .d_max = SCENE_D_MAX,
         .interval = SCENE_INTERVAL,
         .mono_depth = board_mono_depth,
-        .mono_min = mono_min,
-        .mono_max = mono_max,
         .mono_inverse = 1,
         .mono_normal = board_mono_normal,
-        .stats = stats,
     };
+    AdrImageStats stats[SCENE_VIEWS];
+    s = view_scene_stats(&scene, stats);
+    if (s != ADR_STATUS_OK) {
+        return fail("image statistics", s);
+    }
     AdrTileGrid grid;
     s = adr_tile_grid(SCENE_WIDTH, SCENE_HEIGHT, CORE, HALO, OVERLAP, &grid);
     if (s != ADR_STATUS_OK) {

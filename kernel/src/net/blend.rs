@@ -91,32 +91,9 @@ impl<'m> BlendBand<'m> {
     /// `Tile(ZeroSize)` for a zero grid or band; `Shape(Unsupported)` for a band taller than
     /// the grid; `Shape(ScratchTooSmall)` if `memory` is shorter than needed.
     pub fn new(memory: &'m mut [f32], grid_w: usize, grid_h: usize, rows: usize) -> Result<Self> {
-        if grid_w == 0 || grid_h == 0 {
-            return Err(TileError::ZeroSize { what: "blend grid" }.into());
-        }
-        if rows == 0 {
-            return Err(TileError::ZeroSize { what: "blend band" }.into());
-        }
-        if rows > grid_h {
-            return Err(ShapeError::Unsupported {
-                what: "blend band taller than the grid",
-                got: rows,
-            }
-            .into());
-        }
-        let need = Self::elems(grid_w, rows);
-        let have = memory.len();
-        let memory = memory
-            .get_mut(..need)
-            .ok_or(ShapeError::ScratchTooSmall { need, have })?;
-        memory.fill(0.0);
-        Ok(BlendBand {
-            memory,
-            grid_w,
-            grid_h,
-            rows,
-            top: 0,
-        })
+        let band = Self::resume(memory, grid_w, grid_h, rows, 0)?;
+        band.memory.fill(0.0);
+        Ok(band)
     }
 
     /// The band that [`BlendBand::new`] (or an earlier `resume`) made with these parameters in
