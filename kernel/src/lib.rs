@@ -13,6 +13,7 @@
 //! - [`math`]: no_std elementary functions with measured accuracy.
 //! - [`simd`]: instruction-set variants of the hot loops and the choice between them.
 //! - [`profile`]: block and MAC hooks for a profiler (on bare metal with the `profile` feature).
+//! - [`probe`]: named intermediates handed to a host tool (with `std`).
 //! - [`error`]: the error types.
 #![cfg_attr(not(test), no_std)]
 #![deny(missing_docs)]
@@ -33,6 +34,7 @@ pub mod geometry;
 pub mod math;
 pub mod net;
 pub mod ops;
+pub mod probe;
 pub mod profile;
 pub mod simd;
 pub mod weights;

@@ -6,6 +6,7 @@
 //! reference's pixel by pixel (percentiles of |delta|) and, where the dataset has ground
 //! truth, both are scored as `adr-mvs eval` scores them (MAE, < 0.6 m, < 3 intervals).
 
+use crate::layer_check::{compare_view_layers, LayerCheck};
 use adr_mvs_host_sim::cli::run::run_view;
 use adr_mvs_host_sim::dataset::{Dataset, Sample};
 use adr_mvs_host_sim::metrics::{image_metrics, ImageMetrics, ScoreRange};
@@ -41,6 +42,8 @@ pub struct ViewDelta {
 pub struct DataCheck {
     /// Per view, in dataset order.
     pub views: Vec<ViewDelta>,
+    /// The per-layer activation comparison over the same views (`None` when skipped).
+    pub layers: Option<LayerCheck>,
 }
 
 /// The `p`-th percentile (nearest rank) of `v`, sorted here; NaN for an empty slice.
@@ -119,8 +122,20 @@ pub fn compare_view(
     })
 }
 
+/// How many tiles per view the per-layer comparison runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LayerTiles {
+    /// None: the per-layer table is skipped.
+    Skip,
+    /// Every tile of every view.
+    All,
+    /// At most this many per view, spread evenly over the grid.
+    AtMost(usize),
+}
+
 /// Runs `reference` and `quantised` over at most `max_views` samples of `dataset` with
-/// `tiles` and `threads`, comparing each view as it finishes.
+/// `tiles` and `threads`, comparing each view as it finishes, then (unless `layer_tiles`
+/// skips it) compares their activations tile by tile ([`crate::layer_check`]).
 ///
 /// # Errors
 /// The first view that fails to load or run, named.
@@ -131,6 +146,7 @@ pub fn run_check(
     max_views: Option<usize>,
     tiles: &TileConfig,
     threads: usize,
+    layer_tiles: LayerTiles,
 ) -> Result<DataCheck, SimError> {
     let ref_w = reference.weights()?;
     let q_w = quantised.weights()?;
@@ -142,12 +158,38 @@ pub fn run_check(
         )));
     }
     let mut views = Vec::new();
-    for sample in dataset.samples.iter().take(max_views.unwrap_or(usize::MAX)) {
+    let samples = || dataset.samples.iter().take(max_views.unwrap_or(usize::MAX));
+    for sample in samples() {
         let a = run_view(&ref_w, sample, tiles, threads)?;
         let b = run_view(&q_w, sample, tiles, threads)?;
         views.push(compare_view(sample, &a, &b)?);
     }
-    Ok(DataCheck { views })
+    let limit = match layer_tiles {
+        LayerTiles::Skip => {
+            return Ok(DataCheck {
+                views,
+                layers: None,
+            })
+        }
+        LayerTiles::All => None,
+        LayerTiles::AtMost(n) => Some(n),
+    };
+    let mut per_tile = Vec::new();
+    for sample in samples() {
+        let r = &sample.reference;
+        eprintln!("{}/{}/{}: per-layer comparison", r.set, r.view, r.name);
+        per_tile.extend(compare_view_layers(
+            (&ref_w, &q_w),
+            sample,
+            tiles,
+            limit,
+            threads,
+        )?);
+    }
+    Ok(DataCheck {
+        views,
+        layers: Some(LayerCheck::from_tiles(&per_tile)),
+    })
 }
 
 /// Mean of `f` over the views where it is finite (NaN if none).
@@ -229,6 +271,14 @@ impl DataCheck {
             self.worst_p99_cm(),
             self.views.iter().map(|v| v.validity_changed).sum::<usize>()
         );
+        if let Some(layers) = &self.layers {
+            let _ = writeln!(
+                out,
+                "\nper intermediate, quantised against reference over {} tile(s), network order:",
+                layers.tiles
+            );
+            out.push_str(&layers.render());
+        }
         out
     }
 
@@ -258,6 +308,7 @@ impl DataCheck {
             "views": views,
             "mae_delta_cm": self.mae_delta_cm(),
             "worst_p99_delta_cm": self.worst_p99_cm(),
+            "layers": self.layers.as_ref().map(LayerCheck::to_json),
         })
     }
 }

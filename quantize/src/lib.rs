@@ -18,6 +18,7 @@ pub mod aligned;
 pub mod convert;
 pub mod data_check;
 pub mod float;
+pub mod layer_check;
 pub mod report;
 
 use adr_mvs_kernel::blob::{

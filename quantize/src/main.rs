@@ -11,7 +11,7 @@ use adr_mvs_kernel::blob::{Blob, MAGIC};
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::aligned::AlignedBytes;
 use adr_mvs_quantize::convert::{convert, dtype_name};
-use adr_mvs_quantize::data_check::run_check;
+use adr_mvs_quantize::data_check::{run_check, LayerTiles};
 use adr_mvs_quantize::float::read_export;
 use adr_mvs_quantize::report::{check, inspect};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -107,6 +107,10 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+        /// Tiles per view in the per-layer activation table (default: every tile; 0 skips
+        /// the table, which halves the run time).
+        #[arg(long)]
+        layer_tiles: Option<usize>,
     },
 }
 
@@ -120,6 +124,7 @@ struct DataArgs {
     max_p99_delta_cm: Option<f64>,
     tiles: TileConfig,
     threads: usize,
+    layer_tiles: LayerTiles,
 }
 
 /// A failure: its one-line message and exit code.
@@ -170,6 +175,7 @@ fn run(cli: Cli) -> Result<String, Failure> {
             halo,
             source_extra,
             threads,
+            layer_tiles,
         } => {
             let reference = read(&input)?;
             let is_blob = reference.get(..4) == Some(&MAGIC[..]);
@@ -238,11 +244,20 @@ fn run(cli: Cli) -> Result<String, Failure> {
                     max_p99_delta_cm,
                     tiles,
                     threads: threads.unwrap_or_else(default_threads).max(1),
+                    layer_tiles: match layer_tiles {
+                        None => LayerTiles::All,
+                        Some(0) => LayerTiles::Skip,
+                        Some(n) => LayerTiles::AtMost(n),
+                    },
                 };
                 let quantised = ModelBlob::read(&blob).map_err(|e| Failure(e.to_string(), 1))?;
                 let (table, over) = data_check(&reference_blob, &quantised, &args)?;
                 text.push_str(&table);
-                failed = failed.or(over);
+                // Both verdicts, when the weights and the data check fail.
+                failed = match (failed, over) {
+                    (Some(a), Some(b)) => Some(format!("{a}; {b}")),
+                    (a, b) => a.or(b),
+                };
             }
             match failed {
                 None => Ok(text),
@@ -270,6 +285,7 @@ fn data_check(
         args.views,
         &args.tiles,
         args.threads,
+        args.layer_tiles,
     )
     .map_err(|e| Failure(e.to_string(), 1))?;
     let mut text = format!(

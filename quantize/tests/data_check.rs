@@ -144,6 +144,17 @@ fn a_blob_against_itself_changes_nothing_and_a_reference_blob_needs_data() {
     assert_eq!(v["depth_delta_m"]["max"].as_f64().unwrap(), 0.0);
     assert_eq!(v["confidence_delta"]["p99"].as_f64().unwrap(), 0.0);
     assert_eq!(j["mae_delta_cm"].as_f64().unwrap(), 0.0);
+    // Every intermediate is the same bits: no error anywhere, no step to point at.
+    let layers = j["layers"]["layers"].as_array().unwrap();
+    // Three views' features, 16 names per stage, D_ref.
+    assert_eq!(layers.len(), 3 + 3 * 16 + 1, "{}", j["layers"]);
+    for l in layers {
+        assert!(l["elems"].as_u64().unwrap() > 0, "{l}");
+        assert_eq!(l["mean_rel_l2"].as_f64(), Some(0.0), "{l}");
+        assert_eq!(l["max_abs"].as_f64(), Some(0.0), "{l}");
+        assert!(l["snr_db"].is_null(), "{l}");
+    }
+    assert!(j["layers"]["largest_step"].is_null(), "{}", j["layers"]);
 
     // Without --data a reference blob has nothing to compare weights with.
     let no_data = Command::new(env!("CARGO_BIN_EXE_quantize"))
@@ -160,5 +171,64 @@ fn a_blob_against_itself_changes_nothing_and_a_reference_blob_needs_data() {
     let missing = check(&f32_blob, &f32_blob, &data.join("nope"), &[]);
     assert_eq!(missing.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("nope"));
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+#[test]
+fn a_damaged_layer_is_the_one_the_per_layer_table_points_at_and_the_gate_fails() {
+    use adr_mvs_kernel::weights::DType;
+    use adr_mvs_quantize::convert::convert;
+    use adr_mvs_quantize::float::read_export;
+
+    let data = dataset("damaged");
+    let out = data.join("check.json");
+    let export = models().join("edge.safetensors");
+    // An int8 blob whose stage-1 conv2 weights are twice what they should be, as a
+    // quantisation scale off by 2x gives.
+    let mut model = read_export(&std::fs::read(&export).unwrap()).unwrap();
+    let damaged = "stage1.reg.conv2.weight";
+    let t = model
+        .tensors
+        .iter_mut()
+        .find(|t| t.name == damaged)
+        .unwrap();
+    for v in &mut t.data {
+        *v *= 2.0;
+    }
+    let (bytes, _) = convert(&model, DType::I8).unwrap();
+    let blob = data.join("damaged.int8.blob");
+    std::fs::write(&blob, bytes).unwrap();
+
+    let run = check(
+        &export,
+        &blob,
+        &data,
+        &["--json", out.to_str().unwrap(), "--max-p99-delta-cm", "50"],
+    );
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert_eq!(run.status.code(), Some(3), "{stdout}");
+    // The weight table flags the tensor, the data gate the depth (on this small scene the
+    // damage happens to lower the MAE, so the per-pixel gate is the one that bites).
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        err.contains("1 tensor(s) not ok") && err.contains("p99 |depth delta|"),
+        "{err}\n{stdout}"
+    );
+    let j = json(&out);
+    assert_eq!(
+        j["layers"]["largest_step"], "stage1.reg.conv2",
+        "{}",
+        j["layers"]
+    );
+    let layers = j["layers"]["layers"].as_array().unwrap();
+    let at = layers
+        .iter()
+        .position(|l| l["name"] == "stage1.reg.conv2")
+        .unwrap();
+    let rel = |i: usize| layers[i]["mean_rel_l2"].as_f64().unwrap();
+    // Before it only int8 rounding (about 1 %); at it the doubled layer.
+    assert!(rel(at - 1) < 0.05, "{}", layers[at - 1]);
+    assert!(rel(at) > 0.3, "{}", layers[at]);
+    assert!(stdout.contains("stage1.reg.conv2") && stdout.contains("<- largest step"));
     let _ = std::fs::remove_dir_all(&data);
 }

@@ -17,6 +17,7 @@ use crate::error::{Error, Result, ShapeError};
 use crate::geometry::{Camera, DepthRange, PairHomography};
 use crate::ops::check_len;
 use crate::ops::sample::MapDims;
+use crate::probe;
 use crate::profile::{self, Block};
 
 /// Most views (reference plus sources) one job may have.
@@ -434,6 +435,10 @@ pub(crate) fn forward_from_features(
     let config = &weights.model.config;
     job.check_inputs()?;
     let v = job.sources.len() + 1;
+    probe::emit(probe::FEATURE_NAMES[0], job.reference);
+    for (src, name) in job.sources.iter().zip(&probe::FEATURE_NAMES[1..]) {
+        probe::emit(name, src.features);
+    }
     let (hh, ww) = (job.height, job.width);
     for what in [hh, ww] {
         if what == 0 || !what.is_multiple_of(SIZE_DIVISOR) {
@@ -535,5 +540,6 @@ pub(crate) fn forward_from_features(
         &mut s,
         depth_ref,
     )?;
+    probe::emit(probe::DEPTH_REF, depth_ref);
     super::stages::check_finite("refined depth", depth_ref)
 }

@@ -16,6 +16,7 @@ use crate::ops::check_len;
 use crate::ops::nca::NcaLevel;
 use crate::ops::sample::MapDims;
 use crate::ops::softmax::{softmax_regression, Confidence, Hypotheses};
+use crate::probe;
 use crate::profile::{self, Block};
 
 /// Lower bound of the mono range's span `r_max - r_min` (the twin's `clamp_min(1e-12)`).
@@ -359,8 +360,10 @@ pub fn run_stages(
                 range_k,
             )?;
         }
+        probe::emit(probe::stage_name(k, probe::RANGE), range_k);
         let cost_span = profile::span(Block::Cost, Some(k));
         range_candidates(d_cur, range_k, d, cand)?;
+        probe::emit(probe::stage_name(k, probe::CANDIDATES), cand);
         let spacing = (d - 1) as f32;
         for (((a, t), &c), &r) in start
             .iter_mut()
@@ -391,6 +394,7 @@ pub fn run_stages(
             cost,
         )?;
         drop(cost_span);
+        probe::emit(probe::stage_name(k, probe::COST), cost);
         let level0 = NcaLevel {
             start,
             step,
@@ -423,6 +427,9 @@ pub fn run_stages(
             depth_k,
             Some((Confidence::MaxProb, conf_k)),
         )?;
+        // The stage's depth as an offset from d_min (the base is added after the loop).
+        probe::emit(probe::stage_name(k, probe::DEPTH), depth_k);
+        probe::emit(probe::stage_name(k, probe::CONFIDENCE), conf_k);
         check_finite(
             STAGE_DEPTH.get(k).copied().unwrap_or("stage depth"),
             depth_k,

@@ -22,6 +22,7 @@ use crate::ops::nca::{
     nca_onto_skip_with, nca_scratch_elems, nca_scratch_len, nca_with, Aggregation, NcaLevel,
     NcaParams, NcaVariant, VolumeLayout,
 };
+use crate::probe;
 use crate::simd::Isa;
 
 /// Levels of the pyramid (the input level and three below it).
@@ -298,7 +299,9 @@ pub fn unet(
         let out = out.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
         let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
         let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
-        nca_with(variant(i), &p, x, level, w, None, out, sc)
+        nca_with(variant(i), &p, x, level, w, None, out, sc)?;
+        probe::emit(probe::stage_name(weights.stage, probe::UNET_FIRST + i), out);
+        Ok::<(), Error>(())
     };
     // An up layer adds onto its skip volume in place.
     let run_up = |i: usize, x: &[f32], skip: &mut [f32], sc: &mut [f32]| {
@@ -307,7 +310,12 @@ pub fn unet(
         let skip = skip.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
         let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
         let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
-        nca_onto_skip_with(variant(i), &p, x, level, w, skip, sc)
+        nca_onto_skip_with(variant(i), &p, x, level, w, skip, sc)?;
+        probe::emit(
+            probe::stage_name(weights.stage, probe::UNET_FIRST + i),
+            skip,
+        );
+        Ok::<(), Error>(())
     };
     if first_input == VolumeLayout::PixelMajor {
         run(0, work, c0, scratch)?;

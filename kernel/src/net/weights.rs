@@ -476,6 +476,9 @@ pub struct UnetWeights<'a> {
     pub layers: [NcaWeights<'a>; UNET_LAYERS],
     /// Base width `B`.
     pub base: usize,
+    /// The stage these weights belong to (0..3), naming the layers' activations for a probe
+    /// ([`crate::probe`]).
+    pub stage: usize,
 }
 
 /// The normal-guided depth refinement (`ndr.*`, train/adrmvs/ndr.py).
@@ -591,7 +594,11 @@ impl<'a> Binder<'_, 'a> {
                 offset_bias: off.bias.unwrap_or(&[]),
             };
         }
-        Ok(UnetWeights { layers, base: b })
+        Ok(UnetWeights {
+            layers,
+            base: b,
+            stage,
+        })
     }
 
     /// The refinement, `c` channels.
