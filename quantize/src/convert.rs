@@ -126,6 +126,49 @@ impl From<WriteError> for ConvertError {
     }
 }
 
+/// Which dtype each tensor is asked for: one for the whole model, and another for the layers
+/// kept out of it (`quantize convert --keep`, `--keep-auto`). [`storage_dtype`] still keeps
+/// biases and vectors in f32.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Precision {
+    /// The dtype asked for every weight tensor not kept.
+    pub default: DType,
+    /// Kept layers: a tensor is kept if its name equals an entry or starts with the entry and
+    /// a dot (`stage1.reg.conv2` keeps `stage1.reg.conv2.weight` and
+    /// `stage1.reg.conv2.offset.weight`; `fpn` keeps the whole FPN).
+    pub keep: Vec<String>,
+    /// The dtype of the kept tensors.
+    pub keep_dtype: DType,
+}
+
+impl Precision {
+    /// Every weight tensor in `dtype`.
+    pub fn uniform(dtype: DType) -> Self {
+        Precision {
+            default: dtype,
+            keep: Vec::new(),
+            keep_dtype: dtype,
+        }
+    }
+
+    /// Whether tensor `name` is kept.
+    pub fn keeps(&self, name: &str) -> bool {
+        self.keep.iter().any(|k| {
+            name.strip_prefix(k.as_str())
+                .is_some_and(|rest| rest.is_empty() || rest.starts_with('.'))
+        })
+    }
+
+    /// The dtype asked for tensor `name` (before [`storage_dtype`]'s f32 rule).
+    pub fn requested(&self, name: &str) -> DType {
+        if self.keeps(name) {
+            self.keep_dtype
+        } else {
+            self.default
+        }
+    }
+}
+
 /// Convert an export: every tensor under its own name, in file order, weights in `dtype`
 /// (see [`storage_dtype`]). The result is parsed back with the kernel's `Blob::parse` before
 /// it is returned.
@@ -134,6 +177,18 @@ impl From<WriteError> for ConvertError {
 /// [`ConvertError::Write`] for anything the writer rejects (f16 overflow, an int8 scale
 /// overflow, ...); [`ConvertError::SelfCheck`] if the kernel does not accept the result.
 pub fn convert(model: &FloatModel, dtype: DType) -> Result<(Vec<u8>, Summary), ConvertError> {
+    convert_with(model, &Precision::uniform(dtype))
+}
+
+/// [`convert`] with a dtype per tensor from `precision` (a mixed-precision blob: the format
+/// records each tensor's dtype).
+///
+/// # Errors
+/// As [`convert`].
+pub fn convert_with(
+    model: &FloatModel,
+    precision: &Precision,
+) -> Result<(Vec<u8>, Summary), ConvertError> {
     let specs: Vec<TensorSpec<'_>> = model
         .tensors
         .iter()
@@ -142,7 +197,7 @@ pub fn convert(model: &FloatModel, dtype: DType) -> Result<(Vec<u8>, Summary), C
                 &t.name,
                 &t.shape,
                 &t.data,
-                storage_dtype(dtype, &t.name, &t.shape),
+                storage_dtype(precision.requested(&t.name), &t.name, &t.shape),
             )
         })
         .collect();

@@ -12,6 +12,7 @@ use adr_mvs_host_sim::dataset::{Dataset, Sample};
 use adr_mvs_host_sim::metrics::{image_metrics, ImageMetrics, ScoreRange};
 use adr_mvs_host_sim::tiling::{ModelBlob, Stitched, TileConfig};
 use adr_mvs_host_sim::SimError;
+use adr_mvs_kernel::net::NetworkWeights;
 use serde_json::json;
 use std::fmt::Write as _;
 
@@ -31,6 +32,8 @@ pub struct ViewDelta {
     pub depth_delta_m: [f64; 3],
     /// Largest |quantised - reference| D_ref, metres.
     pub depth_delta_max_m: f64,
+    /// Mean |quantised - reference| D_ref, metres.
+    pub depth_delta_mean_m: f64,
     /// |quantised - reference| confidence percentiles.
     pub confidence_delta: [f64; 3],
     /// Scores against GT (reference, quantised) where the view has GT.
@@ -88,6 +91,11 @@ pub fn compare_view(
     }
     let pixels = deltas.len();
     let depth_delta_max_m = deltas.iter().copied().fold(0.0, f64::max);
+    let depth_delta_mean_m = if pixels == 0 {
+        f64::NAN
+    } else {
+        deltas.iter().sum::<f64>() / pixels as f64
+    };
     let conf: Vec<f64> = reference
         .confidence
         .iter()
@@ -117,6 +125,7 @@ pub fn compare_view(
         validity_changed,
         depth_delta_m: percentiles(deltas),
         depth_delta_max_m,
+        depth_delta_mean_m,
         confidence_delta: percentiles(conf),
         gt,
     })
@@ -157,12 +166,17 @@ pub fn run_check(
             quantised.source.display()
         )));
     }
-    let mut views = Vec::new();
     let samples = || dataset.samples.iter().take(max_views.unwrap_or(usize::MAX));
+    let mut views = Vec::new();
     for sample in samples() {
         let a = run_view(&ref_w, sample, tiles, threads)?;
-        let b = run_view(&q_w, sample, tiles, threads)?;
-        views.push(compare_view(sample, &a, &b)?);
+        views.extend(against_reference(
+            &q_w,
+            std::slice::from_ref(sample),
+            std::slice::from_ref(&a),
+            tiles,
+            threads,
+        )?);
     }
     let limit = match layer_tiles {
         LayerTiles::Skip => {
@@ -192,6 +206,61 @@ pub fn run_check(
     })
 }
 
+/// The reference model's runs of `samples`, for comparing several quantised models with
+/// [`against_reference`] without rerunning it.
+///
+/// # Errors
+/// The first view that fails to load or run, named.
+pub fn reference_runs(
+    reference: &NetworkWeights<'_>,
+    samples: &[Sample],
+    tiles: &TileConfig,
+    threads: usize,
+) -> Result<Vec<Stitched>, SimError> {
+    samples
+        .iter()
+        .map(|s| run_view(reference, s, tiles, threads))
+        .collect()
+}
+
+/// `quantised` run over `samples` and compared view by view with the reference's `runs` (in
+/// the same order).
+///
+/// # Errors
+/// As [`reference_runs`]; `Usage` if the counts differ.
+pub fn against_reference(
+    quantised: &NetworkWeights<'_>,
+    samples: &[Sample],
+    runs: &[Stitched],
+    tiles: &TileConfig,
+    threads: usize,
+) -> Result<Vec<ViewDelta>, SimError> {
+    if samples.len() != runs.len() {
+        return Err(SimError::Usage(format!(
+            "{} reference runs for {} views",
+            runs.len(),
+            samples.len()
+        )));
+    }
+    samples
+        .iter()
+        .zip(runs)
+        .map(|(s, a)| compare_view(s, a, &run_view(quantised, s, tiles, threads)?))
+        .collect()
+}
+
+/// [`DataCheck::mean_delta_cm`] of `views`.
+pub fn mean_delta_cm(views: &[ViewDelta]) -> f64 {
+    mean_of(views, |v| Some(v.depth_delta_mean_m * 100.0))
+}
+
+/// [`DataCheck::mae_delta_cm`] of `views`.
+pub fn mae_delta_cm(views: &[ViewDelta]) -> f64 {
+    mean_of(views, |v| {
+        v.gt.as_ref().map(|(a, b)| (b.mae_m - a.mae_m) * 100.0)
+    })
+}
+
 /// Mean of `f` over the views where it is finite (NaN if none).
 fn mean_of(views: &[ViewDelta], f: impl Fn(&ViewDelta) -> Option<f64>) -> f64 {
     let v: Vec<f64> = views
@@ -209,9 +278,13 @@ fn mean_of(views: &[ViewDelta], f: impl Fn(&ViewDelta) -> Option<f64>) -> f64 {
 impl DataCheck {
     /// Mean over views of the MAE change (quantised - reference) against GT, centimetres.
     pub fn mae_delta_cm(&self) -> f64 {
-        mean_of(&self.views, |v| {
-            v.gt.as_ref().map(|(a, b)| (b.mae_m - a.mae_m) * 100.0)
-        })
+        mae_delta_cm(&self.views)
+    }
+
+    /// The mean over views of the mean |depth delta| per pixel, centimetres: the change no
+    /// cancellation between pixels hides.
+    pub fn mean_delta_cm(&self) -> f64 {
+        mean_delta_cm(&self.views)
     }
 
     /// The largest per-view 99th percentile of |depth delta|, centimetres.
@@ -265,9 +338,10 @@ impl DataCheck {
         }
         let _ = writeln!(
             out,
-            "mean MAE change {:+.3} cm (quantised - reference); worst p99 |delta| {:.3} cm; {} \
-             pixel(s) valid in one run only",
+            "mean MAE change {:+.3} cm (quantised - reference); mean |delta| {:.3} cm; worst \
+             p99 |delta| {:.3} cm; {} pixel(s) valid in one run only",
             self.mae_delta_cm(),
+            self.mean_delta_cm(),
             self.worst_p99_cm(),
             self.views.iter().map(|v| v.validity_changed).sum::<usize>()
         );
@@ -298,7 +372,7 @@ impl DataCheck {
                     "view": v.view,
                     "pixels": v.pixels,
                     "validity_changed": v.validity_changed,
-                    "depth_delta_m": {"p50": v.depth_delta_m[0], "p90": v.depth_delta_m[1], "p99": v.depth_delta_m[2], "max": v.depth_delta_max_m},
+                    "depth_delta_m": {"p50": v.depth_delta_m[0], "p90": v.depth_delta_m[1], "p99": v.depth_delta_m[2], "max": v.depth_delta_max_m, "mean": v.depth_delta_mean_m},
                     "confidence_delta": {"p50": v.confidence_delta[0], "p90": v.confidence_delta[1], "p99": v.confidence_delta[2]},
                     "gt": gt,
                 })
@@ -308,6 +382,7 @@ impl DataCheck {
             "views": views,
             "mae_delta_cm": self.mae_delta_cm(),
             "worst_p99_delta_cm": self.worst_p99_cm(),
+            "mean_abs_delta_cm": self.mean_delta_cm(),
             "layers": self.layers.as_ref().map(LayerCheck::to_json),
         })
     }

@@ -20,6 +20,7 @@ pub mod data_check;
 pub mod float;
 pub mod layer_check;
 pub mod report;
+pub mod sensitivity;
 
 use adr_mvs_kernel::blob::{
     self, dtype_code, entry, ModelConfig, DATA_ALIGN, DATA_OFFSET_OFFSET, ENTRY_LEN,
