@@ -5,15 +5,16 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 
-# The two network tiles take about 8 G instructions each: about a minute under QEMU on the 2-core VM.
+# The three network tiles take about 8 G instructions each: about a minute each under QEMU on the
+# 2-core VM.
 TIMEOUT_S="${TIMEOUT_S:-900}"
 # Fewest passed checks a good run may report: every line `Report::check`/`within` records in a
 # passing run of `checks::CHECKS` (firmware/src/checks.rs): camera validation 7, homography 3
 # (source views), depth to normal 4 (maps), weight dot products 3 (dtypes), operator chain 3 x
-# 10 (blob parse, 7 stages, arena run, corrupted copy), arena sizing 3, network tile 2 x 6
-# (blob, D_ref, stage depths, stage ranges, confidence, arena) = 62. A tally below it means
+# 10 (blob parse, 7 stages, arena run, corrupted copy), arena sizing 3, network tile 3 x 6
+# (blob, D_ref, stage depths, stage ranges, confidence, arena; f16, int8, mixed) = 68. A tally below it means
 # checks were dropped or stopped early; raise it when a check is added.
-MIN_PASSED=62
+MIN_PASSED=68
 ELF="${CARGO_TARGET_DIR:-target}/thumbv7em-none-eabihf/release/adr-mvs-firmware"
 
 if ! command -v qemu-system-arm >/dev/null 2>&1; then

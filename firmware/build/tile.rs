@@ -37,7 +37,11 @@ pub const DEPTH_MARGIN: f32 = 0.5;
 /// The reference view of scene 0 (the middle one: sources on both sides).
 const REFERENCE_VIEW: usize = 1;
 /// The committed blobs the board runs, in its order.
-pub const BLOBS: [(&str, &str); 2] = [("f16", "edge.f16.blob"), ("i8", "edge.int8.blob")];
+pub const BLOBS: [(&str, &str); 3] = [
+    ("f16", "edge.f16.blob"),
+    ("i8", "edge.int8.blob"),
+    ("mixed", "edge.mixed.blob"),
+];
 
 /// A tile's outputs flattened as the board reads them: D_ref, confidence, the stages' depths,
 /// then their ranges.

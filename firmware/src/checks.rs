@@ -36,6 +36,9 @@ pub const CHECKS: &[(&str, Check)] = &[
     ("network tile, edge int8 blob", |a, r| {
         crate::tile::network_tile(a, r, 1)
     }),
+    ("network tile, edge mixed int8 / f16 blob", |a, r| {
+        crate::tile::network_tile(a, r, 2)
+    }),
 ];
 
 /// Arena use of [`depth_to_normal_maps`]: one depth map and its normals.

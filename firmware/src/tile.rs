@@ -1,5 +1,5 @@
-//! The network on the board: one whole tile of the committed `edge` model (f16 and int8 blobs,
-//! parsed in place in flash) on a real tile of test-preset scene 0 that `build.rs` cut out,
+//! The network on the board: one whole tile of the committed `edge` model (its f16, int8 and
+//! mixed int8 / f16 blobs, parsed in place in flash) on a real tile of test-preset scene 0 that `build.rs` cut out,
 //! compared with the host kernel's outputs for the same tile and blob, and timed per network
 //! block in instructions (QEMU `-icount`, see [`crate::clock`]).
 
@@ -62,9 +62,13 @@ fn blob(index: usize) -> &'static [u8] {
             env!("CARGO_MANIFEST_DIR"),
             "/../models/edge.f16.blob"
         )),
-        _ => include_blob!(concat!(
+        1 => include_blob!(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../models/edge.int8.blob"
+        )),
+        _ => include_blob!(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../models/edge.mixed.blob"
         )),
     }
 }
@@ -78,8 +82,8 @@ enum Data {
     MonoDepth,
     /// The mono normals, f32.
     MonoNormal,
-    /// The host's outputs for the blob of [`cases::TILE_CASES`] index `0` (f16) or `1`
-    /// (int8), f32.
+    /// The host's outputs for the blob of [`cases::TILE_CASES`] index `0` (f16), `1` (int8)
+    /// or `2` (mixed int8 / f16, `quantize convert --keep-auto`), f32.
     Expected(usize),
 }
 
@@ -90,7 +94,8 @@ fn bytes(data: Data) -> &'static [u8] {
         Data::MonoDepth => include_blob!(concat!(env!("OUT_DIR"), "/tile_mono_depth.bin")),
         Data::MonoNormal => include_blob!(concat!(env!("OUT_DIR"), "/tile_mono_normal.bin")),
         Data::Expected(0) => include_blob!(concat!(env!("OUT_DIR"), "/tile_expect_f16.bin")),
-        Data::Expected(_) => include_blob!(concat!(env!("OUT_DIR"), "/tile_expect_i8.bin")),
+        Data::Expected(1) => include_blob!(concat!(env!("OUT_DIR"), "/tile_expect_i8.bin")),
+        Data::Expected(_) => include_blob!(concat!(env!("OUT_DIR"), "/tile_expect_mixed.bin")),
     }
 }
 

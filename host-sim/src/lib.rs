@@ -7,6 +7,7 @@ pub mod camera;
 pub mod cli;
 pub mod dataset;
 pub mod error;
+pub mod legend;
 pub mod metrics;
 pub mod pfm;
 pub mod pictures;

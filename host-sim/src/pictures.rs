@@ -178,6 +178,49 @@ pub fn normal_picture(normals: &[f32], width: usize, height: usize) -> Result<Rg
     }))
 }
 
+/// `values` on `[lo, hi]` under `scale` -> viridis; non-finite values (and, on a log scale,
+/// values at or below 0) are black. For maps whose structure a linear depth picture hides,
+/// such as the stages' depth ranges (log scale).
+pub fn scaled_picture(
+    values: &[f32],
+    width: usize,
+    height: usize,
+    (lo, hi): (f64, f64),
+    scale: crate::legend::Scale,
+) -> Result<RgbImage> {
+    check_len("scaled", values.len(), width, height, 1)?;
+    Ok(map_pixels(width, height, values.len(), |i| {
+        let v = f64::from(values[i]);
+        let bad = !v.is_finite() || (scale == crate::legend::Scale::Log && v <= 0.0);
+        if bad {
+            INVALID
+        } else {
+            viridis(scale.position(v, lo, hi))
+        }
+    }))
+}
+
+/// The `p_lo` and `p_hi` percentiles (nearest rank, 0..=100) of the finite, positive values
+/// (a depth map's valid pixels), or `None` if there are none or they are all equal: a
+/// picture's colour range that one outlier cannot flatten.
+pub fn percentile_range(values: &[f32], (p_lo, p_hi): (f64, f64)) -> Option<(f64, f64)> {
+    let mut v: Vec<f32> = values
+        .iter()
+        .copied()
+        .filter(|d| d.is_finite() && *d > 0.0)
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f32::total_cmp);
+    let at = |p: f64| {
+        let rank = ((p / 100.0) * v.len() as f64).ceil() as usize;
+        f64::from(v[rank.clamp(1, v.len()) - 1])
+    };
+    let (lo, hi) = (at(p_lo), at(p_hi));
+    (hi > lo).then_some((lo, hi))
+}
+
 /// Each pixel of `image` repeated `factor x factor` times (half-resolution maps shown at the
 /// full resolution beside full-resolution ones).
 pub fn upsample(image: &RgbImage, factor: usize) -> RgbImage {

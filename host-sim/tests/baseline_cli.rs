@@ -157,7 +157,13 @@ fn prior_and_sweep_write_what_eval_reads() {
     assert!(c.data.iter().all(|v| (0.0..=1.0).contains(v)));
     for pic in ["_depth", "_error", "_confidence"] {
         let img = load_image(&out_sweep.0.join(format!("Pictures/s/1/000000{pic}.png"))).unwrap();
-        assert_eq!((img.width, img.height), (W, H), "{pic}");
+        // The picture under its title, above its colour bar.
+        let (title, bar) = (
+            adr_mvs_host_sim::legend::TITLE_PX,
+            adr_mvs_host_sim::legend::BAR_STRIP_PX,
+        );
+        assert_eq!(img.height, title + H + bar, "{pic}");
+        assert!(img.width >= W, "{pic}");
     }
     let ply = std::fs::read(out_sweep.0.join("Points/s/1/000000.ply")).unwrap();
     let text = String::from_utf8_lossy(&ply[..300.min(ply.len())]).into_owned();

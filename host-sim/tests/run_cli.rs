@@ -10,6 +10,7 @@ use adr_mvs_host_sim::cli::eval::{core_grid_path, evaluate, prediction_path};
 use adr_mvs_host_sim::cli::plan::plan_rows;
 use adr_mvs_host_sim::cli::run::{run, RunArgs, TileArgs};
 use adr_mvs_host_sim::dataset::{load_depth_png, load_image, Dataset};
+use adr_mvs_host_sim::legend::{BAR_STRIP_PX, TITLE_PX};
 use adr_mvs_host_sim::seams::CoreGrid;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use adr_mvs_host_sim::tiling::{SceneData, TileConfig};
@@ -91,25 +92,39 @@ fn run_writes_depths_pictures_points_and_a_json_with_the_arena() {
         let conf = pfm::read(out.join(format!("Confidence/{set}/{view}/000000.pfm"))).unwrap();
         assert_eq!((conf.width, conf.height), (W / 2, H / 2));
         assert!(conf.data.iter().all(|c| (0.0..=1.0 + 1e-6).contains(c)));
-        for pic in ["depth", "error", "confidence", "range"] {
+        // Every picture under its title and above its colour bar; the half-resolution ones
+        // (confidence, range) at half size.
+        let (title, bar) = (TITLE_PX, BAR_STRIP_PX);
+        for (pic, h) in [
+            ("depth", H),
+            ("error", H),
+            ("confidence", H / 2),
+            ("range", H / 2),
+        ] {
             let p = out.join(format!("Pictures/{set}/{view}/000000_{pic}.png"));
             let img = load_image(&p).unwrap();
-            assert!(img.width == W || img.width == W / 2, "{}", p.display());
+            assert_eq!(img.height, title + h + bar, "{}", p.display());
         }
-        // The panel: 3 x 2 full-resolution cells with 8-pixel gaps; its first cell is the
-        // input image, its third the depth picture.
+        // The panel: 4 x 2 full-resolution cells with 8-pixel gaps under its title; its first
+        // cell is the input image, its fourth the depth picture.
         let panel =
             load_image(&out.join(format!("Pictures/{set}/{view}/000000_panel.png"))).unwrap();
-        assert_eq!((panel.width, panel.height), (3 * W + 16, 2 * H + 8));
+        assert_eq!(panel.height, title + 2 * H + 8 + bar);
+        assert!(panel.width >= 4 * W + 24);
         let image = load_image(&data.join(format!("Images/{set}/{view}/000000.png"))).unwrap();
         let depth_pic =
             load_image(&out.join(format!("Pictures/{set}/{view}/000000_depth.png"))).unwrap();
         for y in [0, H / 2, H - 1] {
-            let row = |img: &adr_mvs_host_sim::pictures::RgbImage, x0: usize, w: usize| {
-                img.data[3 * (y * img.width + x0)..3 * (y * img.width + x0 + w)].to_vec()
-            };
-            assert_eq!(row(&panel, 0, W), row(&image, 0, W));
-            assert_eq!(row(&panel, 2 * (W + 8), W), row(&depth_pic, 0, W));
+            let row =
+                |img: &adr_mvs_host_sim::pictures::RgbImage, x0: usize, y0: usize, w: usize| {
+                    let at = (y0 + y) * img.width + x0;
+                    img.data[3 * at..3 * (at + w)].to_vec()
+                };
+            assert_eq!(row(&panel, 0, title, W), row(&image, 0, 0, W));
+            assert_eq!(
+                row(&panel, 3 * (W + 8), title, W),
+                row(&depth_pic, 0, title, W)
+            );
         }
         let ply = std::fs::read(out.join(format!("Points/{set}/{view}/000000.ply"))).unwrap();
         assert!(ply.starts_with(b"ply\n"));

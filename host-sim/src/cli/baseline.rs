@@ -17,9 +17,12 @@ use crate::baseline::to_gray;
 use crate::cli::eval::{evaluate, prediction_path, report_table};
 use crate::dataset::{write_image_png, Dataset, DepthMap, ViewRecord};
 use crate::error::{Result, SimError};
+use crate::legend::{with_legend, Legend, Scale};
 use crate::metrics::{in_mask, ScoreRange};
 use crate::pfm;
-use crate::pictures::{confidence_picture, depth_picture, error_picture, RgbImage};
+use crate::pictures::{
+    confidence_picture, depth_picture, error_picture, percentile_range, RgbImage,
+};
 use crate::pointcloud::{back_project, write_ply, PlyFormat};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -34,6 +37,16 @@ pub enum BaselineKind {
     Prior,
     /// A classic ZNCC plane sweep over the predefined range.
     Sweep,
+}
+
+impl BaselineKind {
+    /// The method's name in picture titles.
+    pub const fn name(self) -> &'static str {
+        match self {
+            BaselineKind::Prior => "scaled mono prior",
+            BaselineKind::Sweep => "plane sweep",
+        }
+    }
 }
 
 /// Arguments of `adr-mvs baseline`.
@@ -219,32 +232,67 @@ fn write_pfm(path: &Path, map: &DepthMap) -> Result<()> {
 
 /// What [`write_depth_pictures`] drew.
 pub struct DepthPictures {
-    /// The depth over the view's range.
+    /// The depth on [`DepthPictures::scale`], without its legend.
     pub depth: RgbImage,
     /// The GT depth on the same scale, where the view has GT.
     pub gt: Option<RgbImage>,
-    /// |e - g| over the benchmark mask, where the view has GT.
+    /// |e - g| over the benchmark mask on `[0, ERROR_PICTURE_SCALE_M]`, where the view has GT.
     pub error: Option<RgbImage>,
+    /// The depth scale, metres: the 1-99 % range of the GT's valid pixels where there is GT
+    /// (so every method's pictures of a view share it), else of the depth itself, else the
+    /// view's `[d_min, d_max]`.
+    pub scale: (f64, f64),
 }
 
-/// `Pictures/<set>/<view>/<name>_depth.png` of `depth` over the view's range and, where the
-/// view has GT depth, `_error.png` (|e - g| over the benchmark mask); returns the pictures
-/// (and the GT on the depth's scale) for panels.
+/// Percentiles of a view's depth pictures' colour range.
+pub const DEPTH_PICTURE_PERCENTILES: (f64, f64) = (1.0, 99.0);
+
+/// `set/view/name` of a view, for picture titles.
+pub fn view_label(view: &ViewRecord) -> String {
+    format!("{}/{}/{}", view.set, view.view, view.name)
+}
+
+/// `Pictures/<set>/<view>/<name>_depth.png` of `depth` (titled with `method`) on the view's
+/// depth scale ([`DepthPictures::scale`]) and, where the view has GT depth, `_error.png`
+/// (|e - g| over the benchmark mask, on the fixed scale every view and method shares), each
+/// with a title and a colour bar ([`crate::legend`]); returns the pictures without legends
+/// (and the GT on the same scale) for panels.
 pub fn write_depth_pictures(
     out: &Path,
     view: &ViewRecord,
     depth: &DepthMap,
+    method: &str,
 ) -> Result<DepthPictures> {
     let (w, h) = (depth.width, depth.height);
-    let pic = depth_picture(&depth.data, w, h, view.d_min, view.d_max)?;
-    write_image_png(&output_path(out, "Pictures", view, "_depth.png"), &pic)?;
+    let gt = match view.depth {
+        Some(_) => Some(view.load_depth()?),
+        None => None,
+    };
+    let scale = gt
+        .as_ref()
+        .and_then(|g| percentile_range(&g.data, DEPTH_PICTURE_PERCENTILES))
+        .or_else(|| percentile_range(&depth.data, DEPTH_PICTURE_PERCENTILES))
+        .unwrap_or((view.d_min, view.d_max));
+    let label = view_label(view);
+    let pic = depth_picture(&depth.data, w, h, scale.0, scale.1)?;
+    let legend = Legend {
+        title: format!("depth, {method} - {label}"),
+        unit: "m",
+        lo: scale.0,
+        hi: scale.1,
+        scale: Scale::Linear,
+    };
+    write_image_png(
+        &output_path(out, "Pictures", view, "_depth.png"),
+        &with_legend(&pic, &legend),
+    )?;
     let mut pictures = DepthPictures {
         depth: pic,
         gt: None,
         error: None,
+        scale,
     };
-    if view.depth.is_some() {
-        let gt = view.load_depth()?;
+    if let Some(gt) = gt {
         let range = ScoreRange {
             d_min: view.d_min,
             d_max: view.d_max,
@@ -253,11 +301,35 @@ pub fn write_depth_pictures(
         let pic = error_picture(&depth.data, &gt.data, w, h, ERROR_PICTURE_SCALE_M, |g| {
             in_mask(g, &range)
         })?;
-        write_image_png(&output_path(out, "Pictures", view, "_error.png"), &pic)?;
+        let legend = Legend {
+            title: format!("|error|, {method} - {label}"),
+            unit: "m",
+            lo: 0.0,
+            hi: ERROR_PICTURE_SCALE_M,
+            scale: Scale::Linear,
+        };
+        write_image_png(
+            &output_path(out, "Pictures", view, "_error.png"),
+            &with_legend(&pic, &legend),
+        )?;
         pictures.error = Some(pic);
-        pictures.gt = Some(depth_picture(&gt.data, w, h, view.d_min, view.d_max)?);
+        pictures.gt = Some(depth_picture(&gt.data, w, h, scale.0, scale.1)?);
     }
     Ok(pictures)
+}
+
+/// [`confidence_picture`] with its title and colour bar.
+pub fn confidence_with_legend(pic: &RgbImage, view: &ViewRecord, method: &str) -> RgbImage {
+    with_legend(
+        pic,
+        &Legend {
+            title: format!("confidence, {method} - {}", view_label(view)),
+            unit: "",
+            lo: 0.0,
+            hi: 1.0,
+            scale: Scale::Linear,
+        },
+    )
 }
 
 fn write_outputs(
@@ -276,10 +348,13 @@ fn write_outputs(
     }
     let (w, h) = (depth.width, depth.height);
     if !args.no_pictures {
-        let _ = write_depth_pictures(out, view, depth)?;
+        let _ = write_depth_pictures(out, view, depth, args.kind.name())?;
         if let Some(c) = confidence {
             let pic = confidence_picture(&c.data, w, h)?;
-            write_image_png(&output_path(out, "Pictures", view, "_confidence.png"), &pic)?;
+            write_image_png(
+                &output_path(out, "Pictures", view, "_confidence.png"),
+                &confidence_with_legend(&pic, view, args.kind.name()),
+            )?;
         }
     }
     if args.ply {

@@ -17,14 +17,24 @@
 //!
 //! Then the eval table when the dataset has GT, the arena bytes per worker and the wall time.
 
-use crate::cli::baseline::write_depth_pictures;
+use crate::cli::baseline::{
+    confidence_with_legend, view_label, write_depth_pictures, DEPTH_PICTURE_PERCENTILES,
+    ERROR_PICTURE_SCALE_M,
+};
 use crate::cli::eval::{
     core_grid_path, evaluate, json_string, prediction_path, report_json, report_table, EvalReport,
 };
 use crate::dataset::{write_depth_png, write_image_png, Dataset, DepthMap, Sample, ViewRecord};
 use crate::error::{Result, SimError};
+use crate::legend::{with_legend, Legend, Scale};
 use crate::pfm;
-use crate::pictures::{confidence_picture, depth_picture, normal_picture, panel, upsample};
+use crate::pictures::{
+    confidence_picture, depth_picture, normal_picture, panel, percentile_range, scaled_picture,
+    upsample,
+};
+
+/// Pixels between a panel's cells.
+pub const PANEL_GAP: usize = 8;
 use crate::pointcloud::{back_project, write_ply, PlyFormat};
 use crate::tiling::{
     default_threads, run_scene, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
@@ -393,10 +403,35 @@ fn write_pfm(path: &Path, map: &DepthMap) -> Result<()> {
     pfm::write(path, map)
 }
 
-/// `Pictures/<set>/<view>/<name>_panel.png`: the view at a glance, two rows of three at full
-/// resolution: input image | ground truth | network depth (both on the view's depth range),
-/// then error (where GT exists) | confidence | the mono normal prior. A cell without its
-/// input (no GT, no normal prior) stays white.
+/// The mono prior as the network scales it (A5, `prior_depth_offset`) at full resolution:
+/// `d_min + (d_max - d_min) (r_max - r) / (r_max - r_min)` for the inverse-depth prior, with
+/// the map's own extremes as `SceneData::from_sample` takes them.
+fn scaled_prior(view: &ViewRecord) -> Result<Option<Vec<f32>>> {
+    if view.mono_depth.is_none() {
+        return Ok(None);
+    }
+    let mono = view.load_mono_depth()?;
+    let (lo, hi) = mono
+        .data
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let span = (hi - lo).max(1e-12);
+    let (d_min, d_max) = (view.d_min as f32, view.d_max as f32);
+    Ok(Some(
+        mono.data
+            .iter()
+            .map(|&r| d_min + (d_max - d_min) * (hi - r) / span)
+            .collect(),
+    ))
+}
+
+/// `Pictures/<set>/<view>/<name>_panel.png`: the view at a glance, two rows of four at full
+/// resolution: input image | ground truth | scaled mono prior | network depth (all three on
+/// the view's depth scale), then error (where GT exists) | confidence | the mono normal
+/// prior, under a title and the depth scale's colour bar. A cell without its input (no GT,
+/// no prior) stays white.
 fn write_panel(
     out: &Path,
     view: &ViewRecord,
@@ -404,6 +439,16 @@ fn write_panel(
     confidence_half: &crate::pictures::RgbImage,
 ) -> Result<()> {
     let image = view.load_image()?;
+    let prior = match scaled_prior(view)? {
+        Some(p) if p.len() == image.width * image.height => Some(depth_picture(
+            &p,
+            image.width,
+            image.height,
+            depth.scale.0,
+            depth.scale.1,
+        )?),
+        _ => None,
+    };
     let normals = match &view.mono_normal {
         Some(_) => {
             let n = view.load_mono_normal()?;
@@ -416,14 +461,29 @@ fn write_panel(
     let cells = [
         Some(&image),
         depth.gt.as_ref(),
+        prior.as_ref(),
         Some(&depth.depth),
         depth.error.as_ref(),
         (confidence.width == image.width && confidence.height == image.height)
             .then_some(&confidence),
         normals.as_ref(),
+        None,
     ];
-    let pic = panel(&cells, 3, 8)?;
-    write_image_png(&output_path(out, "Pictures", view, "_panel.png"), &pic)
+    let pic = panel(&cells, 4, PANEL_GAP)?;
+    let legend = Legend {
+        title: format!(
+            "{}: image | GT | prior | network / error 0-{ERROR_PICTURE_SCALE_M} m | confidence | normals",
+            view_label(view)
+        ),
+        unit: "m",
+        lo: depth.scale.0,
+        hi: depth.scale.1,
+        scale: Scale::Linear,
+    };
+    write_image_png(
+        &output_path(out, "Pictures", view, "_panel.png"),
+        &with_legend(&pic, &legend),
+    )
 }
 
 /// Writes one view's outputs under `out` (see the module docs for the layout).
@@ -469,18 +529,29 @@ pub fn write_outputs(
     let grid_path = core_grid_path(out, &view.set, view.view, &view.name);
     crate::dataset::write_bytes(&grid_path, result.core_grid().to_text().as_bytes())?;
     if options.pictures {
-        let depth_pics = write_depth_pictures(out, view, &depth)?;
+        let depth_pics = write_depth_pictures(out, view, &depth, "network")?;
         let pic = confidence_picture(&confidence.data, hw, hh)?;
-        write_image_png(&output_path(out, "Pictures", view, "_confidence.png"), &pic)?;
+        write_image_png(
+            &output_path(out, "Pictures", view, "_confidence.png"),
+            &confidence_with_legend(&pic, view, "network, stage 3"),
+        )?;
         write_panel(out, view, &depth_pics, &pic)?;
+        // The stage-3 range spans decades (a few cm on flat ground, metres at edges): log
+        // scale between its 1 and 99 % values.
         let r3 = &result.range[2];
-        let max_r = r3
-            .iter()
-            .copied()
-            .filter(|v| v.is_finite())
-            .fold(0.0f32, f32::max);
-        let pic = depth_picture(r3, hw, hh, 0.0, f64::from(max_r))?;
-        write_image_png(&output_path(out, "Pictures", view, "_range.png"), &pic)?;
+        let (lo, hi) = percentile_range(r3, DEPTH_PICTURE_PERCENTILES).unwrap_or((0.01, 1.0));
+        let pic = scaled_picture(r3, hw, hh, (lo, hi), Scale::Log)?;
+        let legend = Legend {
+            title: format!("depth range R, stage 3 - {}", view_label(view)),
+            unit: "m",
+            lo,
+            hi,
+            scale: Scale::Log,
+        };
+        write_image_png(
+            &output_path(out, "Pictures", view, "_range.png"),
+            &with_legend(&pic, &legend),
+        )?;
     }
     if options.ply {
         let image = view.load_image()?;
