@@ -13,6 +13,7 @@ pub mod pfm;
 pub mod pictures;
 pub mod pointcloud;
 pub mod profile;
+pub mod report;
 pub mod seams;
 pub mod synth;
 pub mod tiling;

@@ -188,6 +188,23 @@ impl ModelBlob {
         Ok(self.weights()?.model.config)
     }
 
+    /// Tensors per storage dtype, `(f32, f16, int8)`, for reports (zeros if the blob does
+    /// not parse, which [`ModelBlob::from_bytes`] rules out).
+    pub fn dtype_counts(&self) -> (usize, usize, usize) {
+        use adr_mvs_kernel::weights::DType;
+        let mut n = (0, 0, 0);
+        if let Ok(blob) = Blob::parse(self.bytes.bytes()) {
+            for t in blob.tensors() {
+                match t.dtype() {
+                    DType::F32 => n.0 += 1,
+                    DType::F16 => n.1 += 1,
+                    DType::I8 => n.2 += 1,
+                }
+            }
+        }
+        n
+    }
+
     /// Size of the blob in bytes.
     pub fn len(&self) -> usize {
         self.bytes.bytes().len()

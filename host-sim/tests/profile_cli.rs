@@ -71,6 +71,7 @@ fn the_profile_covers_every_block_and_counts_the_unet_macs() {
         ply: false,
         json: Some(out.join("run.json")),
         profile: true,
+        report: false,
     };
     run(&args).unwrap();
     let rows = totals();

@@ -55,6 +55,7 @@ fn args(data: &Path, out: &Path) -> RunArgs {
         ply: true,
         json: Some(out.join("run.json")),
         profile: false,
+        report: false,
     }
 }
 

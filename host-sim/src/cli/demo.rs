@@ -7,11 +7,13 @@
 use crate::cli::baseline::prior_depth;
 use crate::cli::eval::{evaluate, prediction_path, report_table};
 use crate::cli::run::{
-    json_with_totals, run_view, totals_line, view_line, write_outputs, OutputOptions, RunTotals,
+    json_with_totals, run_summary, run_view, totals_line, view_line, write_outputs, OutputOptions,
+    RunTotals,
 };
 use crate::dataset::Dataset;
 use crate::error::{Result, SimError};
 use crate::pfm;
+use crate::report::{write_report, Method};
 use crate::synth::{write_dataset, SynthConfig};
 use crate::tiling::{default_threads, ModelBlob, TileConfig};
 use std::path::PathBuf;
@@ -118,6 +120,28 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     );
     let profile = crate::profile::totals();
     print!("\n{}", crate::profile::table(&profile));
+    let summary = run_summary(
+        "adr-mvs demo: one synthetic test-preset view",
+        &model,
+        &config,
+        &totals,
+        Some(&profile),
+        &report,
+    );
+    let methods = [
+        Method {
+            name: "network".into(),
+            root: args.out.clone(),
+            eval: report.clone(),
+        },
+        Method {
+            name: "scaled mono prior".into(),
+            root: prior_root.clone(),
+            eval: prior_report.clone(),
+        },
+    ];
+    let page = write_report(&args.out, &summary, &methods, &data)?;
+    println!("report: {}", page.display());
     if let Some(path) = &args.json {
         let json = json_with_totals(Some(&report), &totals, &[]);
         let json = crate::profile::with_profile(&json, &profile);

@@ -36,6 +36,7 @@ use crate::pictures::{
 /// Pixels between a panel's cells.
 pub const PANEL_GAP: usize = 8;
 use crate::pointcloud::{back_project, write_ply, PlyFormat};
+use crate::report::{write_report, Method, RunSummary};
 use crate::tiling::{
     default_threads, run_scene, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
 };
@@ -98,6 +99,10 @@ pub struct RunArgs {
     /// and stage, summed over tiles and workers.
     #[arg(long)]
     pub profile: bool,
+    /// Write `<out>/report.html`: settings, metrics, the error distribution and every view's
+    /// panel, readable in any browser without network access.
+    #[arg(long)]
+    pub report: bool,
 }
 
 /// The tile geometry options shared by `run` and `plan`.
@@ -262,6 +267,28 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if let Some(rows) = &profile {
         print!("{}", crate::profile::table(rows));
     }
+    if args.report {
+        match &report {
+            Some(eval) => {
+                let summary = run_summary(
+                    &format!("adr-mvs run: {}", args.data.display()),
+                    &model,
+                    &config,
+                    &totals,
+                    profile.as_deref(),
+                    eval,
+                );
+                let methods = [Method {
+                    name: "network".into(),
+                    root: args.out.clone(),
+                    eval: eval.clone(),
+                }];
+                let path = write_report(&args.out, &summary, &methods, &args.data)?;
+                println!("report: {}", path.display());
+            }
+            None => eprintln!("--report: no ground truth to score, so no report.html"),
+        }
+    }
     if let Some(path) = &args.json {
         let mut json = json_with_totals(report.as_ref(), &totals, &failed);
         if let Some(rows) = &profile {
@@ -276,6 +303,84 @@ pub fn run(args: &RunArgs) -> Result<()> {
             total: failed.len() + totals.views,
             first: format!("{}: {}", first.view, first.error),
         }),
+    }
+}
+
+/// The report's settings, timings and panels for a run of `model` with `config`.
+pub fn run_summary(
+    title: &str,
+    model: &ModelBlob,
+    config: &TileConfig,
+    totals: &RunTotals,
+    profile: Option<&[(crate::profile::BlockKey, crate::profile::Tally)]>,
+    eval: &EvalReport,
+) -> RunSummary {
+    let (f32s, f16s, i8s) = model.dtype_counts();
+    let tiles = if config.whole_image {
+        "whole image (one tile per view)".to_string()
+    } else {
+        format!(
+            "core {}, halo {}, blend overlap {} (half-res px); sources up to {} px beyond the window",
+            config.core, config.halo, config.overlap, config.source_extra
+        )
+    };
+    let settings = vec![
+        (
+            "weights".into(),
+            format!("{} ({} bytes)", model.source.display(), model.len()),
+        ),
+        (
+            "tensors per dtype".into(),
+            format!("f32 {f32s}, f16 {f16s}, int8 {i8s}"),
+        ),
+        ("tiles".into(), tiles),
+        (
+            "arena per worker".into(),
+            format!(
+                "{} bytes ({:.1} MiB)",
+                totals.arena_bytes,
+                totals.arena_bytes as f64 / f64::from(1u32 << 20)
+            ),
+        ),
+        ("worker threads".into(), totals.threads.to_string()),
+        (
+            "views / tiles (split)".into(),
+            format!(
+                "{} / {} ({})",
+                totals.views, totals.tiles, totals.tiles_split
+            ),
+        ),
+        (
+            "pixels without a positive depth".into(),
+            totals.invalid_pixels.to_string(),
+        ),
+    ];
+    let timings = vec![
+        (
+            "network, all views".into(),
+            format!("{:.2} s", totals.wall_s),
+        ),
+        (
+            "network, per view".into(),
+            format!("{:.2} s", totals.wall_s / totals.views.max(1) as f64),
+        ),
+    ];
+    let panels = eval
+        .rows
+        .iter()
+        .map(|r| {
+            (
+                r.name.clone(),
+                PathBuf::from(format!("Pictures/{}_panel.png", r.name)),
+            )
+        })
+        .collect();
+    RunSummary {
+        title: title.into(),
+        settings,
+        timings,
+        profile: profile.map(crate::profile::table),
+        panels,
     }
 }
 
