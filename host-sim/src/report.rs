@@ -313,7 +313,12 @@ pub fn report_html(summary: &RunSummary, methods: &[Method], gt_root: &Path) -> 
         }
     }
     html.push_str("</body></html>\n");
-    Ok(html)
+    // One line per section for a reader of the source (user text is escaped, so these tags
+    // occur only where this function wrote them).
+    Ok(html
+        .replace("<h2>", "\n<h2>")
+        .replace("<h3>", "\n<h3>")
+        .replace("</table>", "</table>\n"))
 }
 
 /// Writes [`report_html`] to `<out>/report.html` and returns its path.
