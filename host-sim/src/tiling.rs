@@ -1221,8 +1221,9 @@ fn run_tiled(
 }
 
 /// The tiles of `tile`'s core split ([`split_core`]) with `config`'s halo and overlap, or
-/// `None` when it cannot be split.
-fn split_tile(
+/// `None` when it cannot be split (the run driver's, and `quantize check`'s per-layer pass's,
+/// answer to `FootprintTooLarge`).
+pub fn split_tile(
     tile: &TileSpec,
     gw: usize,
     gh: usize,

@@ -12,7 +12,7 @@
 //! the layer that hurts; later rows inherit its error.
 
 use adr_mvs_host_sim::dataset::Sample;
-use adr_mvs_host_sim::tiling::{split_core, AlignedBytes, SceneData, TileBuffers, TileConfig};
+use adr_mvs_host_sim::tiling::{split_tile, AlignedBytes, SceneData, TileBuffers, TileConfig};
 use adr_mvs_host_sim::SimError;
 use adr_mvs_kernel::arena::Arena;
 use adr_mvs_kernel::error::{Error as KernelError, TileError};
@@ -336,14 +336,13 @@ fn compare_tile(
         Ok(_) => {}
         Err(KernelError::Tile(TileError::FootprintTooLarge { .. })) => {
             PROBE.with(|p| *p.borrow_mut() = ProbeState::Off);
-            let parts = split_core(&tile.core).ok_or_else(|| {
+            let parts = split_tile(tile, grid.0, grid.1, tiles).ok_or_else(|| {
                 SimError::Usage(format!(
                     "tile at half-res ({}, {}) cannot be split further",
                     tile.core.x0, tile.core.y0
                 ))
-            })?;
-            for core in parts {
-                let part = TileSpec::with_overlap(core, grid.0, grid.1, tiles.halo, tiles.overlap)?;
+            })??;
+            for part in parts {
                 compare_tile(models, scene, &part, limits, tiles, grid, arena, out)?;
             }
             return Ok(());

@@ -122,12 +122,6 @@ enum Command {
         /// does and compare depth and confidence per view (and against GT where it exists).
         #[arg(long)]
         data: Option<PathBuf>,
-        /// Check at most this many reference views (default: all).
-        #[arg(long)]
-        views: Option<usize>,
-        /// Views per sample, reference included (as `adr-mvs run --views`).
-        #[arg(long, default_value_t = 3)]
-        sample_views: usize,
         /// Write the comparison as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -137,26 +131,16 @@ enum Command {
         /// Fail (exit 3) if any view's 99th percentile of |depth delta| exceeds this (cm).
         #[arg(long)]
         max_p99_delta_cm: Option<f64>,
-        /// Tile core side, half-resolution pixels (as `adr-mvs run`).
-        #[arg(long, default_value_t = TileConfig::default().core)]
-        tile_core: usize,
-        /// Halo, half-resolution pixels.
-        #[arg(long, default_value_t = TileConfig::default().halo)]
-        halo: usize,
-        /// Source windows may exceed the reference window by this many full-res pixels.
-        #[arg(long, default_value_t = TileConfig::default().source_extra)]
-        source_extra: usize,
-        /// Worker threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
         /// Tiles per view in the per-layer activation table (default: every tile; 0 skips
         /// the table, which halves the run time).
         #[arg(long)]
         layer_tiles: Option<usize>,
+        #[command(flatten)]
+        run: RunArgs,
     },
 }
 
-/// How the dataset runs of `sensitivity` and `convert --keep-auto` go.
+/// How the dataset runs of `check --data`, `sensitivity` and `convert --keep-auto` go.
 #[derive(Args)]
 struct RunArgs {
     /// At most this many reference views (default: all).
@@ -194,11 +178,15 @@ impl RunArgs {
         self.threads.unwrap_or_else(default_threads).max(1)
     }
 
+    /// `data` opened with these options' views per sample.
+    fn dataset(&self, data: &Path) -> Result<Dataset, Failure> {
+        Dataset::open(data, self.sample_views).map_err(|e| Failure(e.to_string(), 1))
+    }
+
     /// The samples of `data` these options select.
     fn samples(&self, data: &Path) -> Result<Vec<Sample>, Failure> {
-        let dataset =
-            Dataset::open(data, self.sample_views).map_err(|e| Failure(e.to_string(), 1))?;
-        Ok(dataset
+        Ok(self
+            .dataset(data)?
             .samples
             .into_iter()
             .take(self.views.unwrap_or(usize::MAX))
@@ -239,14 +227,11 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Failure> {
 /// What `check --data` was asked for.
 struct DataArgs {
     data: PathBuf,
-    views: Option<usize>,
-    sample_views: usize,
     json: Option<PathBuf>,
     max_mae_delta_cm: Option<f64>,
     max_p99_delta_cm: Option<f64>,
-    tiles: TileConfig,
-    threads: usize,
     layer_tiles: LayerTiles,
+    run: RunArgs,
 }
 
 /// A failure: its one-line message and exit code.
@@ -429,16 +414,11 @@ fn run(cli: Cli) -> Result<String, Failure> {
             input,
             blob,
             data,
-            views,
-            sample_views,
             json,
             max_mae_delta_cm,
             max_p99_delta_cm,
-            tile_core,
-            halo,
-            source_extra,
-            threads,
             layer_tiles,
+            run,
         } => {
             let reference = read(&input)?;
             let is_blob = reference.get(..4) == Some(&MAGIC[..]);
@@ -491,22 +471,12 @@ fn run(cli: Cli) -> Result<String, Failure> {
                 }
             };
             if let (Some(data), Some(reference_blob)) = (data, reference_blob) {
-                let tiles = TileConfig {
-                    core: tile_core,
-                    halo,
-                    overlap: halo / 2,
-                    source_extra,
-                    ..TileConfig::default()
-                };
                 let args = DataArgs {
                     data,
-                    views,
-                    sample_views,
                     json,
                     max_mae_delta_cm,
                     max_p99_delta_cm,
-                    tiles,
-                    threads: threads.unwrap_or_else(default_threads).max(1),
+                    run,
                     layer_tiles: match layer_tiles {
                         None => LayerTiles::All,
                         Some(0) => LayerTiles::Skip,
@@ -554,15 +524,14 @@ fn data_check(
     quantised: &ModelBlob,
     args: &DataArgs,
 ) -> Result<(String, Option<String>), Failure> {
-    let dataset =
-        Dataset::open(&args.data, args.sample_views).map_err(|e| Failure(e.to_string(), 1))?;
+    let dataset = args.run.dataset(&args.data)?;
     let result = run_check(
         reference,
         quantised,
         &dataset,
-        args.views,
-        &args.tiles,
-        args.threads,
+        args.run.views,
+        &args.run.tiles(),
+        args.run.threads(),
         args.layer_tiles,
     )
     .map_err(|e| Failure(e.to_string(), 1))?;

@@ -2,28 +2,11 @@
 //! end through the binary (exit codes, the table, the JSON, the gates).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{dataset, models};
+use std::path::Path;
 use std::process::{Command, Output};
-
-fn models() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models")
-}
-
-/// A 96 x 64 scene with one reference view (the middle one).
-fn dataset(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("adr-qcheck-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let cfg = SynthConfig {
-        scenes: 1,
-        width: 96,
-        height: 64,
-        ..SynthConfig::test_preset()
-    };
-    write_dataset(&cfg, &dir, |_| {}).unwrap();
-    std::fs::write(dir.join("pair.txt"), "1\n1\n2 0 2\n").unwrap();
-    dir
-}
 
 fn check(reference: &Path, blob: &Path, data: &Path, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_quantize"))

@@ -2,33 +2,20 @@
 //! small synthetic dataset through the binary, and the layer grouping they share.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
+mod common;
+
 use adr_mvs_kernel::blob::Blob;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::aligned::AlignedBytes;
 use adr_mvs_quantize::convert::{convert, Precision};
 use adr_mvs_quantize::float::read_export;
 use adr_mvs_quantize::sensitivity::{layer_group, network_order, quantisable_layers};
+use common::dataset;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn export() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/edge.safetensors")
-}
-
-/// A 96 x 64 scene with one reference view (the middle one).
-fn dataset(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("adr-qsens-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let cfg = SynthConfig {
-        scenes: 1,
-        width: 96,
-        height: 64,
-        ..SynthConfig::test_preset()
-    };
-    write_dataset(&cfg, &dir, |_| {}).unwrap();
-    std::fs::write(dir.join("pair.txt"), "1\n1\n2 0 2\n").unwrap();
-    dir
+    common::models().join("edge.safetensors")
 }
 
 const TILES: [&str; 8] = [
