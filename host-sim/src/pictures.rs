@@ -1,11 +1,10 @@
 //! Pictures: colourised depth, error maps, normal maps and confidence maps as 8-bit RGB PNG.
 //!
 //! Colour map: viridis (perceptually uniform, readable in grey and by colour-blind viewers),
-//! evaluated from a degree-6 polynomial fit of the published viridis table (fit by Matt Zucker,
-//! max. error about 0.01 per channel). The fixed ranges: depth pictures map `[lo, hi]` (the
+//! interpolated in the published 256-entry table as the `colorous` crate carries it. The fixed ranges: depth pictures map `[lo, hi]` (the
 //! callers pass the view's `[d_min, d_max]`) linearly to `[0, 1]`, near = dark; error pictures map
 //! `[0, scale]` metres; confidence pictures map `[0, 1]`. Invalid pixels (non-finite, or masked
-//! out) are black, which viridis never produces (its darkest colour is about (71, 1, 85)).
+//! out) are black, which viridis never produces (its darkest colour is (68, 1, 84)).
 //!
 //! Pictures are [`RgbImage`]s; write them with [`crate::dataset::write_image_png`].
 
@@ -25,58 +24,13 @@ pub fn pixel(image: &RgbImage, x: usize, y: usize) -> Option<[u8; 3]> {
 /// The colour of invalid pixels.
 pub const INVALID: [u8; 3] = [0, 0, 0];
 
-/// Polynomial coefficients c0..c6 (per channel R, G, B) of the viridis fit.
-const VIRIDIS: [[f64; 3]; 7] = [
-    [
-        0.277_727_327_223_417_7,
-        0.005_407_344_544_966_578,
-        0.334_099_805_335_306_1,
-    ],
-    [
-        0.105_093_043_108_577_4,
-        1.404_613_529_898_575,
-        1.384_590_162_594_685,
-    ],
-    [
-        -0.330_861_828_725_556_3,
-        0.214_847_559_468_213,
-        0.095_095_163_028_236_59,
-    ],
-    [
-        -4.634_230_498_983_486,
-        -5.799_100_973_351_585,
-        -19.332_440_956_279_87,
-    ],
-    [
-        6.228_269_936_347_081,
-        14.179_933_366_805_09,
-        56.690_552_600_681_05,
-    ],
-    [
-        4.776_384_997_670_288,
-        -13.745_145_377_746_01,
-        -65.353_032_633_372_34,
-    ],
-    [
-        -5.435_455_855_934_631,
-        4.645_852_612_178_535,
-        26.312_435_249_583_2,
-    ],
-];
-
 /// Viridis at `t` (clamped to `[0, 1]`), as 8-bit RGB. NaN maps to [`INVALID`].
 pub fn viridis(t: f64) -> [u8; 3] {
     if t.is_nan() {
         return INVALID;
     }
-    let t = t.clamp(0.0, 1.0);
-    let mut rgb = [0u8; 3];
-    for (c, out) in rgb.iter_mut().enumerate() {
-        // Horner's rule, highest coefficient first.
-        let v = VIRIDIS.iter().rev().fold(0.0, |acc, k| acc * t + k[c]);
-        *out = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
-    }
-    rgb
+    let c = colorous::VIRIDIS.eval_continuous(t.clamp(0.0, 1.0));
+    [c.r, c.g, c.b]
 }
 
 fn check_len(what: &str, got: usize, width: usize, height: usize, per_pixel: usize) -> Result<()> {

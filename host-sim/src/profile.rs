@@ -134,28 +134,33 @@ pub fn table(rows: &[(BlockKey, Tally)]) -> String {
     out
 }
 
-/// The profile as a JSON array (one object per block and stage).
-pub fn json(rows: &[(BlockKey, Tally)]) -> String {
-    let items: Vec<String> = rows
-        .iter()
-        .map(|((b, s), t)| {
-            format!(
-                "{{\"block\": \"{}\", \"stage\": {}, \"calls\": {}, \"seconds\": {:.6}, \"gmac\": {:.6}, \"gmac_per_s\": {:.3}}}",
-                b.name(),
-                s.map_or("null".to_string(), |s| (s + 1).to_string()),
-                t.calls,
-                t.time.as_secs_f64(),
-                t.macs as f64 / 1e9,
-                gmacs_per_s(t)
-            )
-        })
-        .collect();
-    format!("[{}]", items.join(", "))
+/// One block's row of the profile in the run's JSON.
+#[derive(Debug, serde::Serialize)]
+pub struct ProfileJson {
+    /// Block name (`FPN`, `DRP`, `cost`, `U-Net`, `readout`, `NDR`).
+    pub block: &'static str,
+    /// Stage, 1-based (`null` for FPN and NDR).
+    pub stage: Option<u8>,
+    /// Times the block ran.
+    pub calls: u64,
+    /// CPU seconds inside the block, summed over workers.
+    pub seconds: f64,
+    /// Multiply-accumulates, in units of 1e9.
+    pub gmac: f64,
+    /// `gmac / seconds`.
+    pub gmac_per_s: f64,
 }
 
-/// `json` (an object) with a `"profile"` key holding [`json`] of `rows` added.
-pub fn with_profile(json_object: &str, rows: &[(BlockKey, Tally)]) -> String {
-    let body = json_object.trim_end().trim_end_matches('}').trim_end();
-    let sep = if body.ends_with('{') { "" } else { "," };
-    format!("{body}{sep}\n  \"profile\": {}\n}}\n", json(rows))
+/// The profile's rows as the run's JSON writes them.
+pub fn rows_json(rows: &[(BlockKey, Tally)]) -> Vec<ProfileJson> {
+    rows.iter()
+        .map(|((b, s), t)| ProfileJson {
+            block: b.name(),
+            stage: s.map(|s| s + 1),
+            calls: t.calls,
+            seconds: t.time.as_secs_f64(),
+            gmac: t.macs as f64 / 1e9,
+            gmac_per_s: gmacs_per_s(t),
+        })
+        .collect()
 }

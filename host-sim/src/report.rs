@@ -14,6 +14,7 @@ use crate::cli::eval::{
 use crate::dataset::{load_depth_png, write_bytes, WhuLayout};
 use crate::error::Result;
 use crate::metrics::{in_mask, ScoreRange};
+use plotters::prelude::*;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -113,82 +114,69 @@ pub fn escape(s: &str) -> String {
 }
 
 /// Line colours of the plot, one per method (viridis samples, readable in grey).
-const LINE_COLOURS: [&str; 4] = ["#440154", "#21918c", "#fde725", "#3b528b"];
+const LINE_COLOURS: [RGBColor; 4] = [
+    RGBColor(0x44, 0x01, 0x54),
+    RGBColor(0x21, 0x91, 0x8c),
+    RGBColor(0xe0, 0xc0, 0x10),
+    RGBColor(0x3b, 0x52, 0x8b),
+];
 
-/// The cumulative error plot as an SVG element: x the error (0 to [`CDF_MAX_M`] m), y the
-/// share of pixels at or below it, one polyline per method, a legend.
+/// The cumulative error plot as an SVG element, drawn with plotters: x the error (0 to
+/// [`CDF_MAX_M`] m), y the share of pixels at or below it (%), one line per method, a legend.
+/// An empty string if plotters reports an error (the page then has no plot, and says so).
 pub fn cdf_svg(curves: &[(String, Vec<f64>)]) -> String {
-    let (w, h, left, bottom, top, right) = (640.0, 360.0, 56.0, 40.0, 16.0, 16.0);
-    let (pw, ph) = (w - left - right, h - top - bottom);
-    let x = |e: f64| left + pw * e / CDF_MAX_M;
-    let y = |s: f64| top + ph * (1.0 - s);
     let mut svg = String::new();
-    let _ = write!(
-        svg,
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" \
-         viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"12\">\
-         <rect width=\"{w}\" height=\"{h}\" fill=\"white\"/>"
-    );
-    for k in 0..=4 {
-        let (e, s) = (CDF_MAX_M * f64::from(k) / 4.0, f64::from(k) / 4.0);
-        let _ = write!(
-            svg,
-            "<line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#ddd\"/>\
-             <text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{e:.1}</text>\
-             <line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#ddd\"/>\
-             <text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{:.0} %</text>",
-            x(e),
-            y(0.0),
-            x(e),
-            y(1.0),
-            x(e),
-            y(0.0) + 16.0,
-            x(0.0),
-            y(s),
-            x(CDF_MAX_M),
-            y(s),
-            x(0.0) - 6.0,
-            y(s) + 4.0,
-            s * 100.0
-        );
+    if draw_cdf(&mut svg, curves).is_err() {
+        return String::new();
     }
-    let _ = write!(
-        svg,
-        "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">|depth error| (m)</text>\
-         <text x=\"14\" y=\"{:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 14 {:.1})\">\
-         pixels at or below</text>",
-        left + pw / 2.0,
-        h - 6.0,
-        top + ph / 2.0,
-        top + ph / 2.0
-    );
+    svg
+}
+
+fn draw_cdf(
+    svg: &mut String,
+    curves: &[(String, Vec<f64>)],
+) -> std::result::Result<(), Box<dyn std::error::Error>> {
+    let root = SVGBackend::with_string(svg, (640, 360)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .margin(14)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d(0.0..CDF_MAX_M, 0.0..100.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("|depth error| (m)")
+        .y_desc("pixels at or below (%)")
+        .x_labels(9)
+        .y_labels(6)
+        .max_light_lines(1)
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .x_label_formatter(&|v| format!("{v:.2}"))
+        .label_style(("sans-serif", 13))
+        .draw()?;
     for (i, (name, shares)) in curves.iter().enumerate() {
         let colour = LINE_COLOURS[i % LINE_COLOURS.len()];
-        let points: Vec<String> = shares
+        let steps = shares.len().max(2) - 1;
+        let points = shares
             .iter()
             .enumerate()
-            .map(|(k, &s)| {
-                let e = CDF_MAX_M * k as f64 / (shares.len().max(2) - 1) as f64;
-                format!("{:.1},{:.1}", x(e), y(s))
-            })
-            .collect();
-        let _ = write!(
-            svg,
-            "<polyline fill=\"none\" stroke=\"{colour}\" stroke-width=\"2.5\" points=\"{}\"/>\
-             <line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"{colour}\" \
-             stroke-width=\"2.5\"/><text x=\"{:.1}\" y=\"{:.1}\">{}</text>",
-            points.join(" "),
-            x(CDF_MAX_M) - 200.0,
-            y(0.1) - 18.0 * i as f64,
-            x(CDF_MAX_M) - 176.0,
-            y(0.1) - 18.0 * i as f64,
-            x(CDF_MAX_M) - 170.0,
-            y(0.1) - 18.0 * i as f64 + 4.0,
-            escape(name)
-        );
+            .map(|(k, &s)| (CDF_MAX_M * k as f64 / steps as f64, 100.0 * s));
+        chart
+            .draw_series(LineSeries::new(points, colour.stroke_width(3)))?
+            .label(name.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+            });
     }
-    svg.push_str("</svg>");
-    svg
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()?;
+    root.present()?;
+    Ok(())
 }
 
 fn pct(v: f64) -> String {
@@ -295,7 +283,10 @@ pub fn report_html(summary: &RunSummary, methods: &[Method], gt_root: &Path) -> 
         "<h2>Error distribution</h2><p>Share of the scored pixels (inside the depth range) whose \
          |depth error| is at or below each value.</p>",
     );
-    html.push_str(&cdf_svg(&curves));
+    match cdf_svg(&curves) {
+        svg if svg.is_empty() => html.push_str("<p>(The plot could not be drawn.)</p>"),
+        svg => html.push_str(&svg),
+    }
     if !summary.panels.is_empty() {
         html.push_str(
             "<h2>Views</h2><p>Per view: image | ground truth | scaled mono prior | network, then \

@@ -84,6 +84,11 @@ fn close(what: &str, got: f64, want: f64) {
     assert!((got - want).abs() < 1e-6, "{what}: {got} vs {want}");
 }
 
+/// `text` parsed as JSON (the test fails with the text where it is not JSON).
+fn parse_json(text: &str) -> serde_json::Value {
+    serde_json::from_str(text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
 #[test]
 fn per_image_and_mean_metrics() {
     let (gt, pred) = standard_case("std");
@@ -104,17 +109,36 @@ fn per_image_and_mean_metrics() {
     close("mean 0.6", rep.mean.within_0_6m, 0.75);
     close("mean 3i", rep.mean.within_3_interval, 0.75);
 
-    let json = report_json(&rep);
-    assert!(json.contains("\"mae_m\": 0.4375,"), "{json}");
-    assert!(json.contains("\"within_0_6m\": 0.75,"), "{json}");
-    assert!(json.contains("\"within_3_interval\": 0.75,"), "{json}");
-    assert!(json.contains(
-        "{\"name\": \"b/0/000000\", \"mae_m\": null, \"within_0_6m\": null, \
-         \"within_3_interval\": null, \"valid_pixels\": 0, \"seam_ratio\": null}"
-    ));
+    let json = parse_json(&report_json(&rep));
+    assert_eq!(json["mae_m"], 0.4375, "{json}");
+    assert_eq!(json["within_0_6m"], 0.75, "{json}");
+    assert_eq!(json["within_3_interval"], 0.75, "{json}");
+    assert_eq!(
+        json["images"][2],
+        serde_json::json!({"name": "b/0/000000", "mae_m": null, "within_0_6m": null,
+            "within_3_interval": null, "valid_pixels": 0, "seam_ratio": null}),
+        "undefined metrics are null"
+    );
+    // Top-level keys in the documented order (the table's), read off the text itself.
+    let text = report_json(&rep);
+    let at = |key: &str| text.find(&format!("\n  \"{key}\": ")).unwrap_or(usize::MAX);
+    let order = [
+        "mae_m",
+        "within_0_6m",
+        "within_3_interval",
+        "images_scored",
+        "images_with_mae",
+        "seam_ratio",
+        "seam_border_step_m",
+        "seam_interior_step_m",
+        "images",
+        "skipped",
+    ];
+    assert!(order.windows(2).all(|k| at(k[0]) < at(k[1])), "{text}");
+    assert_eq!(json.as_object().map(|o| o.len()), Some(order.len()));
     // No tile grids beside the predictions: no seam measure.
     assert!(rep.seams.is_none() && rep.rows.iter().all(|r| r.seams.is_none()));
-    assert!(json.contains("\"seam_ratio\": null,"), "{json}");
+    assert!(json["seam_ratio"].is_null(), "{json}");
 }
 
 #[test]
@@ -133,8 +157,8 @@ fn seams_are_measured_where_a_tile_grid_sits_beside_the_prediction() {
     assert!(at_step.ratio().is_nan(), "flat interior: ratio undefined");
     assert!(rep.rows[1].seams.is_none());
     assert_eq!(rep.seams, Some(at_step));
-    let json = report_json(&rep);
-    assert!(json.contains("\"seam_border_step_m\": 0.5,"), "{json}");
+    let json = parse_json(&report_json(&rep));
+    assert_eq!(json["seam_border_step_m"], 0.5, "{json}");
 
     write_bytes(&path, grid(3).as_bytes()).unwrap();
     let elsewhere = evaluate(&pred.0, &gt.0, false).unwrap().rows[0]
@@ -168,9 +192,9 @@ fn cli_writes_json_and_csv() {
         skip_missing: false,
     })
     .unwrap();
-    let j = std::fs::read_to_string(&json).unwrap();
-    assert!(j.trim_start().starts_with('{') && j.trim_end().ends_with('}'));
-    assert!(j.contains("\"images\": [") && j.contains("\"valid_pixels\": 24"));
+    let j = parse_json(&std::fs::read_to_string(&json).unwrap());
+    assert_eq!(j["images"].as_array().map(Vec::len), Some(3), "{j}");
+    assert_eq!(j["images"][0]["valid_pixels"], 24, "{j}");
     let c = std::fs::read_to_string(&csv).unwrap();
     let lines: Vec<&str> = c.lines().collect();
     assert_eq!(
@@ -289,8 +313,8 @@ fn an_all_nan_prediction_is_scored_but_said_to_be_out_of_the_mae_mean() {
         table.contains("MAE mean over 1 of 2 scored images"),
         "{table}"
     );
-    let json = report_json(&rep);
-    assert!(json.contains("\"images_with_mae\": 1,"), "{json}");
+    let json = parse_json(&report_json(&rep));
+    assert_eq!(json["images_with_mae"], 1, "{json}");
     // Without such an image the table has no such line.
     let (gt, pred) = standard_case("all-nan-none");
     let table =

@@ -93,10 +93,18 @@ fn the_profile_covers_every_block_and_counts_the_unet_macs() {
         }
     }
     let json = std::fs::read_to_string(out.join("run.json")).unwrap();
-    assert!(json.contains("\"profile\": [{\"block\": \"FPN\""), "{json}");
-    assert!(
-        json.contains("\"block\": \"U-Net\", \"stage\": 3"),
-        "{json}"
-    );
+    let json: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let profile = json["profile"].as_array().unwrap();
+    assert_eq!(profile.len(), rows.len(), "one JSON row per table row");
+    assert_eq!(profile[0]["block"], "FPN");
+    assert!(profile[0]["stage"].is_null());
+    assert!(profile
+        .iter()
+        .any(|r| r["block"] == "U-Net" && r["stage"] == 3));
+    for (r, (_, t)) in profile.iter().zip(&rows) {
+        assert_eq!(r["calls"], t.calls);
+        let gmac = r["gmac"].as_f64().unwrap();
+        assert!((gmac - t.macs as f64 / 1e9).abs() <= 1e-9 * gmac.max(1.0));
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

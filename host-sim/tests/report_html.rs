@@ -27,10 +27,21 @@ fn shares_escape_and_the_plot_on_known_values() {
     assert!(cumulative_shares(&[]).iter().all(|&v| v == 0.0));
 
     assert_eq!(escape("a<b & \"c\">"), "a&lt;b &amp; &quot;c&quot;&gt;");
-    let svg = cdf_svg(&[("net <1>".into(), s.clone()), ("prior".into(), s)]);
-    assert!(svg.starts_with("<svg") && svg.ends_with("</svg>"));
-    assert_eq!(svg.matches("<polyline").count(), 2);
-    assert!(svg.contains("net &lt;1&gt;"));
+    let svg = cdf_svg(&[("net <1>".into(), s.clone()), ("prior".into(), s.clone())]);
+    assert!(
+        svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+        "{svg}"
+    );
+    // Per method its line and its legend swatch, in the method's colour; the name escaped.
+    for colour in ["#440154", "#21918C"] {
+        let drawn = format!("stroke=\"{colour}\" stroke-width=\"3\"");
+        assert_eq!(svg.matches(&drawn).count(), 2, "{colour}: {svg}");
+    }
+    assert!(svg.contains("net &lt;1&gt;"), "{svg}");
+    assert!(svg.contains("|depth error| (m)") && svg.contains("pixels at or below (%)"));
+    // Drawing is deterministic: the same curves give the same bytes.
+    let again = cdf_svg(&[("net <1>".into(), s.clone()), ("prior".into(), s.clone())]);
+    assert_eq!(svg, again);
 }
 
 /// A headless Chromium on this machine, if there is one.

@@ -59,15 +59,13 @@ fn args(data: &Path, out: &Path) -> RunArgs {
     }
 }
 
-/// The number after `"key": ` in a flat JSON text.
+/// The number under top-level `key` of a JSON text.
 fn json_number(text: &str, key: &str) -> f64 {
-    let pat = format!("\"{key}\": ");
-    let start = text
-        .find(&pat)
-        .unwrap_or_else(|| panic!("no {key} in {text}"))
-        + pat.len();
-    let end = text[start..].find([',', '\n', '}']).unwrap() + start;
-    text[start..end].trim().parse().unwrap()
+    let value: serde_json::Value =
+        serde_json::from_str(text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"));
+    value[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no number {key} in {text}"))
 }
 
 #[test]
@@ -443,10 +441,11 @@ fn a_failed_view_is_reported_and_the_run_goes_on_unless_fail_fast() {
     }
     assert!(!out.join("Depths/scene000/1/000000.pfm").exists());
     let json = std::fs::read_to_string(out.join("run.json")).unwrap();
-    assert!(
-        json.contains("\"failed_views\": [{\"view\": \"scene000/1/000000\""),
-        "{json}"
-    );
+    let parsed: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let failed = parsed["failed_views"].as_array().unwrap();
+    assert_eq!(failed.len(), 1, "{json}");
+    assert_eq!(failed[0]["view"], "scene000/1/000000", "{json}");
+    assert!(failed[0]["error"].as_str().is_some_and(|e| !e.is_empty()));
     assert_eq!(json_number(&json, "images_scored") as usize, 2, "{json}");
 
     // --fail-fast: the view's own error, and nothing after it.

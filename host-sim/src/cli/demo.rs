@@ -7,7 +7,7 @@
 use crate::cli::baseline::prior_depth;
 use crate::cli::eval::{evaluate, prediction_path, report_table};
 use crate::cli::run::{
-    json_with_totals, run_summary, run_view, totals_line, view_line, write_outputs, OutputOptions,
+    run_json, run_summary, run_view, totals_line, view_line, write_outputs, OutputOptions,
     RunTotals,
 };
 use crate::dataset::Dataset;
@@ -28,7 +28,7 @@ pub struct DemoArgs {
     /// Output folder (the synthetic dataset goes to <out>/data).
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// Also write eval's JSON report plus arena_bytes, tiles, tiles_split, wall_s, threads.
+    /// Also write eval's JSON report plus arena_bytes, tiles, tiles_split, wall_s, outputs_s, threads.
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Worker threads (default: all cores).
@@ -84,6 +84,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     );
     crate::profile::start();
     let out = run_view(&weights, sample, &config, threads)?;
+    let writing = Instant::now();
     write_outputs(
         &args.out,
         r,
@@ -95,6 +96,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     )?;
     let mut totals = RunTotals::default();
     totals.add(&out.report);
+    totals.outputs_s = writing.elapsed().as_secs_f64();
     println!("{}", view_line(r, &out.report));
 
     let report = evaluate(&args.out, &data, true)?;
@@ -140,11 +142,15 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             eval: prior_report.clone(),
         },
     ];
+    let drawing = Instant::now();
     let page = write_report(&args.out, &summary, &methods, &data)?;
-    println!("report: {}", page.display());
+    println!(
+        "report: {} ({:.2} s)",
+        page.display(),
+        drawing.elapsed().as_secs_f64()
+    );
     if let Some(path) = &args.json {
-        let json = json_with_totals(Some(&report), &totals, &[]);
-        let json = crate::profile::with_profile(&json, &profile);
+        let json = run_json(Some(&report), &totals, &[], Some(&profile));
         crate::dataset::write_bytes(path, json.as_bytes())?;
     }
     Ok(())

@@ -383,71 +383,99 @@ pub fn report_table(report: &EvalReport) -> String {
     s
 }
 
-fn json_number(v: f64) -> String {
-    if v.is_finite() {
-        format!("{v}")
-    } else {
-        "null".to_string()
-    }
+/// `v` where it is defined, `None` (JSON `null`) where it is not.
+fn defined(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
 }
 
-/// `text` as a JSON string literal.
-pub(crate) fn json_string(text: &str) -> String {
-    let mut s = String::from("\"");
-    for c in text.chars() {
-        match c {
-            '"' => s.push_str("\\\""),
-            '\\' => s.push_str("\\\\"),
-            c if (c as u32) < 0x20 => {
-                let _ = write!(s, "\\u{:04x}", c as u32);
-            }
-            c => s.push(c),
+/// One image's row of [`EvalJson`].
+#[derive(Debug, serde::Serialize)]
+pub struct ImageJson<'a> {
+    /// `set/view/name` of the GT view.
+    pub name: &'a str,
+    /// Mean absolute error, metres.
+    pub mae_m: Option<f64>,
+    /// Share of masked pixels within 0.6 m.
+    pub within_0_6m: Option<f64>,
+    /// Share of masked pixels within 3 depth intervals.
+    pub within_3_interval: Option<f64>,
+    /// Masked (scored) pixels.
+    pub valid_pixels: usize,
+    /// This image's seam ratio (`null` without a tile grid).
+    pub seam_ratio: Option<f64>,
+}
+
+/// The JSON form of an [`EvalReport`], keys in the order they are written.
+#[derive(Debug, serde::Serialize)]
+pub struct EvalJson<'a> {
+    /// Mean over images of the per-image MAE, metres.
+    pub mae_m: Option<f64>,
+    /// Mean over images of the share within 0.6 m.
+    pub within_0_6m: Option<f64>,
+    /// Mean over images of the share within 3 intervals.
+    pub within_3_interval: Option<f64>,
+    /// Images scored.
+    pub images_scored: usize,
+    /// Images in the MAE mean (those with a defined MAE).
+    pub images_with_mae: usize,
+    /// Pooled seam ratio (border step / interior step).
+    pub seam_ratio: Option<f64>,
+    /// Pooled mean |depth step| across tile borders, metres.
+    pub seam_border_step_m: Option<f64>,
+    /// Pooled mean |depth step| between interior neighbours, metres.
+    pub seam_interior_step_m: Option<f64>,
+    /// Per-image rows.
+    pub images: Vec<ImageJson<'a>>,
+    /// GT views without a prediction.
+    pub skipped: &'a [String],
+}
+
+impl<'a> EvalJson<'a> {
+    /// The JSON form of `report`.
+    pub fn new(report: &'a EvalReport) -> Self {
+        let m = &report.mean;
+        let seam = report.seams.unwrap_or_default();
+        EvalJson {
+            mae_m: defined(m.mae_m),
+            within_0_6m: defined(m.within_0_6m),
+            within_3_interval: defined(m.within_3_interval),
+            images_scored: m.scored_images,
+            images_with_mae: m.mae_images,
+            seam_ratio: defined(seam.ratio()),
+            seam_border_step_m: defined(seam.border_step_m()),
+            seam_interior_step_m: defined(seam.interior_step_m()),
+            images: report
+                .rows
+                .iter()
+                .map(|r| ImageJson {
+                    name: &r.name,
+                    mae_m: defined(r.metrics.mae_m),
+                    within_0_6m: defined(r.metrics.within_0_6m),
+                    within_3_interval: defined(r.metrics.within_3_interval),
+                    valid_pixels: r.metrics.valid_pixels,
+                    seam_ratio: defined(r.seams.unwrap_or_default().ratio()),
+                })
+                .collect(),
+            skipped: &report.skipped,
         }
     }
-    s.push('"');
-    s
 }
 
-/// The report as JSON: `mae_m`, `within_0_6m`, `within_3_interval` (fractions; `null` when
-/// undefined), `images_scored`, `images_with_mae` (those in the MAE mean), the pooled seam measure `seam_ratio`, `seam_border_step_m`,
-/// `seam_interior_step_m` (`null` without tile grids), `images` (rows with `name`, the three
-/// metrics, `valid_pixels` and the image's `seam_ratio`) and `skipped`.
+/// `value` as pretty-printed JSON with a final newline.
+pub(crate) fn json_text(value: &impl serde::Serialize) -> String {
+    // Serialising plain structs of numbers, strings and options cannot fail.
+    let mut text = serde_json::to_string_pretty(value).unwrap_or_default();
+    text.push('\n');
+    text
+}
+
+/// The report as JSON ([`EvalJson`]): `mae_m`, `within_0_6m`, `within_3_interval` (fractions;
+/// `null` when undefined), `images_scored`, `images_with_mae` (those in the MAE mean), the
+/// pooled seam measure `seam_ratio`, `seam_border_step_m`, `seam_interior_step_m` (`null`
+/// without tile grids), `images` (rows with `name`, the three metrics, `valid_pixels` and the
+/// image's `seam_ratio`) and `skipped`.
 pub fn report_json(report: &EvalReport) -> String {
-    let m = &report.mean;
-    let seam = report.seams.unwrap_or_default();
-    let mut s = format!(
-        "{{\n  \"mae_m\": {},\n  \"within_0_6m\": {},\n  \"within_3_interval\": {},\n  \
-         \"images_scored\": {},\n  \"images_with_mae\": {},\n  \"seam_ratio\": {},\n  \"seam_border_step_m\": {},\n  \
-         \"seam_interior_step_m\": {},\n  \"images\": [",
-        json_number(m.mae_m),
-        json_number(m.within_0_6m),
-        json_number(m.within_3_interval),
-        m.scored_images,
-        m.mae_images,
-        json_number(seam.ratio()),
-        json_number(seam.border_step_m()),
-        json_number(seam.interior_step_m()),
-    );
-    for (i, r) in report.rows.iter().enumerate() {
-        let m = &r.metrics;
-        let _ = write!(
-            s,
-            "{}\n    {{\"name\": {}, \"mae_m\": {}, \"within_0_6m\": {}, \"within_3_interval\": {}, \
-             \"valid_pixels\": {}, \"seam_ratio\": {}}}",
-            if i == 0 { "" } else { "," },
-            json_string(&r.name),
-            json_number(m.mae_m),
-            json_number(m.within_0_6m),
-            json_number(m.within_3_interval),
-            m.valid_pixels,
-            json_number(r.seams.unwrap_or_default().ratio()),
-        );
-    }
-    s.push_str("\n  ],\n  \"skipped\": [");
-    let skipped: Vec<String> = report.skipped.iter().map(|n| json_string(n)).collect();
-    s.push_str(&skipped.join(", "));
-    s.push_str("]\n}\n");
-    s
+    json_text(&EvalJson::new(report))
 }
 
 /// Per-image CSV (`name,valid_pixels,mae_m,within_0_6m,within_3_interval`, empty cells where

@@ -22,7 +22,7 @@ use crate::cli::baseline::{
     ERROR_PICTURE_SCALE_M,
 };
 use crate::cli::eval::{
-    core_grid_path, evaluate, json_string, prediction_path, report_json, report_table, EvalReport,
+    core_grid_path, evaluate, json_text, prediction_path, report_table, EvalJson, EvalReport,
 };
 use crate::dataset::{write_depth_png, write_image_png, Dataset, DepthMap, Sample, ViewRecord};
 use crate::error::{Result, SimError};
@@ -36,14 +36,14 @@ use crate::pictures::{
 /// Pixels between a panel's cells.
 pub const PANEL_GAP: usize = 8;
 use crate::pointcloud::{back_project, write_ply, PlyFormat};
+use crate::profile::{BlockKey, Tally};
 use crate::report::{write_report, Method, RunSummary};
 use crate::tiling::{
     default_threads, run_scene, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
 };
 use adr_mvs_kernel::net::NetworkWeights;
-use std::io::Write;
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// Largest depth the 16-bit PNG holds (65535 / 64 m).
@@ -91,7 +91,7 @@ pub struct RunArgs {
     /// Also write PLY point clouds.
     #[arg(long)]
     pub ply: bool,
-    /// Also write eval's JSON report plus arena_bytes, tiles, tiles_split, wall_s, threads
+    /// Also write eval's JSON report plus arena_bytes, tiles, tiles_split, wall_s, outputs_s, threads
     /// (and the profile with --profile).
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -167,6 +167,8 @@ pub struct RunTotals {
     pub wall_s: f64,
     /// Depth pixels marked invalid (non-positive), over every view.
     pub invalid_pixels: usize,
+    /// Wall time of writing the views' outputs (depth maps, pictures, point clouds), seconds.
+    pub outputs_s: f64,
 }
 
 impl RunTotals {
@@ -226,12 +228,16 @@ pub fn run(args: &RunArgs) -> Result<()> {
             continue; // the same reference in two pair entries
         }
         // Non-finite depths come back as the kernel's `NonFiniteOutput`, naming the stage.
-        let view = run_view(&weights, sample, &config, threads)
-            .and_then(|out| write_outputs(&args.out, r, &out, options).map(|()| out));
+        let view = run_view(&weights, sample, &config, threads).and_then(|out| {
+            let writing = Instant::now();
+            write_outputs(&args.out, r, &out, options)?;
+            Ok((out, writing.elapsed().as_secs_f64()))
+        });
         match view {
-            Ok(out) => {
+            Ok((out, outputs_s)) => {
                 has_gt &= r.depth.is_some();
                 totals.add(&out.report);
+                totals.outputs_s += outputs_s;
                 println!("{}", view_line(r, &out.report));
             }
             Err(e) if args.fail_fast => return Err(e),
@@ -283,17 +289,19 @@ pub fn run(args: &RunArgs) -> Result<()> {
                     root: args.out.clone(),
                     eval: eval.clone(),
                 }];
+                let drawing = Instant::now();
                 let path = write_report(&args.out, &summary, &methods, &args.data)?;
-                println!("report: {}", path.display());
+                println!(
+                    "report: {} ({:.2} s)",
+                    path.display(),
+                    drawing.elapsed().as_secs_f64()
+                );
             }
             None => eprintln!("--report: no ground truth to score, so no report.html"),
         }
     }
     if let Some(path) = &args.json {
-        let mut json = json_with_totals(report.as_ref(), &totals, &failed);
-        if let Some(rows) = &profile {
-            json = crate::profile::with_profile(&json, rows);
-        }
+        let json = run_json(report.as_ref(), &totals, &failed, profile.as_deref());
         crate::dataset::write_bytes(path, json.as_bytes())?;
     }
     match failed.first() {
@@ -312,7 +320,7 @@ pub fn run_summary(
     model: &ModelBlob,
     config: &TileConfig,
     totals: &RunTotals,
-    profile: Option<&[(crate::profile::BlockKey, crate::profile::Tally)]>,
+    profile: Option<&[(BlockKey, Tally)]>,
     eval: &EvalReport,
 ) -> RunSummary {
     let (f32s, f16s, i8s) = model.dtype_counts();
@@ -364,6 +372,10 @@ pub fn run_summary(
             "network, per view".into(),
             format!("{:.2} s", totals.wall_s / totals.views.max(1) as f64),
         ),
+        (
+            "writing depth maps, pictures and points, all views".into(),
+            format!("{:.2} s", totals.outputs_s),
+        ),
     ];
     let panels = eval
         .rows
@@ -412,13 +424,15 @@ pub fn view_line(r: &ViewRecord, rep: &RunReport) -> String {
 /// The closing line: arena per worker, threads, network wall time.
 pub fn totals_line(t: &RunTotals) -> String {
     format!(
-        "arena {} bytes ({:.1} MiB) per worker, {} threads, {} tiles ({} split), network {:.2} s",
+        "arena {} bytes ({:.1} MiB) per worker, {} threads, {} tiles ({} split), network {:.2} s, \
+         writing outputs {:.2} s",
         t.arena_bytes,
         t.arena_bytes as f64 / f64::from(1u32 << 20),
         t.threads,
         t.tiles,
         t.tiles_split,
-        t.wall_s
+        t.wall_s,
+        t.outputs_s
     )
 }
 
@@ -432,7 +446,7 @@ pub fn run_view(
     let r = &sample.reference;
     let data = SceneData::from_sample(sample)?;
     let label = format!("{}/{}/{}", r.set, r.view, r.name);
-    let bar = ProgressBar::new(label);
+    let bar = ViewProgress::new(label);
     let out = run_scene(weights, &data.scene(), config, threads, &|d, t| {
         bar.update(d, t)
     });
@@ -446,51 +460,44 @@ pub fn run_view(
     })
 }
 
-/// A one-line progress bar on stderr: `label [#####.....] done/total tiles`.
-pub struct ProgressBar {
-    label: String,
-    last: Mutex<usize>,
+/// Progress of one view's tiles on stderr: on a terminal an indicatif bar (tiles done, time
+/// taken and left), redrawn in place and cleared when the view ends. Where stderr is not a
+/// terminal (a log file, CI) it draws nothing: the view's line on stdout ([`view_line`]) is
+/// the plain record, so logs hold no carriage returns.
+pub struct ViewProgress {
+    bar: Option<indicatif::ProgressBar>,
 }
 
-impl ProgressBar {
-    /// A bar for `label`.
+impl ViewProgress {
+    /// Progress for `label`; a bar only when stderr is a terminal.
     pub fn new(label: String) -> Self {
-        ProgressBar {
-            label,
-            last: Mutex::new(usize::MAX),
-        }
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let style = indicatif::ProgressStyle::with_template(
+                "{msg} [{bar:30}] {pos}/{len} tiles, {elapsed} so far, {eta} left",
+            )
+            .map(|s| s.progress_chars("#>."))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+            // Not drawn until the first update gives the tile count.
+            indicatif::ProgressBar::new(0)
+                .with_style(style)
+                .with_message(label)
+        });
+        ViewProgress { bar }
     }
 
-    /// Redraws the bar (only when the fill changes, so stderr stays quiet).
+    /// `done` of `total` tiles are finished (called from any worker).
     pub fn update(&self, done: usize, total: usize) {
-        const WIDTH: usize = 30;
-        let fill = (done * WIDTH)
-            .checked_div(total)
-            .unwrap_or(WIDTH)
-            .min(WIDTH);
-        let mut last = self
-            .last
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let key = fill * 1_000_003 + done;
-        if *last == key {
-            return;
+        if let Some(bar) = &self.bar {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
         }
-        *last = key;
-        let mut err = std::io::stderr().lock();
-        let _ = write!(
-            err,
-            "\r{} [{}{}] {done}/{total} tiles",
-            self.label,
-            "#".repeat(fill),
-            ".".repeat(WIDTH - fill)
-        );
-        let _ = err.flush();
     }
 
-    /// Ends the bar's line.
+    /// Ends the view: clears the bar.
     pub fn finish(&self) {
-        let _ = writeln!(std::io::stderr());
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
     }
 }
 
@@ -670,40 +677,55 @@ pub fn write_outputs(
     Ok(())
 }
 
-/// `report`'s JSON ([`report_json`]; an empty object without GT) with the run's keys added:
-/// the totals and `failed_views` (`[{"view": "set/view/name", "error": "..."}]`).
-pub fn json_with_totals(
+/// A view that failed, as the run's JSON lists it.
+#[derive(Debug, serde::Serialize)]
+struct FailedJson<'a> {
+    view: &'a str,
+    error: &'a str,
+}
+
+/// The run's JSON: the eval keys (when GT was scored), then the run's own.
+#[derive(Debug, serde::Serialize)]
+struct RunJson<'a> {
+    #[serde(flatten)]
+    eval: Option<EvalJson<'a>>,
+    arena_bytes: usize,
+    tiles: usize,
+    tiles_split: usize,
+    wall_s: f64,
+    outputs_s: f64,
+    threads: usize,
+    invalid_pixels: usize,
+    failed_views: Vec<FailedJson<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    profile: Option<Vec<crate::profile::ProfileJson>>,
+}
+
+/// `report`'s JSON ([`report_json`]; no eval keys without GT) with the run's keys added: the
+/// totals, `failed_views` (`[{"view": "set/view/name", "error": "..."}]`) and, where a profile
+/// was collected, `profile` ([`crate::profile::ProfileJson`] rows).
+pub fn run_json(
     report: Option<&EvalReport>,
     t: &RunTotals,
     failed: &[FailedView],
+    profile: Option<&[(BlockKey, Tally)]>,
 ) -> String {
-    let failed: Vec<String> = failed
-        .iter()
-        .map(|f| {
-            format!(
-                "{{\"view\": {}, \"error\": {}}}",
-                json_string(&f.view),
-                json_string(&f.error)
-            )
-        })
-        .collect();
-    let extra = format!(
-        "  \"arena_bytes\": {},\n  \"tiles\": {},\n  \"tiles_split\": {},\n  \"wall_s\": {:.6},\n  \
-         \"threads\": {},\n  \"invalid_pixels\": {},\n  \"failed_views\": [{}]\n}}\n",
-        t.arena_bytes,
-        t.tiles,
-        t.tiles_split,
-        t.wall_s,
-        t.threads,
-        t.invalid_pixels,
-        failed.join(", ")
-    );
-    match report {
-        Some(r) => {
-            let base = report_json(r);
-            let body = base.trim_end().trim_end_matches('}').trim_end();
-            format!("{body},\n{extra}")
-        }
-        None => format!("{{\n{extra}"),
-    }
+    json_text(&RunJson {
+        eval: report.map(EvalJson::new),
+        arena_bytes: t.arena_bytes,
+        tiles: t.tiles,
+        tiles_split: t.tiles_split,
+        wall_s: t.wall_s,
+        outputs_s: t.outputs_s,
+        threads: t.threads,
+        invalid_pixels: t.invalid_pixels,
+        failed_views: failed
+            .iter()
+            .map(|f| FailedJson {
+                view: &f.view,
+                error: &f.error,
+            })
+            .collect(),
+        profile: profile.map(crate::profile::rows_json),
+    })
 }
