@@ -7,7 +7,7 @@
 use adr_mvs::*;
 use adr_mvs_host_sim::dataset::Dataset;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use adr_mvs_host_sim::tiling::{run_scene, ModelBlob, SceneData, TileConfig};
+use adr_mvs_host_sim::tiling::{run_scene, Features, ModelBlob, SceneData, TileConfig};
 use adr_mvs_kernel::blob::ModelConfig;
 use adr_mvs_kernel::net::tiled::{tile_plan, TileLimits};
 use std::ffi::CStr;
@@ -239,6 +239,8 @@ fn a_tile_loop_through_the_c_api_gives_host_sims_bits() {
             overlap: 4,
             source_extra: 64,
             depth_margin: 0.5,
+            // The C API runs the FPN in each tile, as the firmware does.
+            features: Features::PerTile,
             ..TileConfig::default()
         };
         let host = run_scene(

@@ -21,13 +21,19 @@ use adr_mvs_kernel::blob::{Blob, ModelConfig};
 use adr_mvs_kernel::error::{Error as KernelError, TileError};
 use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3};
 use adr_mvs_kernel::net::blend::BlendBand;
+use adr_mvs_kernel::net::feature_store::{
+    block_len, block_side_for, compute_block, feature_blocks, place_block, store_len,
+};
 use adr_mvs_kernel::net::forward::{
     forward, forward_plan, ForwardJob, ForwardOutputs, ViewImage, SIZE_DIVISOR,
 };
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
 use adr_mvs_kernel::net::tile::{Rect, TileGrid, TileSpec};
-use adr_mvs_kernel::net::tiled::{run_tile, tile_plan, Scene, TileLimits, TileOutputs};
+use adr_mvs_kernel::net::tiled::{
+    run_tile, run_tile_on_features, tile_plan, tile_plan_on_features, Scene, TileLimits,
+    TileOutputs,
+};
 use adr_mvs_kernel::net::weights::STAGES;
 use adr_mvs_kernel::net::NetworkWeights;
 use std::collections::{BTreeMap, VecDeque};
@@ -585,6 +591,23 @@ pub struct TileConfig {
     pub overlap: usize,
     /// Run [`forward`] once on the whole image instead (the other fields are ignored).
     pub whole_image: bool,
+    /// Where the tiles' FPN features come from.
+    pub features: Features,
+}
+
+/// Where a tiled run gets its FPN features.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Features {
+    /// Every view's features computed once per image, block by block in the workers' arenas,
+    /// into a store beside them (`F x H/2 x W/2` floats per view, two thirds of the images'
+    /// own size) that every tile reads (kernel `run_tile_on_features`).
+    #[default]
+    Shared,
+    /// Each tile runs the FPN on its reference window and every source window (kernel
+    /// `run_tile`): nothing beside the arena, the firmware's path; source features are
+    /// recomputed by neighbouring tiles and a tile whose footprint outgrows the planned source
+    /// window is split.
+    PerTile,
 }
 
 impl Default for TileConfig {
@@ -604,6 +627,7 @@ impl Default for TileConfig {
             depth_margin: 0.5,
             overlap: 12,
             whole_image: false,
+            features: Features::Shared,
         }
     }
 }
@@ -1093,7 +1117,23 @@ fn run_tiled(
     let (gw, gh) = (w / 2, h / 2);
     let limits = config.limits_for(w, h);
     limits.validate()?;
-    let arena_bytes = tile_plan(&weights.model.config, &limits, scene.views).bytes();
+    let shared = config.features == Features::Shared;
+    let plan = if shared {
+        tile_plan_on_features(&weights.model.config, &limits, scene.views)
+    } else {
+        tile_plan(&weights.model.config, &limits, scene.views)
+    };
+    let arena_bytes = plan.bytes();
+    // Every worker's one arena, at the plan's exact size, reused for the feature blocks and
+    // then for every tile.
+    let mut arenas = (0..threads)
+        .map(|_| AlignedBytes::try_zeroed(arena_bytes, "a worker's arena"))
+        .collect::<Result<Vec<_>>>()?;
+    let store = if shared {
+        feature_store(weights, scene, &mut arenas)?
+    } else {
+        Vec::new()
+    };
     let core = config.core;
     let grid = TileGrid::new(w, h, core.min(gw), core.min(gh), config.halo)?
         .with_overlap(config.overlap)?;
@@ -1125,22 +1165,30 @@ fn run_tiled(
     };
 
     std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                // The worker's one arena, at the plan's exact size, reused for every tile.
-                let mut mem = match AlignedBytes::try_zeroed(arena_bytes, "a worker's arena") {
-                    Ok(m) => m,
-                    Err(e) => {
-                        fail(e);
-                        return;
-                    }
-                };
+        for mem in &mut arenas {
+            let (store, queue, stitcher, fail) = (&store, &queue, &stitcher, &fail);
+            let (done, total, splits) = (&done, &total, &splits);
+            s.spawn(move || {
                 while let Some(tile) = queue.next() {
                     let mut arena = Arena::new(mem.bytes_mut());
                     let mut buffers = TileBuffers::default();
                     let mut outputs = buffers.outputs(&tile.output);
-                    match run_tile(weights, scene, &tile, &limits, &mut arena, &mut outputs) {
-                        Ok(_) => {
+                    let ran = if shared {
+                        run_tile_on_features(
+                            weights,
+                            scene,
+                            store,
+                            &tile,
+                            &limits,
+                            &mut arena,
+                            &mut outputs,
+                        )
+                    } else {
+                        run_tile(weights, scene, &tile, &limits, &mut arena, &mut outputs)
+                            .map(|_| ())
+                    };
+                    match ran {
+                        Ok(()) => {
                             let blended = stitcher
                                 .lock()
                                 .unwrap_or_else(PoisonError::into_inner)
@@ -1218,6 +1266,80 @@ fn run_tiled(
         invalid_pixels: 0,
     };
     Ok(out)
+}
+
+/// Every view's FPN features of `scene` (kernel `feature_store` layout, [`store_len`]
+/// floats), computed block by block by one worker per arena in `arenas` (each block's side
+/// the largest whose scratch fits the arena), each block placed as it finishes.
+///
+/// # Errors
+/// `Usage` if the arenas are too small for even the smallest block or the store cannot be
+/// allocated; the kernel's errors.
+pub fn feature_store(
+    weights: &NetworkWeights<'_>,
+    scene: &Scene<'_>,
+    arenas: &mut [AlignedBytes],
+) -> Result<Vec<f32>> {
+    let config = &weights.model.config;
+    let (w, h, views) = (scene.width, scene.height, scene.views);
+    let budget = arenas.iter().map(|a| a.bytes().len()).min().unwrap_or(0);
+    let side = block_side_for(config, budget, w.max(h));
+    if side == 0 {
+        return Err(SimError::Usage(format!(
+            "an arena of {budget} bytes holds no FPN feature block"
+        )));
+    }
+    let blocks: Vec<(usize, Rect)> = (0..views)
+        .flat_map(|v| feature_blocks(w, h, side).map(move |b| (v, b)))
+        .collect();
+    let store = Mutex::new(filled_vec(
+        store_len(config, views, h, w),
+        0.0,
+        "the feature store",
+    )?);
+    let next = AtomicUsize::new(0);
+    let first_error: Mutex<Option<KernelError>> = Mutex::new(None);
+    std::thread::scope(|s| {
+        for mem in arenas.iter_mut() {
+            let (blocks, next, store, first_error) = (&blocks, &next, &store, &first_error);
+            s.spawn(move || {
+                let mut features = Vec::new();
+                while let Some((view, block)) = blocks.get(next.fetch_add(1, Ordering::SeqCst)) {
+                    features.resize(block_len(config, block.h, block.w), 0.0);
+                    let mut arena = Arena::new(mem.bytes_mut());
+                    let placed =
+                        compute_block(weights, scene, *view, block, &mut arena, &mut features)
+                            .and_then(|()| {
+                                let mut store =
+                                    store.lock().unwrap_or_else(PoisonError::into_inner);
+                                place_block(
+                                    config,
+                                    &mut store,
+                                    (views, h, w),
+                                    *view,
+                                    block,
+                                    &features,
+                                )
+                            });
+                    if let Err(e) = placed {
+                        first_error
+                            .lock()
+                            .unwrap_or_else(PoisonError::into_inner)
+                            .get_or_insert(e);
+                        next.store(blocks.len(), Ordering::SeqCst);
+                        return;
+                    }
+                }
+            });
+        }
+    });
+    if let Some(e) = first_error
+        .into_inner()
+        .unwrap_or_else(PoisonError::into_inner)
+    {
+        return Err(e.into());
+    }
+    Ok(store.into_inner().unwrap_or_else(PoisonError::into_inner))
 }
 
 /// The tiles of `tile`'s core split ([`split_core`]) with `config`'s halo and overlap, or

@@ -13,11 +13,11 @@ use adr_mvs_host_sim::dataset::{load_depth_png, load_image, Dataset};
 use adr_mvs_host_sim::legend::{BAR_STRIP_PX, TITLE_PX};
 use adr_mvs_host_sim::seams::CoreGrid;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use adr_mvs_host_sim::tiling::{SceneData, TileConfig};
+use adr_mvs_host_sim::tiling::{Features, SceneData, TileConfig};
 use adr_mvs_host_sim::{pfm, SimError};
 use adr_mvs_kernel::blob::ModelConfig;
 use adr_mvs_kernel::net::fpn::ImageStats;
-use adr_mvs_kernel::net::tiled::tile_plan;
+use adr_mvs_kernel::net::tiled::{tile_plan, tile_plan_on_features};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use support::TempDir;
@@ -47,6 +47,7 @@ fn args(data: &Path, out: &Path) -> RunArgs {
             overlap: None,
             source_extra: 64,
             depth_margin: 0.5,
+            features: Features::Shared,
         },
         whole_image: false,
         threads: Some(2),
@@ -138,9 +139,10 @@ fn run_writes_depths_pictures_points_and_a_json_with_the_arena() {
         depth_margin: 0.5,
         overlap: 4,
         whole_image: false,
+        features: Features::Shared,
     }
     .limits_for(W, H);
-    let planned = tile_plan(&ModelConfig::EDGE, &limits, 3).bytes();
+    let planned = tile_plan_on_features(&ModelConfig::EDGE, &limits, 3).bytes();
     assert_eq!(json_number(&json, "arena_bytes") as usize, planned);
     assert_eq!(json_number(&json, "threads"), 2.0);
     // 48 x 32 half-res grid, cores of 24: 2 x 2 tiles per view (plus 3 per split).
@@ -220,14 +222,21 @@ fn the_binary_prints_the_plan_and_fails_cleanly_on_bad_input() {
     let text = String::from_utf8(out.stdout).unwrap();
     print!("{text}");
     let limits = TileConfig::default().limits();
-    let want = tile_plan(&ModelConfig::EDGE, &limits, 3).bytes();
+    let want = tile_plan_on_features(&ModelConfig::EDGE, &limits, 3).bytes();
     assert!(
-        text.contains(&format!("equals tile_plan: {want} bytes")),
+        text.contains(&format!("equals the kernel's plan: {want} bytes")),
         "{text}"
     );
-    let (rows, total) = plan_rows(&ModelConfig::PAPER, &limits, 3);
+    let (rows, total) = plan_rows(&ModelConfig::PAPER, &limits, 3, Features::PerTile);
     assert_eq!(total, tile_plan(&ModelConfig::PAPER, &limits, 3).bytes());
     assert!(rows.iter().all(|r| r.bytes > 0));
+    let (rows, total) = plan_rows(&ModelConfig::PAPER, &limits, 3, Features::Shared);
+    assert_eq!(
+        total,
+        tile_plan_on_features(&ModelConfig::PAPER, &limits, 3).bytes()
+    );
+    assert!(rows.iter().all(|r| r.bytes > 0));
+    assert!(!rows.iter().any(|r| r.region.contains("source features")));
 
     let dir = TempDir::new("bin");
     let missing = dir.0.join("absent");
@@ -387,6 +396,7 @@ fn an_image_size_that_is_not_a_multiple_of_16_is_padded_and_cropped_back() {
         overlap: None,
         source_extra: 384,
         depth_margin: 0.5,
+        features: Features::Shared,
     };
     a.ply = false;
     a.no_pictures = true;

@@ -17,7 +17,8 @@ use adr_mvs_host_sim::dataset::Dataset;
 use adr_mvs_host_sim::seams::seam_stats;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use adr_mvs_host_sim::tiling::{
-    run_scene, split_core, ModelBlob, SceneData, Stitched, TileConfig, EMBEDDED_MODEL, MIN_CORE,
+    run_scene, split_core, Features, ModelBlob, SceneData, Stitched, TileConfig, EMBEDDED_MODEL,
+    MIN_CORE,
 };
 use adr_mvs_host_sim::SimError;
 use adr_mvs_kernel::net::tile::Rect;
@@ -79,6 +80,7 @@ const SMALL: TileConfig = TileConfig {
     depth_margin: 0.5,
     overlap: 4,
     whole_image: false,
+    features: Features::Shared,
 };
 
 #[test]
@@ -165,6 +167,7 @@ fn one_tile_covering_the_image_equals_the_whole_image_forward() {
         depth_margin: 4.0,
         overlap: 8,
         whole_image: false,
+        features: Features::Shared,
     };
     let tiled = run(&data, &big, 2);
     assert_covered_and_finite(&tiled);
@@ -192,6 +195,8 @@ fn a_tight_source_budget_splits_tiles_and_still_covers_everything() {
         depth_margin: 0.0,
         overlap: 0,
         whole_image: false,
+        // Only tiles that run the FPN on their own source windows have a footprint to split.
+        features: Features::PerTile,
     };
     let out = run(&data, &tight, 2);
     assert!(out.report.tiles_split > 0, "{:?}", out.report);
@@ -211,6 +216,8 @@ fn a_budget_no_split_can_meet_is_a_typed_error() {
         depth_margin: 0.0,
         overlap: 0,
         whole_image: false,
+        // Only tiles that run the FPN on their own source windows have a footprint to split.
+        features: Features::PerTile,
     };
     let model = ModelBlob::embedded().unwrap();
     let w = model.weights().unwrap();

@@ -12,12 +12,17 @@
 //! the layer that hurts; later rows inherit its error.
 
 use adr_mvs_host_sim::dataset::Sample;
-use adr_mvs_host_sim::tiling::{split_tile, AlignedBytes, SceneData, TileBuffers, TileConfig};
+use adr_mvs_host_sim::tiling::{
+    feature_store, split_tile, AlignedBytes, Features, SceneData, TileBuffers, TileConfig,
+};
 use adr_mvs_host_sim::SimError;
 use adr_mvs_kernel::arena::Arena;
 use adr_mvs_kernel::error::{Error as KernelError, TileError};
 use adr_mvs_kernel::net::tile::{TileGrid, TileSpec};
-use adr_mvs_kernel::net::tiled::{run_tile, tile_plan, Scene, TileLimits};
+use adr_mvs_kernel::net::tiled::{
+    run_tile, run_tile_on_features, tile_plan, tile_plan_on_features, Scene, TileLimits,
+    TileOutputs,
+};
 use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::probe::{self, Activation};
 use serde_json::json;
@@ -306,11 +311,39 @@ fn install() {
     let _ = probe::set_hook(on_activation);
 }
 
+/// Each model's feature store when the run shares features (`None`: every tile runs its own
+/// FPN).
+type Stores<'s> = Option<(&'s [f32], &'s [f32])>;
+
+/// One tile on one model, by the path the run driver takes: on that model's store, or with
+/// the tile's own FPN (`Ok(false)`: its footprint does not fit, split it).
+fn run_one(
+    model: &NetworkWeights<'_>,
+    store: Option<&[f32]>,
+    scene: &Scene<'_>,
+    tile: &TileSpec,
+    limits: &TileLimits,
+    arena: &mut [u8],
+    outputs: &mut TileOutputs<'_>,
+) -> Result<bool, SimError> {
+    let mut arena = Arena::new(arena);
+    let ran = match store {
+        Some(store) => run_tile_on_features(model, scene, store, tile, limits, &mut arena, outputs),
+        None => run_tile(model, scene, tile, limits, &mut arena, outputs).map(|_| ()),
+    };
+    match ran {
+        Ok(()) => Ok(true),
+        Err(KernelError::Tile(TileError::FootprintTooLarge { .. })) => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
 /// One tile run on both models, splitting it as the run driver does when its sources do not
 /// fit; appends each (part's) comparison to `out`.
 #[allow(clippy::too_many_arguments)]
 fn compare_tile(
     models: (&NetworkWeights<'_>, &NetworkWeights<'_>),
+    stores: Stores<'_>,
     scene: &Scene<'_>,
     tile: &TileSpec,
     limits: &TileLimits,
@@ -323,18 +356,19 @@ fn compare_tile(
     PROBE.with(|p| *p.borrow_mut() = ProbeState::Record(Vec::new()));
     let first = {
         let mut outputs = buffers.outputs(&tile.output);
-        run_tile(
+        run_one(
             models.0,
+            stores.map(|s| s.0),
             scene,
             tile,
             limits,
-            &mut Arena::new(arena),
+            arena,
             &mut outputs,
         )
     };
     match first {
-        Ok(_) => {}
-        Err(KernelError::Tile(TileError::FootprintTooLarge { .. })) => {
+        Ok(true) => {}
+        Ok(false) => {
             PROBE.with(|p| *p.borrow_mut() = ProbeState::Off);
             let parts = split_tile(tile, grid.0, grid.1, tiles).ok_or_else(|| {
                 SimError::Usage(format!(
@@ -343,13 +377,15 @@ fn compare_tile(
                 ))
             })??;
             for part in parts {
-                compare_tile(models, scene, &part, limits, tiles, grid, arena, out)?;
+                compare_tile(
+                    models, stores, scene, &part, limits, tiles, grid, arena, out,
+                )?;
             }
             return Ok(());
         }
         Err(e) => {
             PROBE.with(|p| *p.borrow_mut() = ProbeState::Off);
-            return Err(e.into());
+            return Err(e);
         }
     }
     PROBE.with(|p| {
@@ -365,12 +401,13 @@ fn compare_tile(
     });
     let second = {
         let mut outputs = buffers.outputs(&tile.output);
-        run_tile(
+        run_one(
             models.1,
+            stores.map(|s| s.1),
             scene,
             tile,
             limits,
-            &mut Arena::new(arena),
+            arena,
             &mut outputs,
         )
     };
@@ -380,7 +417,13 @@ fn compare_tile(
             _ => Vec::new(),
         },
     );
-    second?;
+    if !second? {
+        return Err(SimError::Usage(format!(
+            "tile at half-res ({}, {}) fits the reference model's sources but not the checked \
+             model's",
+            tile.core.x0, tile.core.y0
+        )));
+    }
     out.push(taps);
     Ok(())
 }
@@ -417,7 +460,12 @@ pub fn compare_view_layers(
     let (gw, gh) = (w / 2, h / 2);
     let limits = tiles.limits_for(w, h);
     limits.validate()?;
-    let bytes = tile_plan(&models.0.model.config, &limits, scene.views).bytes();
+    let shared = tiles.features == Features::Shared;
+    let bytes = if shared {
+        tile_plan_on_features(&models.0.model.config, &limits, scene.views).bytes()
+    } else {
+        tile_plan(&models.0.model.config, &limits, scene.views).bytes()
+    };
     let grid = TileGrid::new(w, h, tiles.core.min(gw), tiles.core.min(gh), tiles.halo)?
         .with_overlap(tiles.overlap)?;
     let all: Vec<TileSpec> = grid.iter().collect();
@@ -433,6 +481,16 @@ pub fn compare_view_layers(
     let mut arenas = (0..workers)
         .map(|_| AlignedBytes::try_zeroed(bytes, "a check worker's arena"))
         .collect::<Result<Vec<_>, _>>()?;
+    // Each model's own features, computed once for the view, as the run driver does.
+    let owned = if shared {
+        Some((
+            feature_store(models.0, &scene, &mut arenas)?,
+            feature_store(models.1, &scene, &mut arenas)?,
+        ))
+    } else {
+        None
+    };
+    let stores: Stores<'_> = owned.as_ref().map(|(a, b)| (a.as_slice(), b.as_slice()));
     std::thread::scope(|s| {
         for mem in &mut arenas {
             let (next, results, chosen, scene, limits) =
@@ -445,6 +503,7 @@ pub fn compare_view_layers(
                 let mut out = Vec::new();
                 let r = compare_tile(
                     models,
+                    stores,
                     scene,
                     tile,
                     limits,

@@ -1,17 +1,19 @@
-//! `adr-mvs plan`: one tile's arena plan, region by region, for a model configuration and a
-//! tile geometry. The rows follow the kernel's allocation order (`net::tiled::run_tile`, the
-//! FPN in strips, then the rest of the network); the total is checked against
-//! `tile_plan(..).bytes()`.
+//! `adr-mvs plan`: one tile's arena plan, region by region, for a model configuration, a
+//! tile geometry and where the features come from. The rows follow the kernel's allocation
+//! order (`net::tiled::run_tile`: the FPN in strips, then the rest of the network; or
+//! `run_tile_on_features`: the reference features copied from the store, then the rest); the
+//! total is checked against the kernel's `tile_plan` / `tile_plan_on_features`.
 
 use crate::cli::run::TileArgs;
 use crate::error::{Result, SimError};
-use crate::tiling::ModelBlob;
+use crate::tiling::{Features, ModelBlob};
 use adr_mvs_kernel::arena::ArenaPlan;
 use adr_mvs_kernel::blob::ModelConfig;
+use adr_mvs_kernel::net::feature_store::{block_plan, block_side_for};
 use adr_mvs_kernel::net::fpn::{fpn_window_plan, strip_input_rows};
 use adr_mvs_kernel::net::ndr::ndr_plan;
 use adr_mvs_kernel::net::stages::stages_plan;
-use adr_mvs_kernel::net::tiled::{fpn_strip_rows, tile_plan, TileLimits};
+use adr_mvs_kernel::net::tiled::{fpn_strip_rows, tile_plan, tile_plan_on_features, TileLimits};
 use adr_mvs_kernel::net::weights::STAGES;
 use std::fmt::Write;
 use std::path::PathBuf;
@@ -65,9 +67,24 @@ fn add_buffer(rows: &mut Vec<PlanRow>, plan: ArenaPlan, region: String, count: u
     next
 }
 
-/// The plan of one tile for `config`, `views` views and `limits`, region by region, and its
-/// total peak bytes.
-pub fn plan_rows(config: &ModelConfig, limits: &TileLimits, views: usize) -> (Vec<PlanRow>, usize) {
+/// A transient phase's row: its peak above `base`; returns the peak.
+fn phase(rows: &mut Vec<PlanRow>, region: String, peak: usize, base: usize) -> usize {
+    rows.push(PlanRow {
+        region,
+        bytes: peak.saturating_sub(base),
+        peak: true,
+    });
+    peak
+}
+
+/// The plan of one tile for `config`, `views` views and `limits` with `features` from where
+/// they say, region by region, and its total peak bytes.
+pub fn plan_rows(
+    config: &ModelConfig,
+    limits: &TileLimits,
+    views: usize,
+    features: Features,
+) -> (Vec<PlanRow>, usize) {
     let (wh, ww) = (limits.window_h, limits.window_w);
     let (sh, sw) = (limits.source.max_h, limits.source.max_w);
     let full = wh * ww;
@@ -102,39 +119,34 @@ pub fn plan_rows(config: &ModelConfig, limits: &TileLimits, views: usize) -> (Ve
         format!("reference features ({fc} x half res)"),
         fc * n,
     );
-    plan = add(
-        plan,
-        format!(
-            "source features ({sources} x {fc} x {} x {})",
-            sh / 2,
-            sw / 2
-        ),
-        sources * fc * source_n,
-    );
-    // The FPN runs first, in strips, over the buffers so far; then the prior's buffers and
-    // the stage loop or NDR take the same space.
-    let (tallest, widest) = (wh.max(sh), ww.max(sw));
-    let strip = fpn_strip_rows(config, limits, views);
-    let strip_in = strip_input_rows(strip, tallest);
-    let fpn_peak = fpn_window_plan(plan, fc / 2, strip, tallest, widest).bytes();
-    let phase = |rows: &mut Vec<PlanRow>, region: String, peak: usize, base: usize| {
-        rows.push(PlanRow {
-            region,
-            bytes: peak.saturating_sub(base),
-            peak: true,
-        });
-        peak
-    };
-    let features_end = plan.end();
-    let mut total = phase(
-        &mut rows,
-        format!(
-            "FPN scratch peak ({strip} rows a strip: {strip_in} x {widest} px in, windows up to \
-             {tallest} x {widest})"
-        ),
-        fpn_peak,
-        features_end,
-    );
+    let mut total = 0;
+    if features == Features::PerTile {
+        plan = add(
+            plan,
+            format!(
+                "source features ({sources} x {fc} x {} x {})",
+                sh / 2,
+                sw / 2
+            ),
+            sources * fc * source_n,
+        );
+        // The FPN runs first, in strips, over the buffers so far; then the prior's buffers
+        // and the stage loop or NDR take the same space.
+        let (tallest, widest) = (wh.max(sh), ww.max(sw));
+        let strip = fpn_strip_rows(config, limits, views);
+        let strip_in = strip_input_rows(strip, tallest);
+        let fpn_peak = fpn_window_plan(plan, fc / 2, strip, tallest, widest).bytes();
+        let features_end = plan.end();
+        total = phase(
+            &mut rows,
+            format!(
+                "FPN scratch peak ({strip} rows a strip: {strip_in} x {widest} px in, windows \
+                 up to {tallest} x {widest})"
+            ),
+            fpn_peak,
+            features_end,
+        );
+    }
     let mut add =
         |plan: ArenaPlan, region: String, count: usize| add_buffer(&mut rows, plan, region, count);
     plan = add(plan, "prior depth D_m (half res)".into(), n);
@@ -169,25 +181,33 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             args.views
         )));
     }
-    let limits = args.tiles.config().limits();
+    let tiles = args.tiles.config();
+    let limits = tiles.limits();
     limits.validate()?;
-    print!("{}", plan_table(&name, &config, &limits, args.views)?);
+    print!(
+        "{}",
+        plan_table(&name, &config, &limits, args.views, tiles.features)?
+    );
     Ok(())
 }
 
 /// The table `adr-mvs plan` prints.
 ///
 /// # Errors
-/// `Format` if the region sum disagrees with the kernel's `tile_plan` (the breakdown is out
-/// of date with the kernel).
+/// `Format` if the region sum disagrees with the kernel's plan (the breakdown is out of date
+/// with the kernel).
 pub fn plan_table(
     name: &str,
     config: &ModelConfig,
     limits: &TileLimits,
     views: usize,
+    features: Features,
 ) -> Result<String> {
-    let (rows, total) = plan_rows(config, limits, views);
-    let kernel = tile_plan(config, limits, views).bytes();
+    let (rows, total) = plan_rows(config, limits, views, features);
+    let kernel = match features {
+        Features::Shared => tile_plan_on_features(config, limits, views).bytes(),
+        Features::PerTile => tile_plan(config, limits, views).bytes(),
+    };
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -227,6 +247,20 @@ pub fn plan_table(
             format!("region breakdown gives {total} bytes but tile_plan says {kernel}"),
         ));
     }
-    let _ = writeln!(s, "(equals tile_plan: {kernel} bytes)");
+    let _ = writeln!(s, "(equals the kernel's plan: {kernel} bytes)");
+    if features == Features::Shared {
+        // The store and the blocks that fill it: sizes per image, beside the arena.
+        let side = block_side_for(config, kernel, 8192);
+        let _ = writeln!(
+            s,
+            "feature store beside the arena: {fc} floats per half-res pixel and view ({} bytes \
+             per full-res pixel and view; {:.1} MiB for {views} views of 768 x 384), filled \
+             once per image in FPN blocks of up to {side} x {side} px ({} bytes of this arena)",
+            config.feature_channels,
+            (config.feature_channels * views * 384 * 768) as f64 / f64::from(1u32 << 20),
+            block_plan(config, side).bytes(),
+            fc = config.feature_channels,
+        );
+    }
     Ok(s)
 }

@@ -39,7 +39,7 @@ use crate::pointcloud::{back_project, write_ply, PlyFormat};
 use crate::profile::{BlockKey, Tally};
 use crate::report::{write_report, Method, RunSummary};
 use crate::tiling::{
-    default_threads, run_scene, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
+    default_threads, run_scene, Features, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
 };
 use adr_mvs_kernel::net::NetworkWeights;
 use std::io::IsTerminal;
@@ -125,6 +125,11 @@ pub struct TileArgs {
     /// Footprints follow candidates this many range spans past the depth range.
     #[arg(long, default_value_t = TileConfig::default().depth_margin)]
     pub depth_margin: f32,
+    /// Where tiles get their FPN features: `shared` computes every view's once per image
+    /// (a store of 8 floats per half-res pixel and view beside the arenas); `per-tile` runs
+    /// the FPN in each tile's arena, as the firmware does, recomputing source features.
+    #[arg(long, value_enum, default_value_t = Features::Shared)]
+    pub features: Features,
 }
 
 impl TileArgs {
@@ -137,6 +142,7 @@ impl TileArgs {
             depth_margin: self.depth_margin,
             overlap: self.overlap.unwrap_or(self.halo / 2),
             whole_image: false,
+            features: self.features,
         }
     }
 }

@@ -6,7 +6,8 @@
 //! ([`unet`]), the mono prior and the stage cascade ([`stages`]), the refinement ([`ndr`])
 //! the whole network on one small image ([`forward`]), the tile geometry: a grid of
 //! half-resolution cores with halos and, per source view, the window its candidates can
-//! project into ([`tile`]), and one tile of a whole scene run in a fixed arena ([`tiled`]).
+//! project into ([`tile`]), one tile of a whole scene run in a fixed arena ([`tiled`]), and
+//! the FPN features of whole views computed once for all tiles ([`feature_store`]).
 //! Looping over the tiles and stitching the cores is the driver's job (host-sim `run`).
 //!
 //! Every function takes channel-first `(C, h, w)` slices with their size, an [`Arena`] for
@@ -17,6 +18,7 @@
 pub mod blend;
 pub mod cost;
 pub mod drp;
+pub mod feature_store;
 pub mod forward;
 pub mod fpn;
 pub mod ndr;

@@ -16,6 +16,7 @@
 //! this moves the depth is measured per tile configuration in docs/memory.md.
 
 use super::drp::RangeScale;
+use super::feature_store::{copy_rect, store_len, view_len};
 use super::forward::{
     after_fpn_plan, feature_buffers, forward_from_features, max, FeatureJob, ForwardOutputs,
     SourceFeatures, MAX_VIEWS, SIZE_DIVISOR,
@@ -215,6 +216,21 @@ pub const fn fpn_strip_rows(config: &ModelConfig, limits: &TileLimits, views: us
     rows
 }
 
+/// The window's outputs and the copied mono windows, which both tile paths keep for the
+/// whole tile.
+const fn output_buffers((wh, ww): (usize, usize)) -> ArenaPlan {
+    let full = wh.saturating_mul(ww);
+    let n = (wh / 2).saturating_mul(ww / 2);
+    ArenaPlan::new()
+        .child()
+        .with::<f32>(full)
+        .with::<f32>(full.saturating_mul(3))
+        .with::<f32>(full)
+        .with::<f32>(n)
+        .with::<f32>(n.saturating_mul(STAGES))
+        .with::<f32>(n.saturating_mul(STAGES))
+}
+
 /// The buffers [`run_tile`] keeps for the whole tile: the copied mono windows, the window's
 /// outputs and every view's features.
 const fn window_buffers(
@@ -223,17 +239,31 @@ const fn window_buffers(
     views: usize,
     (sh, sw): (usize, usize),
 ) -> ArenaPlan {
-    let full = wh.saturating_mul(ww);
+    feature_buffers(output_buffers((wh, ww)), config, (wh, ww), views, (sh, sw))
+}
+
+/// The exact arena bytes [`run_tile_on_features`] takes for `config`, `views` views and tiles
+/// within `limits`: the window's outputs, the copied mono windows and the reference window's
+/// features (copied from the store), then the network after the FPN. No source features and
+/// no FPN scratch: the store holds them. Independent of the image size; `limits.source` does
+/// not enter (sources are read from the store wherever the candidates land).
+pub const fn tile_plan_on_features(
+    config: &ModelConfig,
+    limits: &TileLimits,
+    views: usize,
+) -> ArenaPlan {
+    on_features_plan(config, (limits.window_h, limits.window_w), views)
+}
+
+/// [`tile_plan_on_features`] for one window size.
+const fn on_features_plan(
+    config: &ModelConfig,
+    (wh, ww): (usize, usize),
+    views: usize,
+) -> ArenaPlan {
     let n = (wh / 2).saturating_mul(ww / 2);
-    let outputs = ArenaPlan::new()
-        .child()
-        .with::<f32>(full)
-        .with::<f32>(full.saturating_mul(3))
-        .with::<f32>(full)
-        .with::<f32>(n)
-        .with::<f32>(n.saturating_mul(STAGES))
-        .with::<f32>(n.saturating_mul(STAGES));
-    feature_buffers(outputs, config, (wh, ww), views, (sh, sw))
+    let buffers = output_buffers((wh, ww)).with::<f32>(config.feature_channels.saturating_mul(n));
+    ArenaPlan::new().join(after_fpn_plan(buffers, config, wh, ww, views))
 }
 
 /// [`tile_plan`] for one tile's actual window sizes and strip rows.
@@ -350,23 +380,9 @@ fn check_spec(tile: &TileSpec) -> Result<()> {
     Ok(())
 }
 
-/// The windows `tile` reads in `scene` under `limits`, without running anything (a driver
-/// uses this to split tiles whose footprint is too large before it runs them). A source some
-/// of whose candidates lie behind its camera is left out of the tile and counted
-/// ([`TileWindows::dropped_behind`]) rather than failing it.
-///
-/// # Errors
-/// The [`Scene::validate`] and [`TileLimits::validate`] errors; `Tile(InconsistentSpec)` for
-/// a hand-built spec whose output or crop disagrees with its core and window; `Tile(CoreExceedsImage)` if
-/// the tile's window leaves the image's half-resolution grid; `Tile(WindowTooLarge)` if it
-/// exceeds the planned window; `Tile(FootprintTooLarge)` if a source
-/// window (after the feature margin and alignment) exceeds `limits.source`; camera and range
-/// errors from widening the depth range.
-pub fn source_windows(
-    scene: &Scene<'_>,
-    tile: &TileSpec,
-    limits: &TileLimits,
-) -> Result<TileWindows> {
+/// The full-resolution reference window of `tile`, after checking the scene, the limits, the
+/// spec and that the window lies in the image and within the planned size.
+fn reference_window(scene: &Scene<'_>, tile: &TileSpec, limits: &TileLimits) -> Result<Rect> {
     scene.validate()?;
     limits.validate()?;
     check_spec(tile)?;
@@ -392,6 +408,27 @@ pub fn source_windows(
         }
         .into());
     }
+    Ok(reference)
+}
+
+/// The windows `tile` reads in `scene` under `limits`, without running anything (a driver
+/// uses this to split tiles whose footprint is too large before it runs them). A source some
+/// of whose candidates lie behind its camera is left out of the tile and counted
+/// ([`TileWindows::dropped_behind`]) rather than failing it.
+///
+/// # Errors
+/// The [`Scene::validate`] and [`TileLimits::validate`] errors; `Tile(InconsistentSpec)` for
+/// a hand-built spec whose output or crop disagrees with its core and window; `Tile(CoreExceedsImage)` if
+/// the tile's window leaves the image's half-resolution grid; `Tile(WindowTooLarge)` if it
+/// exceeds the planned window; `Tile(FootprintTooLarge)` if a source
+/// window (after the feature margin and alignment) exceeds `limits.source`; camera and range
+/// errors from widening the depth range.
+pub fn source_windows(
+    scene: &Scene<'_>,
+    tile: &TileSpec,
+    limits: &TileLimits,
+) -> Result<TileWindows> {
+    let reference = reference_window(scene, tile, limits)?;
     let depths = footprint_depths(&scene.range, limits.depth_margin)?;
     let unlimited = WindowBudget {
         max_w: usize::MAX,
@@ -499,21 +536,7 @@ pub fn run_tile(
     out: &mut TileOutputs<'_>,
 ) -> Result<TileWindows> {
     let windows = source_windows(scene, tile, limits)?;
-    let core_n = tile
-        .output
-        .w
-        .checked_mul(tile.output.h)
-        .ok_or(ShapeError::Overflow)?;
-    check_len(
-        "tile depth_ref",
-        out.depth_ref.len(),
-        core_n.checked_mul(4).ok_or(ShapeError::Overflow)?,
-    )?;
-    check_len("tile confidence", out.confidence.len(), core_n)?;
-    for k in 0..STAGES {
-        check_len("tile stage depth", out.depth[k].len(), core_n)?;
-        check_len("tile stage range", out.range[k].len(), core_n)?;
-    }
+    check_tile_outputs(tile, out)?;
     let count = windows.count;
     let mut src_rects = [EMPTY_SOURCE; MAX_VIEWS - 1];
     for (slot, r) in src_rects.iter_mut().zip(&windows.sources).take(count) {
@@ -541,14 +564,7 @@ pub fn run_tile(
     let n = full / 4;
     let fc = config.feature_channels;
     let mut s = arena.scope();
-    let mono = s.alloc::<f32>(full)?;
-    copy_window(scene.mono_depth, (1, ww), hh, &win, mono)?;
-    let normal = s.alloc::<f32>(full.saturating_mul(3))?;
-    copy_window(scene.mono_normal, (3, ww), hh, &win, normal)?;
-    let d_ref = s.alloc::<f32>(full)?;
-    let conf = s.alloc::<f32>(n)?;
-    let depth = s.alloc::<f32>(n.saturating_mul(STAGES))?;
-    let range = s.alloc::<f32>(n.saturating_mul(STAGES))?;
+    let mut maps = window_maps(scene, &win, &mut s)?;
 
     // Features of every view's window, the FPN streamed in strips straight from the images.
     let fpn = &weights.model.fpn;
@@ -625,33 +641,199 @@ pub fn run_tile(
             };
         }
     }
+    run_window(
+        weights,
+        scene,
+        &win,
+        (ref_feats, &sources[..count]),
+        &cameras[..scene.views],
+        &mut maps,
+        &mut s,
+    )?;
+    write_tile_outputs(tile, &win, &maps, out)?;
+    Ok(windows)
+}
+
+/// Run one tile of `scene` on FPN features computed once per view (`store`:
+/// [`super::feature_store::store_len`] floats, every view's `(F, H / 2, W / 2)` map, the
+/// reference first) into `out`, with scratch from `arena` (at least
+/// [`tile_plan_on_features`] for `limits`; exactly what this tile's window needs is checked
+/// before any work).
+///
+/// The reference window's features are copied out of the store; sources are read in place,
+/// whole, so no footprint limits a tile (`limits.source` is not used and
+/// `FootprintTooLarge` cannot happen) and a candidate behind a source camera is zeroed
+/// alone, as in a whole-image run, rather than dropping the source from the tile. The
+/// features are the whole image's, so the tile differs from a whole-image run only through
+/// the U-Net's and NDR's view of the window (zero padding at its edge).
+///
+/// # Errors
+/// `Tile(InconsistentSpec)`, `Tile(CoreExceedsImage)`, `Tile(WindowTooLarge)` and the
+/// [`Scene::validate`] errors as [`source_windows`]; `LengthMismatch` for a store that is not
+/// the scene's size or outputs that are not the output rectangle's size; `ArenaTooSmall`
+/// before any work; the network's errors otherwise.
+pub fn run_tile_on_features(
+    weights: &NetworkWeights<'_>,
+    scene: &Scene<'_>,
+    store: &[f32],
+    tile: &TileSpec,
+    limits: &TileLimits,
+    arena: &mut Arena<'_>,
+    out: &mut TileOutputs<'_>,
+) -> Result<()> {
+    let win = reference_window(scene, tile, limits)?;
+    check_tile_outputs(tile, out)?;
+    let config = &weights.model.config;
+    let (hh, ww, views) = (scene.height, scene.width, scene.views);
+    check_len(
+        "feature store",
+        store.len(),
+        store_len(config, views, hh, ww),
+    )?;
+    arena.check(&on_features_plan(config, (win.h, win.w), views))?;
+
+    let one = view_len(config, hh, ww);
+    let fc = config.feature_channels;
+    let mut s = arena.scope();
+    let mut maps = window_maps(scene, &win, &mut s)?;
+    let ref_feats = s.alloc::<f32>(fc.saturating_mul(win.h / 2).saturating_mul(win.w / 2))?;
+    let half_win = Rect {
+        x0: win.x0 / 2,
+        y0: win.y0 / 2,
+        w: win.w / 2,
+        h: win.h / 2,
+    };
+    let reference = store.get(..one).ok_or(ShapeError::Overflow)?;
+    copy_rect(
+        reference,
+        (ww / 2, hh / 2),
+        &half_win,
+        ref_feats,
+        (half_win.w, half_win.h),
+        (0, 0),
+        fc,
+    )?;
+    let mut sources = [SourceFeatures::EMPTY; MAX_VIEWS - 1];
+    for (i, slot) in sources.iter_mut().enumerate().take(views - 1) {
+        let start = (i + 1) * one;
+        *slot = SourceFeatures {
+            features: store.get(start..start + one).ok_or(ShapeError::Overflow)?,
+            height: hh,
+            width: ww,
+        };
+    }
+    let mut cameras = [scene.cameras[0]; MAX_VIEWS];
+    cameras[..views].copy_from_slice(scene.cameras);
+    cameras[0] = scene.cameras[0].cropped(win.x0 as f32, win.y0 as f32)?;
+    run_window(
+        weights,
+        scene,
+        &win,
+        (ref_feats, &sources[..views - 1]),
+        &cameras[..views],
+        &mut maps,
+        &mut s,
+    )?;
+    write_tile_outputs(tile, &win, &maps, out)
+}
+
+/// Check `out` against the tile's output rectangle.
+fn check_tile_outputs(tile: &TileSpec, out: &TileOutputs<'_>) -> Result<()> {
+    let core_n = tile
+        .output
+        .w
+        .checked_mul(tile.output.h)
+        .ok_or(ShapeError::Overflow)?;
+    check_len(
+        "tile depth_ref",
+        out.depth_ref.len(),
+        core_n.checked_mul(4).ok_or(ShapeError::Overflow)?,
+    )?;
+    check_len("tile confidence", out.confidence.len(), core_n)?;
+    for k in 0..STAGES {
+        check_len("tile stage depth", out.depth[k].len(), core_n)?;
+        check_len("tile stage range", out.range[k].len(), core_n)?;
+    }
+    Ok(())
+}
+
+/// A tile window's maps in the arena: the mono windows (copied in) and the outputs.
+struct WindowMaps<'a> {
+    mono: &'a mut [f32],
+    normal: &'a mut [f32],
+    d_ref: &'a mut [f32],
+    conf: &'a mut [f32],
+    depth: &'a mut [f32],
+    range: &'a mut [f32],
+}
+
+/// Allocate the window's maps from `s` (in [`output_buffers`]' order) and copy the mono
+/// windows in.
+fn window_maps<'a>(scene: &Scene<'_>, win: &Rect, s: &mut Arena<'a>) -> Result<WindowMaps<'a>> {
+    let (hh, ww) = (scene.height, scene.width);
+    let full = win.h.saturating_mul(win.w);
+    let n = full / 4;
+    let mono = s.alloc::<f32>(full)?;
+    copy_window(scene.mono_depth, (1, ww), hh, win, mono)?;
+    let normal = s.alloc::<f32>(full.saturating_mul(3))?;
+    copy_window(scene.mono_normal, (3, ww), hh, win, normal)?;
+    Ok(WindowMaps {
+        mono,
+        normal,
+        d_ref: s.alloc::<f32>(full)?,
+        conf: s.alloc::<f32>(n)?,
+        depth: s.alloc::<f32>(n.saturating_mul(STAGES))?,
+        range: s.alloc::<f32>(n.saturating_mul(STAGES))?,
+    })
+}
+
+/// The network after the FPN on the `win` window: `reference` (its features) and every
+/// source's, `cameras` matching them, outputs into `maps`.
+fn run_window(
+    weights: &NetworkWeights<'_>,
+    scene: &Scene<'_>,
+    win: &Rect,
+    (reference, sources): (&[f32], &[SourceFeatures<'_>]),
+    cameras: &[Camera],
+    maps: &mut WindowMaps<'_>,
+    s: &mut Arena<'_>,
+) -> Result<()> {
+    let n = maps.conf.len();
     let job = FeatureJob {
-        reference: ref_feats,
+        reference,
         height: win.h,
         width: win.w,
-        sources: &sources[..count],
-        cameras: &cameras[..scene.views],
+        sources,
+        cameras,
         range: scene.range,
         interval: scene.interval,
-        mono_depth: mono,
+        mono_depth: maps.mono,
         mono_range: scene.mono_range,
-        mono_normal: normal,
+        mono_normal: maps.normal,
     };
-    {
-        let (d1, rest) = depth.split_at_mut(n);
-        let (d2, d3) = rest.split_at_mut(n);
-        let (r1, rest) = range.split_at_mut(n);
-        let (r2, r3) = rest.split_at_mut(n);
-        let mut fo = ForwardOutputs {
-            depth_ref: &mut *d_ref,
-            confidence: &mut *conf,
-            depth: [d1, d2, d3],
-            range: [r1, r2, r3],
-        };
-        forward_from_features(weights, &job, &mut s, &mut fo)?;
-    }
+    let mut fo = ForwardOutputs {
+        depth_ref: &mut *maps.d_ref,
+        confidence: &mut *maps.conf,
+        depth: split_stages(maps.depth, n)?,
+        range: split_stages(maps.range, n)?,
+    };
+    forward_from_features(weights, &job, s, &mut fo)
+}
 
-    // The output rectangle's crop of the window's outputs.
+/// `m` (`STAGES` maps of `n` one after the other) as one slice per stage.
+fn split_stages(m: &mut [f32], n: usize) -> Result<[&mut [f32]; STAGES]> {
+    let (a, rest) = m.split_at_mut_checked(n).ok_or(ShapeError::Overflow)?;
+    let (b, c) = rest.split_at_mut_checked(n).ok_or(ShapeError::Overflow)?;
+    Ok([a, b, c])
+}
+
+/// Copy the output rectangle's crop of the window's maps into `out`.
+fn write_tile_outputs(
+    tile: &TileSpec,
+    win: &Rect,
+    maps: &WindowMaps<'_>,
+    out: &mut TileOutputs<'_>,
+) -> Result<()> {
     let crop = tile.crop;
     let full_crop = Rect {
         x0: crop.x0 * 2,
@@ -659,15 +841,16 @@ pub fn run_tile(
         w: crop.w * 2,
         h: crop.h * 2,
     };
-    copy_window(d_ref, (1, win.w), win.h, &full_crop, out.depth_ref)?;
+    copy_window(maps.d_ref, (1, win.w), win.h, &full_crop, out.depth_ref)?;
     let half = (win.w / 2, win.h / 2);
-    copy_window(conf, (1, half.0), half.1, &crop, out.confidence)?;
+    let n = half.0.saturating_mul(half.1);
+    copy_window(maps.conf, (1, half.0), half.1, &crop, out.confidence)?;
     for k in 0..STAGES {
         let (a, b) = (k * n, (k + 1) * n);
-        let d = depth.get(a..b).ok_or(ShapeError::Overflow)?;
+        let d = maps.depth.get(a..b).ok_or(ShapeError::Overflow)?;
         copy_window(d, (1, half.0), half.1, &crop, out.depth[k])?;
-        let r = range.get(a..b).ok_or(ShapeError::Overflow)?;
+        let r = maps.range.get(a..b).ok_or(ShapeError::Overflow)?;
         copy_window(r, (1, half.0), half.1, &crop, out.range[k])?;
     }
-    Ok(windows)
+    Ok(())
 }
