@@ -3,11 +3,12 @@
 docs/memory.md "Tiling".
 
     scripts/tiling-study.py --data DIR --out DIR [--weights FILE] [--threads 2]
-        [--config CORE:HALO:EXTRA[:OVERLAP] ...] [--reuse-whole]
+        [--config CORE:HALO:EXTRA[:OVERLAP[:FEATURES]] ...] [--reuse-whole]
 
 Runs `adr-mvs run --whole-image` once, then `adr-mvs run` per tile configuration (core,
 halo and blend overlap in half-resolution pixels, extra source pixels at full resolution;
-the overlap defaults to the CLI's, half the halo), and prints one
+the overlap defaults to the CLI's, half the halo; FEATURES is `shared`, the default, or
+`per-tile`, the CLI's --features), and prints one
 markdown table: arena bytes per worker, tiles, splits, wall time and its ratio to the
 whole-image run at the same thread count, reference-window pixels computed per image pixel
 (the stage work overhead), MAE of each run, the MAE difference to the whole-image run and the
@@ -110,13 +111,16 @@ def main() -> None:
     ref = depth_maps(whole_dir)
     rows = [("whole image", whole, None, 1.0, 0.0, 0.0)]
     for c in a.config:
-        parts = [int(v) for v in c.split(":")]
+        fields = c.split(":")
+        features = fields.pop() if not fields[-1].isdigit() else "shared"
+        parts = [int(v) for v in fields]
         core, halo, extra = parts[:3]
         overlap = parts[3] if len(parts) > 3 else halo // 2
-        tag = f"{core}-{halo}-{extra}-{overlap}"
+        tag = f"{core}-{halo}-{extra}-{overlap}-{features}"
         d = os.path.join(a.out, f"tile-{tag}")
         rep = run(a.cli, common + ["--out", d, "--tile-core", str(core), "--halo", str(halo),
                                    "--source-extra", str(extra), "--overlap", str(overlap),
+                                   "--features", features,
                                    "--json", os.path.join(a.out, f"tile-{tag}.json")])
         if len(rows) == 1:
             # The whole-image map scored on this grid: the seam ratio of a map without seams.
@@ -132,7 +136,8 @@ def main() -> None:
         diffs = [np.abs(got[k].astype(np.float64) - ref[k]) for k in ref]
         mean = float(np.mean([x.mean() for x in diffs]))
         mx = float(max(x.max() for x in diffs))
-        rows.append((f"core {core}, halo {halo}, overlap {overlap}, sources +{extra}", rep,
+        rows.append((f"core {core}, halo {halo}, overlap {overlap}, sources +{extra}, "
+                     f"{features} features", rep,
                      (core, halo),
                      window_overhead(width, height, core, halo), mean, mx))
     print(f"\n{len(ref)} images, {a.threads} threads\n")

@@ -291,6 +291,67 @@ AdrStatus adr_run_tile(const uint8_t *blob,
                        size_t arena_len,
                        const struct AdrOutputs *out);
 
+// Writes to `out_bytes` the exact arena bytes [`adr_run_tile_on_features`] needs for tiles
+// within `limits` with `views` views and the configuration stored in `blob` (independent of
+// the image size; below [`adr_tile_arena_bytes`]: no source features, no FPN scratch).
+//
+// # Safety
+// `blob` must point at `len` readable bytes, `limits` at one [`AdrTileLimits`] and
+// `out_bytes` at one writable `size_t`.
+AdrStatus adr_tile_arena_bytes_on_features(const uint8_t *blob,
+                                           size_t len,
+                                           const struct AdrTileLimits *limits,
+                                           uint32_t views,
+                                           size_t *out_bytes);
+
+// Writes to `out_len` the floats of a feature store for `views` views of `height x width`
+// pixels with the configuration stored in `blob` (every view's `F x height/2 x width/2`
+// features, the reference first).
+//
+// # Safety
+// `blob` must point at `len` readable bytes and `out_len` at one writable `size_t`.
+AdrStatus adr_feature_store_len(const uint8_t *blob,
+                                size_t len,
+                                uint32_t views,
+                                uint32_t height,
+                                uint32_t width,
+                                size_t *out_len);
+
+// Fills `store` (`store_len` floats, [`adr_feature_store_len`] for the scene) with every
+// view's FPN features of `scene`, block after block in `arena` (`arena_len` bytes, any
+// content; the tile arena will do): once per frame, before [`adr_run_tile_on_features`].
+//
+// # Safety
+// `blob` must point at `blob_len` bytes; `scene` at one [`AdrScene`] whose pointers hold the
+// elements its docs give; `arena` at `arena_len` writable bytes; `store` at `store_len`
+// writable floats. Store and arena must not overlap each other or the inputs.
+AdrStatus adr_fill_feature_store(const uint8_t *blob,
+                                 size_t blob_len,
+                                 const struct AdrScene *scene,
+                                 uint8_t *arena,
+                                 size_t arena_len,
+                                 float *store,
+                                 size_t store_len);
+
+// Runs one tile of `scene` on the features in `store` (filled by [`adr_fill_feature_store`]
+// for this scene and blob), using `arena` (`arena_len` bytes, at least
+// [`adr_tile_arena_bytes_on_features`] for `limits`; any content) as its only scratch, and
+// writes the tile's outputs on `tile.output` into `out`. No footprint limits such a tile.
+//
+// # Safety
+// As [`adr_run_tile`], and `store` must point at `store_len` readable floats.
+AdrStatus adr_run_tile_on_features(const uint8_t *blob,
+                                   size_t blob_len,
+                                   const struct AdrScene *scene,
+                                   const float *store,
+                                   size_t store_len,
+                                   const struct AdrTileGrid *grid,
+                                   const struct AdrTile *tile,
+                                   const struct AdrTileLimits *limits,
+                                   uint8_t *arena,
+                                   size_t arena_len,
+                                   const struct AdrOutputs *out);
+
 // Floats of memory a blend band of `rows` rows over a `grid_w`-wide half-resolution grid
 // needs (`grid.band_rows` rows for a row-by-row loop).
 size_t adr_blend_elems(uint32_t grid_w, uint32_t rows);

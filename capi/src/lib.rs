@@ -4,7 +4,10 @@
 //! ([`adr_tile_arena_bytes`]), blob validation ([`adr_blob_validate`]), the per-image
 //! statistics ([`adr_image_stats`]), the tile grid ([`adr_tile_grid`], [`adr_tile_at`]), one
 //! tile into caller buffers ([`adr_run_tile`]) and the blend band that joins the tiles
-//! ([`adr_blend_init`], [`adr_blend_add`], [`adr_blend_take_rows`]). Every function returns an
+//! ([`adr_blend_init`], [`adr_blend_add`], [`adr_blend_take_rows`]); where the board has room
+//! for every view's FPN features, a store filled once per frame
+//! ([`adr_feature_store_len`], [`adr_fill_feature_store`]) and tiles run on it
+//! ([`adr_tile_arena_bytes_on_features`], [`adr_run_tile_on_features`]). Every function returns an
 //! [`AdrStatus`] (0 is success) and [`adr_status_message`] turns one into text.
 //!
 //! Contract at the boundary: nothing here allocates, keeps global state or panics on caller
@@ -31,10 +34,14 @@ use adr_mvs_kernel::blob::Blob;
 use adr_mvs_kernel::error::Error;
 use adr_mvs_kernel::geometry::{Camera, DepthRange, Intrinsics};
 use adr_mvs_kernel::net::blend::BlendBand;
+use adr_mvs_kernel::net::feature_store::{fill_store, store_len};
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
 use adr_mvs_kernel::net::tile::{Rect, TileGrid, TileSpec};
-use adr_mvs_kernel::net::tiled::{run_tile, tile_plan, Scene, TileLimits, TileOutputs};
+use adr_mvs_kernel::net::tiled::{
+    run_tile, run_tile_on_features, tile_plan, tile_plan_on_features, Scene, TileLimits,
+    TileOutputs,
+};
 use adr_mvs_kernel::net::weights::STAGES;
 use adr_mvs_kernel::net::NetworkWeights;
 use ffi::{out_ref, slice, slice_mut, Checked};
@@ -622,6 +629,163 @@ pub unsafe extern "C" fn adr_run_tile(
             &spec,
             &limits,
             &mut arena,
+            &mut outputs,
+        )?;
+        Ok(())
+    })
+}
+
+/// Writes to `out_bytes` the exact arena bytes [`adr_run_tile_on_features`] needs for tiles
+/// within `limits` with `views` views and the configuration stored in `blob` (independent of
+/// the image size; below [`adr_tile_arena_bytes`]: no source features, no FPN scratch).
+///
+/// # Safety
+/// `blob` must point at `len` readable bytes, `limits` at one [`AdrTileLimits`] and
+/// `out_bytes` at one writable `size_t`.
+#[no_mangle]
+pub unsafe extern "C" fn adr_tile_arena_bytes_on_features(
+    blob: *const u8,
+    len: usize,
+    limits: *const AdrTileLimits,
+    views: u32,
+    out_bytes: *mut usize,
+) -> AdrStatus {
+    status(|| {
+        // SAFETY: the caller's contract covers every pointer.
+        let (bytes, limits, out) =
+            unsafe { (slice(blob, len)?, limits.checked()?, out_ref(out_bytes)?) };
+        let w = weights(bytes)?;
+        let limits = limits_of(limits)?;
+        if !(2..=ADR_MAX_VIEWS).contains(&views) {
+            return Err(AdrStatus::BadArgument);
+        }
+        *out = tile_plan_on_features(&w.model.config, &limits, usize_of(views)).bytes();
+        Ok(())
+    })
+}
+
+/// Writes to `out_len` the floats of a feature store for `views` views of `height x width`
+/// pixels with the configuration stored in `blob` (every view's `F x height/2 x width/2`
+/// features, the reference first).
+///
+/// # Safety
+/// `blob` must point at `len` readable bytes and `out_len` at one writable `size_t`.
+#[no_mangle]
+pub unsafe extern "C" fn adr_feature_store_len(
+    blob: *const u8,
+    len: usize,
+    views: u32,
+    height: u32,
+    width: u32,
+    out_len: *mut usize,
+) -> AdrStatus {
+    status(|| {
+        // SAFETY: the caller's contract covers every pointer.
+        let (bytes, out) = unsafe { (slice(blob, len)?, out_ref(out_len)?) };
+        let w = weights(bytes)?;
+        if !(2..=ADR_MAX_VIEWS).contains(&views) {
+            return Err(AdrStatus::BadArgument);
+        }
+        *out = store_len(
+            &w.model.config,
+            usize_of(views),
+            usize_of(height),
+            usize_of(width),
+        );
+        Ok(())
+    })
+}
+
+/// Fills `store` (`store_len` floats, [`adr_feature_store_len`] for the scene) with every
+/// view's FPN features of `scene`, block after block in `arena` (`arena_len` bytes, any
+/// content; the tile arena will do): once per frame, before [`adr_run_tile_on_features`].
+///
+/// # Safety
+/// `blob` must point at `blob_len` bytes; `scene` at one [`AdrScene`] whose pointers hold the
+/// elements its docs give; `arena` at `arena_len` writable bytes; `store` at `store_len`
+/// writable floats. Store and arena must not overlap each other or the inputs.
+#[no_mangle]
+pub unsafe extern "C" fn adr_fill_feature_store(
+    blob: *const u8,
+    blob_len: usize,
+    scene: *const AdrScene,
+    arena: *mut u8,
+    arena_len: usize,
+    store: *mut f32,
+    store_len: usize,
+) -> AdrStatus {
+    status(|| {
+        // SAFETY: the caller's contract (this function's docs) covers every pointer.
+        let (bytes, scene, arena, store) = unsafe {
+            (
+                slice(blob, blob_len)?,
+                scene.checked()?,
+                slice_mut(arena, arena_len)?,
+                slice_mut(store, store_len)?,
+            )
+        };
+        let weights = weights(bytes)?;
+        // SAFETY: as above, for the scene's own pointers.
+        let parts = unsafe { SceneParts::of(scene)? };
+        fill_store(&weights, &parts.scene(), &mut Arena::new(arena), store)?;
+        Ok(())
+    })
+}
+
+/// Runs one tile of `scene` on the features in `store` (filled by [`adr_fill_feature_store`]
+/// for this scene and blob), using `arena` (`arena_len` bytes, at least
+/// [`adr_tile_arena_bytes_on_features`] for `limits`; any content) as its only scratch, and
+/// writes the tile's outputs on `tile.output` into `out`. No footprint limits such a tile.
+///
+/// # Safety
+/// As [`adr_run_tile`], and `store` must point at `store_len` readable floats.
+#[no_mangle]
+pub unsafe extern "C" fn adr_run_tile_on_features(
+    blob: *const u8,
+    blob_len: usize,
+    scene: *const AdrScene,
+    store: *const f32,
+    store_len: usize,
+    grid: *const AdrTileGrid,
+    tile: *const AdrTile,
+    limits: *const AdrTileLimits,
+    arena: *mut u8,
+    arena_len: usize,
+    out: *const AdrOutputs,
+) -> AdrStatus {
+    status(|| {
+        // SAFETY: the caller's contract (this function's docs) covers every pointer.
+        let (bytes, scene, store, grid, tile, limits, arena, out) = unsafe {
+            (
+                slice(blob, blob_len)?,
+                scene.checked()?,
+                slice(store, store_len)?,
+                grid.checked()?,
+                tile.checked()?,
+                limits.checked()?,
+                slice_mut(arena, arena_len)?,
+                out.checked()?,
+            )
+        };
+        let weights = weights(bytes)?;
+        // SAFETY: as above, for the scene's own pointers.
+        let parts = unsafe { SceneParts::of(scene)? };
+        let spec = spec_of(grid, tile)?;
+        let limits = limits_of(limits)?;
+        let n = spec
+            .output
+            .w
+            .checked_mul(spec.output.h)
+            .ok_or(AdrStatus::BadArgument)?;
+        // SAFETY: as above, for the output pointers.
+        let mut outputs = unsafe { outputs_of(out, n)? };
+        run_tile_on_features(
+            &weights,
+            &parts.scene(),
+            store,
+            &spec,
+            &limits,
+            &mut Arena::new(arena),
             &mut outputs,
         )?;
         Ok(())

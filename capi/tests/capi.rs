@@ -9,7 +9,7 @@ use adr_mvs_host_sim::dataset::Dataset;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use adr_mvs_host_sim::tiling::{run_scene, Features, ModelBlob, SceneData, TileConfig};
 use adr_mvs_kernel::blob::ModelConfig;
-use adr_mvs_kernel::net::tiled::{tile_plan, TileLimits};
+use adr_mvs_kernel::net::tiled::{tile_plan, tile_plan_on_features, TileLimits};
 use std::ffi::CStr;
 use std::path::PathBuf;
 use std::ptr;
@@ -159,7 +159,19 @@ impl Buffers {
 
 #[test]
 fn a_tile_loop_through_the_c_api_gives_host_sims_bits() {
-    let dir = std::env::temp_dir().join(format!("adr-capi-{}", std::process::id()));
+    tile_loop_gives_host_sims_bits(Features::PerTile);
+}
+
+#[test]
+fn a_tile_loop_on_a_feature_store_through_the_c_api_gives_host_sims_bits() {
+    tile_loop_gives_host_sims_bits(Features::Shared);
+}
+
+/// The C API's row-by-row tile loop (per-tile FPN, or a store filled once and tiles on it)
+/// blended in a C-API band, against host-sim's run of the same scene with `features`.
+fn tile_loop_gives_host_sims_bits(features: Features) {
+    let shared = features == Features::Shared;
+    let dir = std::env::temp_dir().join(format!("adr-capi-{}-{shared}", std::process::id()));
     let scene = TestScene::new(&dir);
     let blob = TestBlob::committed();
     let (bp, bl) = blob.ptr();
@@ -167,15 +179,58 @@ fn a_tile_loop_through_the_c_api_gives_host_sims_bits() {
     unsafe {
         assert_eq!(adr_blob_validate(bp, bl), AdrStatus::Ok);
         let mut arena_len = 0usize;
-        assert_eq!(
-            adr_tile_arena_bytes(bp, bl, &LIMITS, 3, &mut arena_len),
-            AdrStatus::Ok
-        );
-        let want = tile_plan(&ModelConfig::EDGE, &TileLimits::square(24, 8, 64, 0.5), 3).bytes();
-        assert_eq!(arena_len, want);
+        let limits = TileLimits::square(24, 8, 64, 0.5);
+        if shared {
+            assert_eq!(
+                adr_tile_arena_bytes_on_features(bp, bl, &LIMITS, 3, &mut arena_len),
+                AdrStatus::Ok
+            );
+            let want = tile_plan_on_features(&ModelConfig::EDGE, &limits, 3).bytes();
+            assert_eq!(arena_len, want);
+        } else {
+            assert_eq!(
+                adr_tile_arena_bytes(bp, bl, &LIMITS, 3, &mut arena_len),
+                AdrStatus::Ok
+            );
+            assert_eq!(arena_len, tile_plan(&ModelConfig::EDGE, &limits, 3).bytes());
+        }
         // Garbage in the arena and the band: the library must not depend on their content.
         let mut arena = vec![0xA5u8; arena_len];
         let (w, h) = (scene.data.width as u32, scene.data.height as u32);
+        let adr_scene = scene.adr();
+        // The store, filled once in the tile arena (shared features only).
+        let mut store_len = 0usize;
+        let mut store = Vec::new();
+        if shared {
+            assert_eq!(
+                adr_feature_store_len(bp, bl, 3, h, w, &mut store_len),
+                AdrStatus::Ok
+            );
+            assert_eq!(store_len, 3 * 8 * (w as usize / 2) * (h as usize / 2));
+            store = vec![f32::NAN; store_len];
+            let s = adr_fill_feature_store(
+                bp,
+                bl,
+                &adr_scene,
+                arena.as_mut_ptr(),
+                arena_len,
+                store.as_mut_ptr(),
+                store_len,
+            );
+            assert_eq!(s, AdrStatus::Ok);
+            assert!(store.iter().all(|v| v.is_finite()));
+            // A store one float short is refused.
+            let s = adr_fill_feature_store(
+                bp,
+                bl,
+                &adr_scene,
+                arena.as_mut_ptr(),
+                arena_len,
+                store.as_mut_ptr(),
+                store_len - 1,
+            );
+            assert_ne!(s, AdrStatus::Ok);
+        }
         let mut grid = AdrTileGrid::default();
         assert_eq!(adr_tile_grid(w, h, 24, 8, 4, &mut grid), AdrStatus::Ok);
         let band_len = adr_blend_elems(grid.grid_w, grid.band_rows);
@@ -189,7 +244,6 @@ fn a_tile_loop_through_the_c_api_gives_host_sims_bits() {
         let mut tile_out = Buffers::new(side * side);
         let mut rows_out = Buffers::new(grid.band_rows as usize * grid.grid_w as usize);
         let mut depth_ref = vec![f32::NAN; (w * h) as usize];
-        let adr_scene = scene.adr();
         for r in 0..grid.rows {
             for c in 0..grid.cols {
                 let mut tile = AdrTile::default();
@@ -198,17 +252,33 @@ fn a_tile_loop_through_the_c_api_gives_host_sims_bits() {
                     AdrStatus::Ok
                 );
                 let out = tile_out.adr();
-                let s = adr_run_tile(
-                    bp,
-                    bl,
-                    &adr_scene,
-                    &grid,
-                    &tile,
-                    &LIMITS,
-                    arena.as_mut_ptr(),
-                    arena_len,
-                    &out,
-                );
+                let s = if shared {
+                    adr_run_tile_on_features(
+                        bp,
+                        bl,
+                        &adr_scene,
+                        store.as_ptr(),
+                        store_len,
+                        &grid,
+                        &tile,
+                        &LIMITS,
+                        arena.as_mut_ptr(),
+                        arena_len,
+                        &out,
+                    )
+                } else {
+                    adr_run_tile(
+                        bp,
+                        bl,
+                        &adr_scene,
+                        &grid,
+                        &tile,
+                        &LIMITS,
+                        arena.as_mut_ptr(),
+                        arena_len,
+                        &out,
+                    )
+                };
                 assert_eq!(s, AdrStatus::Ok, "tile {c} of row {r}");
                 assert_eq!(
                     adr_blend_add(band.as_mut_ptr(), band_len, &blend, &grid, &tile, &out),
@@ -239,8 +309,7 @@ fn a_tile_loop_through_the_c_api_gives_host_sims_bits() {
             overlap: 4,
             source_extra: 64,
             depth_margin: 0.5,
-            // The C API runs the FPN in each tile, as the firmware does.
-            features: Features::PerTile,
+            features,
             ..TileConfig::default()
         };
         let host = run_scene(

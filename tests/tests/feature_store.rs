@@ -11,8 +11,8 @@ use adr_mvs_kernel::arena::{Arena, ArenaPlan};
 use adr_mvs_kernel::blob::Blob;
 use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::net::feature_store::{
-    block_len, block_plan, block_side_for, compute_block, feature_blocks, place_block, store_len,
-    view_len,
+    block_len, block_plan, block_side_for, compute_block, feature_blocks, fill_plan, fill_side_for,
+    fill_store, place_block, store_len, view_len,
 };
 use adr_mvs_kernel::net::forward::{forward, forward_plan};
 use adr_mvs_kernel::net::fpn::{fpn_features, fpn_plan};
@@ -110,6 +110,51 @@ fn blocks_of_any_side_and_order_fill_the_store_with_the_whole_image_features() {
                 assert!(d <= 1e-6, "{stem} side {side}: features differ by {d}");
             }
         }
+    }
+}
+
+/// The firmware's loop: `fill_store` in one garbage-filled arena takes the largest block its
+/// plan allows, stays within that plan and fills the store with the whole-image features.
+#[test]
+fn fill_store_in_one_arena_gives_the_whole_image_features() {
+    for (stem, config, buf) in golden_sets() {
+        let blob = Blob::parse(buf.bytes()).unwrap();
+        let w = NetworkWeights::bind(&blob).unwrap();
+        let g = GoldenFile::load(&format!("{stem}-{TILES_CASE}.safetensors"));
+        let job = Job::from_golden(&g);
+        let want = whole_features(&w, &job);
+        for side in [32, 96] {
+            let bytes = fill_plan(&config, side).bytes();
+            assert_eq!(fill_side_for(&config, bytes, job.ww, job.hh), side);
+            let mut mem = AlignedBuf::new(&vec![0xFF; bytes]);
+            let mut arena = Arena::new(mem.bytes_mut());
+            let mut store = vec![f32::NAN; store_len(&config, job.views, job.hh, job.ww)];
+            let used = fill_store(&w, &job.scene(), &mut arena, &mut store).unwrap();
+            assert_eq!(used, side);
+            // Exact where some block's grown window lies inside the image (the 128-row image
+            // clamps every 96-px block's), never above.
+            assert!(arena.high_water() <= bytes);
+            if side + 64 <= job.hh {
+                assert_eq!(
+                    arena.high_water(),
+                    bytes,
+                    "{stem} side {side}: the plan is exact"
+                );
+            }
+            let d = max_abs(&store, &want);
+            assert!(d <= 1e-6, "{stem} side {side}: features differ by {d}");
+        }
+        let small = fill_plan(&config, 16).bytes() - 1;
+        let mut mem = AlignedBuf::new(&vec![0u8; small]);
+        let mut store = vec![0.0; store_len(&config, job.views, job.hh, job.ww)];
+        let e = fill_store(
+            &w,
+            &job.scene(),
+            &mut Arena::new(mem.bytes_mut()),
+            &mut store,
+        )
+        .unwrap_err();
+        assert!(matches!(e, Error::ArenaTooSmall { .. }), "{e:?}");
     }
 }
 

@@ -7,7 +7,9 @@
 //! [`store_len`] floats in all, two thirds of the f32 RGB images themselves), fills it once
 //! block by block ([`feature_blocks`], [`compute_block`], [`place_block`]) and then runs every
 //! tile on it with [`super::tiled::run_tile_on_features`], whose arena holds no source features
-//! and no FPN scratch ([`super::tiled::tile_plan_on_features`]).
+//! and no FPN scratch ([`super::tiled::tile_plan_on_features`]). [`fill_store`] is that loop in
+//! one arena (a firmware's, before its tiles); a host with several workers runs the blocks in
+//! parallel.
 //!
 //! A block's features are those of the whole image exactly: the FPN runs on the block grown by
 //! [`FEATURE_MARGIN_PX`] on every side (clamped to the image), which covers its receptive
@@ -53,15 +55,88 @@ pub const fn block_len(config: &ModelConfig, h: usize, w: usize) -> usize {
 /// full-resolution pixels: the grown window's features, then the FPN on the window in one
 /// strip (its pixels copied, then the FPN's own scratch).
 pub const fn block_plan(config: &ModelConfig, side: usize) -> ArenaPlan {
+    block_plan_after(ArenaPlan::new(), config, side)
+}
+
+/// `parent` followed by [`block_plan`]'s scratch.
+const fn block_plan_after(parent: ArenaPlan, config: &ModelConfig, side: usize) -> ArenaPlan {
     let grown = side.saturating_add(2 * FEATURE_MARGIN_PX);
-    let parent = ArenaPlan::new().with::<f32>(view_len(config, grown, grown));
-    ArenaPlan::new().join(fpn_window_plan(
-        parent,
+    let features = parent.child().with::<f32>(view_len(config, grown, grown));
+    parent.join(fpn_window_plan(
+        features,
         config.feature_channels / 2,
         grown,
         grown,
         grown,
     ))
+}
+
+/// The exact arena bytes [`fill_store`] takes for blocks of at most `side x side`: one
+/// block's features, then [`block_plan`].
+pub const fn fill_plan(config: &ModelConfig, side: usize) -> ArenaPlan {
+    let block = ArenaPlan::new().with::<f32>(block_len(config, side, side));
+    ArenaPlan::new().join(block_plan_after(block, config, side))
+}
+
+/// The block side [`fill_store`] takes in an arena of `budget` bytes for a `width x height`
+/// image: the largest multiple of [`BLOCK_ALIGN`], at most the image's larger side, whose
+/// [`fill_plan`] fits; 0 when none does.
+pub const fn fill_side_for(
+    config: &ModelConfig,
+    budget: usize,
+    width: usize,
+    height: usize,
+) -> usize {
+    let limit = if width > height { width } else { height };
+    let mut side = limit / BLOCK_ALIGN * BLOCK_ALIGN;
+    while side >= BLOCK_ALIGN {
+        if fill_plan(config, side).bytes() <= budget {
+            return side;
+        }
+        side -= BLOCK_ALIGN;
+    }
+    0
+}
+
+/// Fill `store` ([`store_len`] floats) with every view's features of `scene`, block after
+/// block in the one `arena` (any content; the blocks are as large as it allows,
+/// [`fill_side_for`]): the single-threaded loop a firmware runs once per frame before its
+/// tiles. Returns the block side used.
+///
+/// # Errors
+/// The [`Scene::validate`] errors; `LengthMismatch` for a store of the wrong length;
+/// `ArenaTooSmall` (before any work) when not even a [`BLOCK_ALIGN`] block fits; the FPN's
+/// errors otherwise.
+pub fn fill_store(
+    weights: &NetworkWeights<'_>,
+    scene: &Scene<'_>,
+    arena: &mut Arena<'_>,
+    store: &mut [f32],
+) -> Result<usize> {
+    scene.validate()?;
+    let config = &weights.model.config;
+    let (views, hh, ww) = (scene.views, scene.height, scene.width);
+    check_len(
+        "feature store",
+        store.len(),
+        store_len(config, views, hh, ww),
+    )?;
+    let side = fill_side_for(config, arena.available_for_plan(), ww, hh);
+    if side == 0 {
+        return Err(crate::error::Error::ArenaTooSmall {
+            need: fill_plan(config, BLOCK_ALIGN).bytes(),
+            have: arena.available_for_plan(),
+        });
+    }
+    for view in 0..views {
+        for block in feature_blocks(ww, hh, side) {
+            let mut s = arena.scope();
+            let features = s.alloc::<f32>(block_len(config, block.h, block.w))?;
+            compute_block(weights, scene, view, &block, &mut s.scope(), features)?;
+            place_block(config, store, (views, hh, ww), view, &block, features)?;
+        }
+    }
+    Ok(side)
 }
 
 /// The largest block side (a multiple of [`BLOCK_ALIGN`], at most `limit`) whose
