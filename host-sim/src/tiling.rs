@@ -611,17 +611,19 @@ pub enum Features {
 }
 
 impl Default for TileConfig {
-    /// Core 48, halo 24, blend overlap 12, sources 384 px larger, depth margin 0.5: 26.1 MiB
-    /// for the edge
-    /// configuration with 3 views (`adr-mvs plan`). The 24-pixel halo keeps the tiled depth
-    /// within a few millimetres of a whole-image run in MAE (docs/memory.md "Tiling"; 16
-    /// pixels cost 0.75 cm with the committed model). The source allowance covers the
-    /// parallax of the test preset with room to spare and that of the large 3536x3888
-    /// synthetic scene (a 74 m baseline: about 270 px over the widened range); the driver
-    /// splits any tile that still does not fit.
+    /// Core 64, halo 24, blend overlap 12, shared features, sources 384 px larger (per-tile
+    /// features only), depth margin 0.5: 28.5 MiB per worker for the edge configuration with
+    /// 3 views (`adr-mvs plan`), chosen by the tiling study on the whole test preset
+    /// (docs/memory.md "Tile configurations on the whole test preset"): within 0.1 cm of a
+    /// whole-image run in MAE, seams at the whole-image map's level, 2.4x its
+    /// multiply-accumulates and 1.5x faster than the earlier default (core 48, 3.2x). The
+    /// 24-pixel halo keeps the U-Net's context (16 pixels cost 1.4 cm). With per-tile
+    /// features the source allowance covers the parallax of the test preset and of the large
+    /// 3536x3888 synthetic scene (a 74 m baseline: about 270 px over the widened range); the
+    /// driver splits any tile that still does not fit.
     fn default() -> Self {
         TileConfig {
-            core: 48,
+            core: 64,
             halo: 24,
             source_extra: 384,
             depth_margin: 0.5,
@@ -639,6 +641,24 @@ impl TileConfig {
             whole_image: true,
             ..TileConfig::default()
         }
+    }
+
+    /// The configuration in words, as the run's messages and report give it.
+    pub fn describe(&self) -> String {
+        if self.whole_image {
+            return "whole image (one tile per view)".to_string();
+        }
+        let features = match self.features {
+            Features::Shared => "FPN features once per image (shared)".to_string(),
+            Features::PerTile => format!(
+                "FPN per tile, sources up to {} px beyond the window",
+                self.source_extra
+            ),
+        };
+        format!(
+            "core {}, halo {}, blend overlap {} (half-res px); {features}",
+            self.core, self.halo, self.overlap
+        )
     }
 
     /// The tile limits this configuration plans for (any image size).

@@ -293,7 +293,7 @@ fn mean_abs(a: &[f32], b: &[f32]) -> f64 {
         / a.len() as f64
 }
 
-/// The default tiles (core 48, halo 24) on the `tiles` case (a 128 x 64 half-resolution
+/// Tiles of core 48, halo 24 (the host default until 2026-12-20) on the `tiles` case (a 128 x 64 half-resolution
 /// grid, wider than a window), stitched from tiles on the store: the stage-3 depth stays
 /// within the per-tile path's measured bounds of the twin (`tiled_golden.rs`
 /// `seam_bound`; the store's features are the whole image's, so only the U-Net's and NDR's

@@ -573,7 +573,8 @@ fn max_mean_abs(a: &[f32], b: &[f32]) -> (f64, f64) {
 
 /// The small halo of the seam checks: a third of the default.
 const SMALL_TILE_HALO: usize = 8;
-/// The host's default tile core (`adr-mvs run --tile-core`, `TileConfig::default`).
+/// The host's default tile core until 2026-12-20 (`TileConfig::default` is 64 since; the
+/// bounds below were measured at 48).
 const DEFAULT_CORE: usize = 48;
 
 /// Measured bounds (metres: max, mean over the image) of stitched tiles against the twin's

@@ -72,15 +72,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let threads = args.threads.unwrap_or_else(default_threads).max(1);
     let config = TileConfig::default();
     println!(
-        "running {} on {}/{}/{} (tiles: core {}, halo {}, blend overlap {}, sources +{} px)",
+        "running {} on {}/{}/{} (tiles: {})",
         model.source.display(),
         r.set,
         r.view,
         r.name,
-        config.core,
-        config.halo,
-        config.overlap,
-        config.source_extra
+        config.describe()
     );
     crate::profile::start();
     let out = run_view(&weights, sample, &config, threads)?;

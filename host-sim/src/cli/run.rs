@@ -330,14 +330,7 @@ pub fn run_summary(
     eval: &EvalReport,
 ) -> RunSummary {
     let (f32s, f16s, i8s) = model.dtype_counts();
-    let tiles = if config.whole_image {
-        "whole image (one tile per view)".to_string()
-    } else {
-        format!(
-            "core {}, halo {}, blend overlap {} (half-res px); sources up to {} px beyond the window",
-            config.core, config.halo, config.overlap, config.source_extra
-        )
-    };
+    let tiles = config.describe();
     let settings = vec![
         (
             "weights".into(),
