@@ -29,8 +29,8 @@ mod status;
 
 pub use status::{adr_status_message, AdrStatus};
 
-use adr_mvs_kernel::arena::Arena;
-use adr_mvs_kernel::blob::Blob;
+use adr_mvs_kernel::arena::{Arena, ArenaPlan};
+use adr_mvs_kernel::blob::{Blob, ModelConfig};
 use adr_mvs_kernel::error::Error;
 use adr_mvs_kernel::geometry::{Camera, DepthRange, Intrinsics};
 use adr_mvs_kernel::net::blend::BlendBand;
@@ -306,6 +306,24 @@ pub unsafe extern "C" fn adr_tile_arena_bytes(
     views: u32,
     out_bytes: *mut usize,
 ) -> AdrStatus {
+    // SAFETY: the caller's contract (this function's docs) is `arena_bytes`'s.
+    unsafe { arena_bytes(blob, len, limits, views, out_bytes, tile_plan) }
+}
+
+/// Writes to `out_bytes` `plan`'s bytes for the configuration in `blob`, `limits` and
+/// `views`: the body of [`adr_tile_arena_bytes`] and [`adr_tile_arena_bytes_on_features`].
+///
+/// # Safety
+/// As those functions: `blob` at `len` readable bytes, `limits` at one [`AdrTileLimits`],
+/// `out_bytes` at one writable `size_t`.
+unsafe fn arena_bytes(
+    blob: *const u8,
+    len: usize,
+    limits: *const AdrTileLimits,
+    views: u32,
+    out_bytes: *mut usize,
+    plan: fn(&ModelConfig, &TileLimits, usize) -> ArenaPlan,
+) -> AdrStatus {
     status(|| {
         // SAFETY: the caller's contract covers every pointer.
         let (bytes, limits, out) =
@@ -315,7 +333,7 @@ pub unsafe extern "C" fn adr_tile_arena_bytes(
         if !(2..=ADR_MAX_VIEWS).contains(&views) {
             return Err(AdrStatus::BadArgument);
         }
-        *out = tile_plan(&w.model.config, &limits, usize_of(views)).bytes();
+        *out = plan(&w.model.config, &limits, usize_of(views)).bytes();
         Ok(())
     })
 }
@@ -650,18 +668,8 @@ pub unsafe extern "C" fn adr_tile_arena_bytes_on_features(
     views: u32,
     out_bytes: *mut usize,
 ) -> AdrStatus {
-    status(|| {
-        // SAFETY: the caller's contract covers every pointer.
-        let (bytes, limits, out) =
-            unsafe { (slice(blob, len)?, limits.checked()?, out_ref(out_bytes)?) };
-        let w = weights(bytes)?;
-        let limits = limits_of(limits)?;
-        if !(2..=ADR_MAX_VIEWS).contains(&views) {
-            return Err(AdrStatus::BadArgument);
-        }
-        *out = tile_plan_on_features(&w.model.config, &limits, usize_of(views)).bytes();
-        Ok(())
-    })
+    // SAFETY: the caller's contract (this function's docs) is `arena_bytes`'s.
+    unsafe { arena_bytes(blob, len, limits, views, out_bytes, tile_plan_on_features) }
 }
 
 /// Writes to `out_len` the floats of a feature store for `views` views of `height x width`

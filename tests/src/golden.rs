@@ -649,3 +649,52 @@ pub fn golden_sets() -> Vec<(String, ModelConfig, AlignedBuf)> {
         })
         .collect()
 }
+
+/// The whole-image [`forward`](adr_mvs_kernel::net::forward::forward) of `job` with `w`, in an
+/// arena of exactly its plan.
+///
+/// # Panics
+/// On a kernel error (a test helper).
+pub fn whole_forward(w: &adr_mvs_kernel::net::NetworkWeights<'_>, job: &Job) -> Outs {
+    use adr_mvs_kernel::arena::Arena;
+    use adr_mvs_kernel::net::forward::{forward, forward_plan};
+    let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
+    let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let mut outs = Outs::new(job.hh, job.ww);
+    #[allow(clippy::unwrap_used)]
+    forward(
+        w,
+        &job.job(&job.view_images()),
+        &mut arena,
+        &mut outs.view(),
+    )
+    .unwrap();
+    outs
+}
+
+/// The largest |a - b| of two equally long slices of finite values.
+///
+/// # Panics
+/// On different lengths or a non-finite value (a test helper).
+#[allow(clippy::panic)]
+pub fn max_abs(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            assert!(x.is_finite() && y.is_finite(), "non-finite output");
+            (x - y).abs()
+        })
+        .fold(0.0, f32::max)
+}
+
+/// `src` `(h, w)` cropped to `rect` (half-res units times `scale`), row-major.
+pub fn crop(src: &[f32], w: usize, rect: &Rect, scale: usize) -> Vec<f32> {
+    let mut out = Vec::new();
+    for y in rect.y0 * scale..(rect.y0 + rect.h) * scale {
+        let row = y * w;
+        out.extend_from_slice(&src[row + rect.x0 * scale..row + (rect.x0 + rect.w) * scale]);
+    }
+    out
+}

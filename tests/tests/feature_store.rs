@@ -14,24 +14,14 @@ use adr_mvs_kernel::net::feature_store::{
     block_len, block_plan, block_side_for, compute_block, feature_blocks, fill_plan, fill_side_for,
     fill_store, place_block, store_len, view_len,
 };
-use adr_mvs_kernel::net::forward::{forward, forward_plan};
 use adr_mvs_kernel::net::fpn::{fpn_features, fpn_plan};
 use adr_mvs_kernel::net::tile::{Rect, TileGrid, TileSpec};
 use adr_mvs_kernel::net::tiled::{run_tile_on_features, tile_plan_on_features, TileLimits};
 use adr_mvs_kernel::net::NetworkWeights;
-use adr_mvs_tests::golden::{golden_sets, GoldenFile, Job, Outs, CASES, TILES_CASE};
+use adr_mvs_tests::golden::{
+    crop, golden_sets, max_abs, whole_forward, GoldenFile, Job, Outs, CASES, TILES_CASE,
+};
 use adr_mvs_tests::AlignedBuf;
-
-fn max_abs(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| {
-            assert!(x.is_finite() && y.is_finite(), "non-finite value");
-            (x - y).abs()
-        })
-        .fold(0.0, f32::max)
-}
 
 /// The store of `job` filled with blocks of `side`, in row-major order or its reverse, each
 /// in a fresh arena of exactly its plan filled with 0xFF (NaN bit patterns).
@@ -166,16 +156,7 @@ fn one_tile_on_the_store_over_the_whole_image_is_the_whole_forward() {
         for case in CASES {
             let g = GoldenFile::load(&format!("{stem}-{case}.safetensors"));
             let job = Job::from_golden(&g);
-            let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
-            let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
-            let mut whole = Outs::new(job.hh, job.ww);
-            forward(
-                &w,
-                &job.job(&job.view_images()),
-                &mut Arena::new(mem.bytes_mut()),
-                &mut whole.view(),
-            )
-            .unwrap();
+            let whole = whole_forward(&w, &job);
 
             let store = store_with(&w, &job, 48, false);
             let (gw, gh) = (job.ww / 2, job.hh / 2);
@@ -217,16 +198,6 @@ fn one_tile_on_the_store_over_the_whole_image_is_the_whole_forward() {
     }
 }
 
-/// `src` `(h, w)` crop `rect` (half-res units times `scale`) into a row-major `Vec`.
-fn crop(src: &[f32], w: usize, rect: &Rect, scale: usize) -> Vec<f32> {
-    let mut out = Vec::new();
-    for y in rect.y0 * scale..(rect.y0 + rect.h) * scale {
-        let row = y * w;
-        out.extend_from_slice(&src[row + rect.x0 * scale..row + (rect.x0 + rect.w) * scale]);
-    }
-    out
-}
-
 #[test]
 fn tiles_on_the_store_whose_halo_covers_the_image_stitch_to_the_whole_result() {
     for (stem, _, buf) in golden_sets() {
@@ -234,16 +205,7 @@ fn tiles_on_the_store_whose_halo_covers_the_image_stitch_to_the_whole_result() {
         let w = NetworkWeights::bind(&blob).unwrap();
         let g = GoldenFile::load(&format!("{stem}-whole.safetensors"));
         let job = Job::from_golden(&g);
-        let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
-        let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
-        let mut whole = Outs::new(job.hh, job.ww);
-        forward(
-            &w,
-            &job.job(&job.view_images()),
-            &mut Arena::new(mem.bytes_mut()),
-            &mut whole.view(),
-        )
-        .unwrap();
+        let whole = whole_forward(&w, &job);
         let store = store_with(&w, &job, 32, true);
         let (gw, gh) = (job.ww / 2, job.hh / 2);
         let grid = TileGrid::new(job.ww, job.hh, 5, 3, gw).unwrap();

@@ -12,9 +12,7 @@ use adr_mvs_kernel::arena::{Arena, ArenaPlan};
 use adr_mvs_kernel::blob::Blob;
 use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::geometry::DepthRange;
-use adr_mvs_kernel::net::forward::{
-    forward, forward_plan, forward_plan_windows, ForwardJob, ViewImage,
-};
+use adr_mvs_kernel::net::forward::{forward, forward_plan_windows, ForwardJob, ViewImage};
 use adr_mvs_kernel::net::fpn::{
     feature_len, fpn_features, fpn_plan, fpn_window_features, fpn_window_plan, ImageStats,
     ImageWindow,
@@ -27,47 +25,12 @@ use adr_mvs_kernel::net::tiled::{
 };
 use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_tests::golden::{
-    golden_sets, GoldenFile, Job, Outs, CASES, SEEDED_STEM, TILES_CASE, TRAINED_STEM,
+    crop, golden_sets, max_abs, whole_forward, GoldenFile, Job, Outs, CASES, SEEDED_STEM,
+    TILES_CASE, TRAINED_STEM,
 };
 use adr_mvs_tests::AlignedBuf;
 
 const STEM: &str = SEEDED_STEM;
-
-fn whole_forward(w: &NetworkWeights<'_>, job: &Job) -> Outs {
-    let plan = forward_plan(&w.model.config, job.hh, job.ww, job.views);
-    let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
-    let mut arena = Arena::new(mem.bytes_mut());
-    let mut outs = Outs::new(job.hh, job.ww);
-    forward(
-        w,
-        &job.job(&job.view_images()),
-        &mut arena,
-        &mut outs.view(),
-    )
-    .unwrap();
-    outs
-}
-
-fn max_abs(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| {
-            assert!(x.is_finite() && y.is_finite(), "non-finite output");
-            (x - y).abs()
-        })
-        .fold(0.0, f32::max)
-}
-
-/// `src` `(h, w)` crop `rect` (half-res units times `scale`) into row-major `Vec`.
-fn crop(src: &[f32], w: usize, rect: &Rect, scale: usize) -> Vec<f32> {
-    let mut out = Vec::new();
-    for y in rect.y0 * scale..(rect.y0 + rect.h) * scale {
-        let row = y * w;
-        out.extend_from_slice(&src[row + rect.x0 * scale..row + (rect.x0 + rect.w) * scale]);
-    }
-    out
-}
 
 #[test]
 fn one_tile_over_the_whole_image_is_the_whole_forward() {

@@ -116,11 +116,7 @@ pub fn fill_store(
     scene.validate()?;
     let config = &weights.model.config;
     let (views, hh, ww) = (scene.views, scene.height, scene.width);
-    check_len(
-        "feature store",
-        store.len(),
-        store_len(config, views, hh, ww),
-    )?;
+    check_store(config, store, (views, hh, ww))?;
     let side = fill_side_for(config, arena.available_for_plan(), ww, hh);
     if side == 0 {
         return Err(crate::error::Error::ArenaTooSmall {
@@ -174,6 +170,20 @@ pub fn feature_blocks(width: usize, height: usize, side: usize) -> impl Iterator
             })
         })
     })
+}
+
+/// Check that `store` holds [`store_len`] floats for `views` views of `height x width`.
+pub(crate) fn check_store(
+    config: &ModelConfig,
+    store: &[f32],
+    (views, height, width): (usize, usize, usize),
+) -> Result<()> {
+    check_len(
+        "feature store",
+        store.len(),
+        store_len(config, views, height, width),
+    )
+    .map_err(Into::into)
 }
 
 /// Check that `block` is a positive, aligned rectangle inside a `width x height` image.
@@ -286,11 +296,7 @@ pub fn place_block(
     block: &Rect,
     features: &[f32],
 ) -> Result<()> {
-    check_len(
-        "feature store",
-        store.len(),
-        store_len(config, views, height, width),
-    )?;
+    check_store(config, store, (views, height, width))?;
     if view >= views {
         return Err(ShapeError::Unsupported {
             what: "feature store view",

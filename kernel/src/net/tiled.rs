@@ -16,7 +16,7 @@
 //! this moves the depth is measured per tile configuration in docs/memory.md.
 
 use super::drp::RangeScale;
-use super::feature_store::{copy_rect, store_len, view_len};
+use super::feature_store::{check_store, copy_rect, view_len};
 use super::forward::{
     after_fpn_plan, feature_buffers, forward_from_features, max, FeatureJob, ForwardOutputs,
     SourceFeatures, MAX_VIEWS, SIZE_DIVISOR,
@@ -504,18 +504,7 @@ fn copy_window(
     rect: &Rect,
     out: &mut [f32],
 ) -> Result<()> {
-    let plane = h.saturating_mul(w);
-    let mut o = out.chunks_exact_mut(rect.w);
-    for ch in 0..c {
-        for y in rect.y0..rect.y0 + rect.h {
-            let start = ch * plane + y * w + rect.x0;
-            let row = image
-                .get(start..start + rect.w)
-                .ok_or(ShapeError::Overflow)?;
-            o.next().ok_or(ShapeError::Overflow)?.copy_from_slice(row);
-        }
-    }
-    Ok(())
+    copy_rect(image, (w, h), rect, out, (rect.w, rect.h), (0, 0), c)
 }
 
 /// Run one tile of `scene` into `out` with scratch from `arena` (at least [`tile_plan`] for
@@ -685,11 +674,7 @@ pub fn run_tile_on_features(
     check_tile_outputs(tile, out)?;
     let config = &weights.model.config;
     let (hh, ww, views) = (scene.height, scene.width, scene.views);
-    check_len(
-        "feature store",
-        store.len(),
-        store_len(config, views, hh, ww),
-    )?;
+    check_store(config, store, (views, hh, ww))?;
     arena.check(&on_features_plan(config, (win.h, win.w), views))?;
 
     let one = view_len(config, hh, ww);
@@ -722,8 +707,12 @@ pub fn run_tile_on_features(
             width: ww,
         };
     }
+    // Sources keep their whole-image cameras (the store is whole views); the reference is
+    // cropped to the window.
     let mut cameras = [scene.cameras[0]; MAX_VIEWS];
-    cameras[..views].copy_from_slice(scene.cameras);
+    for (slot, cam) in cameras.iter_mut().zip(scene.cameras) {
+        *slot = *cam;
+    }
     cameras[0] = scene.cameras[0].cropped(win.x0 as f32, win.y0 as f32)?;
     run_window(
         weights,
