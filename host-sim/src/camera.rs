@@ -361,7 +361,7 @@ fn check_blocks(text: &str, path: &Path) -> Result<()> {
 
 /// Reads and parses a WHU camera file ([`parse_whu_camera`]).
 pub fn read_whu_camera(path: &Path) -> Result<WhuCamera> {
-    let text = std::fs::read_to_string(path).map_err(|e| SimError::io(path, e))?;
+    let text = crate::dataset::read_text(path, "a camera file")?;
     parse_whu_camera(&text, path)
 }
 

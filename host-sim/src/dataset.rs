@@ -21,7 +21,7 @@
 use crate::camera::{read_whu_camera, whu_to_host, HostCamera, WhuCamera};
 use crate::error::{Result, SimError};
 use std::fs;
-use std::io::{BufRead, BufReader, BufWriter, Cursor, Seek, Write};
+use std::io::{BufRead, BufReader, BufWriter, Cursor, Read, Seek, Write};
 use std::path::{Path, PathBuf};
 
 /// GT depth PNG scale: stored value = metres * 64 (1/64 m steps), 0 = invalid.
@@ -443,11 +443,70 @@ impl ViewRecord {
 }
 
 // ---------------------------------------------------------------------------------------------
+// Bounded reads
+
+/// The largest text file read (a camera, `index.txt`, `pair.txt`, a tile grid), 2^24 bytes
+/// (16 MiB; a camera is about 300 bytes, a pair list of 10^5 views about 6 MB) unless
+/// [`MAX_TEXT_BYTES_ENV`] says otherwise. Files are read through this bound, so a huge file
+/// or an endless one (`/dev/zero`, a pipe) is an error, not memory until the process aborts.
+pub const DEFAULT_MAX_TEXT_BYTES: usize = 1 << 24;
+
+/// The environment variable that sets another [`DEFAULT_MAX_TEXT_BYTES`].
+pub const MAX_TEXT_BYTES_ENV: &str = "ADR_MVS_MAX_TEXT_BYTES";
+
+/// Reads at most `limit` bytes of `path` (`what` it holds, for the message): `Format` naming
+/// the file, `what`, the limit and `env` (the variable that raises it) if there is more, `Io`
+/// if it cannot be read. A regular file's length is checked before anything is read; other
+/// files (devices, pipes) are read up to one byte past the limit. The buffer is reserved
+/// fallibly, so a size the machine cannot provide is an error too.
+pub fn read_bounded(path: &Path, limit: usize, env: &str, what: &str) -> Result<Vec<u8>> {
+    let too_big = |size: String| {
+        SimError::format(
+            path,
+            format!(
+                "{what} of {size} bytes is above the limit of {limit} bytes (set {env} to raise it)"
+            ),
+        )
+    };
+    let file = fs::File::open(path).map_err(|e| SimError::io(path, e))?;
+    let meta = file.metadata().map_err(|e| SimError::io(path, e))?;
+    let mut hint = limit;
+    if meta.is_file() {
+        let len = usize::try_from(meta.len()).unwrap_or(usize::MAX);
+        if len > limit {
+            return Err(too_big(len.to_string()));
+        }
+        hint = len;
+    }
+    let mut buf = Vec::new();
+    buf.try_reserve_exact(hint.saturating_add(1)).map_err(|_| {
+        SimError::format(path, format!("cannot allocate {hint} bytes to read {what}"))
+    })?;
+    let cap = u64::try_from(limit).unwrap_or(u64::MAX).saturating_add(1);
+    file.take(cap)
+        .read_to_end(&mut buf)
+        .map_err(|e| SimError::io(path, e))?;
+    if buf.len() > limit {
+        return Err(too_big(format!("more than {limit}")));
+    }
+    Ok(buf)
+}
+
+/// A text file through [`read_bounded`] with [`DEFAULT_MAX_TEXT_BYTES`] (or
+/// [`MAX_TEXT_BYTES_ENV`]); `Format` if it is not UTF-8.
+pub fn read_text(path: &Path, what: &str) -> Result<String> {
+    let limit = limit_from_env(MAX_TEXT_BYTES_ENV, DEFAULT_MAX_TEXT_BYTES);
+    let bytes = read_bounded(path, limit, MAX_TEXT_BYTES_ENV, what)?;
+    String::from_utf8(bytes)
+        .map_err(|e| SimError::format(path, format!("{what} must be UTF-8 text: {e}")))
+}
+
+// ---------------------------------------------------------------------------------------------
 // Text files
 
 /// Reads `index.txt`: whitespace-separated set names ([`parse_index_file`]).
 pub fn read_index_file(path: &Path) -> Result<Vec<String>> {
-    let text = fs::read_to_string(path).map_err(|e| SimError::io(path, e))?;
+    let text = read_text(path, "an index file")?;
     parse_index_file(&text, path)
 }
 
@@ -518,7 +577,7 @@ pub fn parse_pair_file(text: &str, path: &Path) -> Result<Vec<ViewPairs>> {
 
 /// Reads a WHU `pair.txt` ([`parse_pair_file`]).
 pub fn read_pair_file(path: &Path) -> Result<Vec<ViewPairs>> {
-    let text = fs::read_to_string(path).map_err(|e| SimError::io(path, e))?;
+    let text = read_text(path, "a pair file")?;
     parse_pair_file(&text, path)
 }
 
@@ -563,7 +622,7 @@ pub(crate) fn limit_from_env(var: &str, default: usize) -> usize {
 }
 
 /// `Format` naming `path` if a `width x height` header is above [`max_pixels`].
-fn check_pixels(path: &Path, width: usize, height: usize) -> Result<()> {
+pub(crate) fn check_pixels(path: &Path, width: usize, height: usize) -> Result<()> {
     let limit = max_pixels();
     match width.checked_mul(height) {
         Some(n) if n <= limit => Ok(()),
@@ -583,15 +642,57 @@ fn open_png(path: &Path) -> Result<png::Reader<BufReader<fs::File>>> {
     png_reader(BufReader::new(file), path)
 }
 
+/// What the `png` decoder may allocate for itself besides the pixels and one row: the
+/// ancillary chunks it keeps (`eXIf`, `PLTE`, ...), 2^24 bytes (16 MiB). Text and ICC chunks,
+/// which nothing here uses, are skipped unread. The decoded pixels go to a buffer sized from
+/// the header once [`max_pixels`] has passed it, so this does not depend on the image size.
+pub const PNG_CHUNK_BYTES: usize = 1 << 24;
+
+/// Bytes of the decoder's row buffer for a row `width` pixels wide, at its widest pixel
+/// (RGBA, 16 bits a sample: 8 bytes) plus the filter byte.
+fn png_row_bytes(width: usize) -> usize {
+    width.saturating_mul(8).saturating_add(1)
+}
+
+/// `png`'s error as ours, naming `path`; the decoder's limit named as such (the `png`
+/// message, "limits are exceeded", says neither which nor how much).
+fn png_error(path: &Path, stage: &str, e: png::DecodingError) -> SimError {
+    match e {
+        png::DecodingError::LimitsExceeded => SimError::format(
+            path,
+            format!(
+                "{stage}: an ancillary chunk needs more than the decoder's budget of \
+                 {PNG_CHUNK_BYTES} bytes for chunks"
+            ),
+        ),
+        e => SimError::format(path, format!("{stage}: {e}")),
+    }
+}
+
 /// A PNG decoder on `source` (named `path` in errors), its header checked against
-/// [`max_pixels`] before anything is allocated.
+/// [`max_pixels`] before anything is allocated, and the decoder's own buffers limited to
+/// [`PNG_CHUNK_BYTES`] plus one row of this image (`png`'s default, 64 MiB for both, refused
+/// a legal image wider than 8 Mi pixels and let a text chunk take 64 MiB).
 fn png_reader<R: BufRead + Seek>(source: R, path: &Path) -> Result<png::Reader<R>> {
-    let reader = png::Decoder::new(source)
+    let mut decoder = png::Decoder::new_with_limits(
+        source,
+        png::Limits {
+            bytes: PNG_CHUNK_BYTES,
+        },
+    );
+    decoder.set_ignore_text_chunk(true);
+    decoder.set_ignore_iccp_chunk(true);
+    let info = decoder
+        .read_header_info()
+        .map_err(|e| png_error(path, "not a readable PNG", e))?;
+    let width = info.width as usize;
+    check_pixels(path, width, info.height as usize)?;
+    decoder.set_limits(png::Limits {
+        bytes: PNG_CHUNK_BYTES.saturating_add(png_row_bytes(width)),
+    });
+    decoder
         .read_info()
-        .map_err(|e| SimError::format(path, format!("not a readable PNG: {e}")))?;
-    let info = reader.info();
-    check_pixels(path, info.width as usize, info.height as usize)?;
-    Ok(reader)
+        .map_err(|e| png_error(path, "not a readable PNG", e))
 }
 
 /// The `(width, height)` of a PNG file, from its header (checked against [`max_pixels`]).
@@ -656,7 +757,7 @@ fn decode_png<R: BufRead + Seek>(
     buf.resize(size, 0);
     let out = reader
         .next_frame(&mut buf)
-        .map_err(|e| SimError::format(path, format!("corrupt PNG data: {e}")))?;
+        .map_err(|e| png_error(path, "corrupt PNG data", e))?;
     buf.truncate(out.buffer_size());
     if w == 0 || h == 0 {
         return Err(SimError::format(path, "PNG has zero size"));

@@ -104,9 +104,10 @@ impl CoreGrid {
     /// Reads a grid file.
     ///
     /// # Errors
-    /// `Io` if it cannot be read; as [`CoreGrid::parse`].
+    /// `Io` if it cannot be read, `Format` if it is larger than the text limit
+    /// ([`crate::dataset::read_text`]); as [`CoreGrid::parse`].
     pub fn read(path: &Path) -> Result<CoreGrid> {
-        let text = std::fs::read_to_string(path).map_err(|e| SimError::io(path, e))?;
+        let text = crate::dataset::read_text(path, "a tile grid")?;
         CoreGrid::parse(&text, path)
     }
 }

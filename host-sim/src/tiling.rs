@@ -112,6 +112,14 @@ impl AlignedBytes {
     }
 }
 
+/// The largest weight blob file read, 2^30 bytes (1 GiB; the paper configuration in f32 is
+/// about 6.5 MB), unless [`MAX_BLOB_ENV`] says otherwise: the file's length is checked before
+/// it is read, so a huge file is an error naming it instead of memory for all of it.
+pub const DEFAULT_MAX_BLOB_BYTES: usize = 1 << 30;
+
+/// The environment variable that sets another [`DEFAULT_MAX_BLOB_BYTES`].
+pub const MAX_BLOB_ENV: &str = "ADR_MVS_MAX_BLOB_BYTES";
+
 /// A weight blob in an aligned buffer, checked to parse and bind, with where it came from.
 #[derive(Debug, Clone)]
 pub struct ModelBlob {
@@ -125,8 +133,9 @@ impl ModelBlob {
     ///
     /// # Errors
     /// `Missing` if nothing is at `path`, `Format` if it is not a regular file (a folder, a
-    /// device such as `/dev/zero`, a pipe), `Io` if it cannot be read, `Weights` (naming the
-    /// file) if it does not parse or bind to the network.
+    /// device such as `/dev/zero`, a pipe) or is larger than [`DEFAULT_MAX_BLOB_BYTES`] (or
+    /// [`MAX_BLOB_ENV`]; checked before anything is read), `Io` if it cannot be read,
+    /// `Weights` (naming the file) if it does not parse or bind to the network.
     pub fn read(path: &Path) -> Result<Self> {
         if !path.is_file() {
             if path.exists() {
@@ -137,8 +146,18 @@ impl ModelBlob {
             }
             return Err(SimError::missing(path, "the weight blob file"));
         }
-        let bytes = std::fs::read(path).map_err(|e| SimError::io(path, e))?;
-        Self::from_bytes(&bytes, path)
+        let limit = crate::dataset::limit_from_env(MAX_BLOB_ENV, DEFAULT_MAX_BLOB_BYTES);
+        let bytes = crate::dataset::read_bounded(path, limit, MAX_BLOB_ENV, "a weight blob")?;
+        // One aligned copy, reserved fallibly (the read buffer is dropped right after).
+        let mut aligned = AlignedBytes::try_zeroed(bytes.len(), "the weight blob")?;
+        aligned.bytes_mut().copy_from_slice(&bytes);
+        drop(bytes);
+        let blob = ModelBlob {
+            bytes: aligned,
+            source: path.to_path_buf(),
+        };
+        blob.weights()?;
+        Ok(blob)
     }
 
     /// The model built into the binary ([`EMBEDDED_MODEL`]).
