@@ -61,6 +61,14 @@ pub enum SimError {
         /// The first failure, `set/view/name: error`.
         first: String,
     },
+    /// Every view of a run was written, but some could not be scored (their GT, camera or
+    /// tile grid does not read); the eval table and the JSON (`unscored`) hold the others.
+    NotScored {
+        /// Views written but not scored.
+        count: usize,
+        /// The first, `set/view/name: error`.
+        first: String,
+    },
     /// A tile's source footprint still exceeds the budget at the smallest core the driver
     /// splits to.
     TileTooSmall {
@@ -131,6 +139,11 @@ impl fmt::Display for SimError {
                 f,
                 "{failed} of {total} views failed (the others were written; --json lists each \
                  failure); first: {first}"
+            ),
+            SimError::NotScored { count, first } => write!(
+                f,
+                "{count} written views could not be scored (the eval table and --json list \
+                 each); first: {first}"
             ),
             SimError::TileTooSmall { core, source } => write!(
                 f,

@@ -1,7 +1,8 @@
 //! Files whose headers claim absurd sizes are typed errors naming the file and the limit, and
 //! nothing is allocated for them: a ~100-byte PNG claiming 60000 x 60000 (RGB) or
-//! 200000 x 100000 (16-bit depth), read directly, by `eval`, by the dataset scan and by
-//! `adr-mvs run` (the binary, whose exit must be the error code, not an abort).
+//! 200000 x 100000 (16-bit depth), read directly, by `eval`, by the dataset scan, by
+//! `adr-mvs run` and `adr-mvs baseline --kind sweep` (the binary, whose exit must be the error
+//! code, not an abort), with what each keeps.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod support;
@@ -14,8 +15,7 @@ use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 // PNG chunks use the blob checksum's CRC (CRC-32/ISO-HDLC).
 use adr_mvs_kernel::blob::crc32;
 use std::path::Path;
-use std::process::Command;
-use support::TempDir;
+use support::{adr_mvs, run_cli_args, run_json_summary, written_views, TempDir};
 
 fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
     let mut out = (data.len() as u32).to_be_bytes().to_vec();
@@ -87,39 +87,115 @@ fn eval_and_run_name_the_lying_file_and_exit_with_an_error() {
 
     // eval: a GT depth map that claims 200000 x 100000.
     let gt = layout.depth("scene000", 1, "000000");
+    let good_gt = std::fs::read(&gt).unwrap();
     lying_png(&gt, 200_000, 100_000, 0, 16);
     let pred = dir.0.join("pred");
-    let p = pred.join("Depths/scene000/1/000000.pfm");
-    std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-    adr_mvs_host_sim::pfm::write(
-        &p,
-        &adr_mvs_host_sim::dataset::DepthMap {
-            width: 64,
-            height: 32,
-            data: vec![550.0; 64 * 32],
-        },
-    )
-    .unwrap();
+    for view in 0..3 {
+        let p = pred.join(format!("Depths/scene000/{view}/000000.pfm"));
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        adr_mvs_host_sim::pfm::write(
+            &p,
+            &adr_mvs_host_sim::dataset::DepthMap {
+                width: 64,
+                height: 32,
+                data: vec![550.0; 64 * 32],
+            },
+        )
+        .unwrap();
+    }
     let err = evaluate(&pred, &data, true).unwrap_err();
     assert_limit_error(err, &gt);
+    // The binary: exit 1, the file and the limit named, no table and no JSON.
+    let json = dir.0.join("eval.json");
+    let mut args: Vec<std::ffi::OsString> = vec!["eval".into(), "--pred".into()];
+    args.extend([pred.into(), "--gt".into(), data.clone().into()]);
+    args.extend(["--json".into(), json.clone().into()]);
+    let r = adr_mvs(&args, &[]);
+    assert_eq!(r.code, Some(1), "{}", r.stderr);
+    assert_limit_error(&r.stderr, &gt);
+    assert!(!r.stdout.contains("mean"), "{}", r.stdout);
+    assert!(!json.exists());
 
-    // run (the binary): a reference image that claims 60000 x 60000.
-    let image = data.join("Images/scene000/1/000000.png");
-    lying_png(&image, 60_000, 60_000, 2, 8);
-    let out = Command::new(env!("CARGO_BIN_EXE_adr-mvs"))
-        .args(["run", "--no-pictures", "--data"])
-        .arg(&data)
-        .arg("--out")
-        .arg(dir.0.join("out"))
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    // A clean error exit (1 or 2), not SIGABRT (no code on Unix, 134 through a shell).
+    // run with that GT: every view is written; the view with the lying GT is left out of the
+    // eval table and listed as not scored, the others are scored; exit 1.
+    let out = dir.0.join("out-gt");
+    let r = adr_mvs(&run_cli_args(&data, &out), &[]);
+    println!("{}\n{}", r.stdout, r.stderr);
+    assert_eq!(r.code, Some(1), "{}", r.stderr);
     assert!(
-        matches!(out.status.code(), Some(1 | 2)),
-        "{:?}: {stderr}",
-        out.status
+        r.stderr.contains("1 written views could not be scored"),
+        "{}",
+        r.stderr
     );
-    assert!(stderr.contains("above the limit"), "{stderr}");
-    assert!(stderr.contains("000000.png"), "{stderr}");
+    assert!(
+        r.stdout.contains("not scored: scene000/1/000000: ")
+            && r.stdout.contains("above the limit"),
+        "{}",
+        r.stdout
+    );
+    assert_eq!(
+        written_views(&out),
+        ["scene000/0", "scene000/1", "scene000/2"]
+    );
+    let text = std::fs::read_to_string(out.join("run.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["images_scored"], 2, "{text}");
+    assert_eq!(v["unscored"][0]["view"], "scene000/1/000000", "{text}");
+    assert!(v["failed_views"].as_array().unwrap().is_empty(), "{text}");
+    std::fs::write(&gt, good_gt).unwrap();
+
+    // run (the binary): a reference image in the second of two scenes claims 60000 x 60000;
+    // the first scene is written and scored.
+    let data2 = dir.0.join("data2");
+    write_dataset(
+        &SynthConfig {
+            scenes: 2,
+            ..cfg.clone()
+        },
+        &data2,
+        |_| {},
+    )
+    .unwrap();
+    let image = data2.join("Images/scene001/1/000000.png");
+    lying_png(&image, 60_000, 60_000, 2, 8);
+    let out = dir.0.join("out");
+    let r = adr_mvs(&run_cli_args(&data2, &out), &[]);
+    // A clean error exit, not SIGABRT (no code on Unix, 134 through a shell).
+    assert_eq!(r.code, Some(1), "{:?}: {}", r.code, r.stderr);
+    assert!(r.stderr.contains("3 of 6 views failed"), "{}", r.stderr);
+    assert_limit_error(&r.stderr, &image);
+    assert_eq!(
+        written_views(&out),
+        ["scene000/0", "scene000/1", "scene000/2"]
+    );
+    let (failed, scored) = run_json_summary(&out.join("run.json"));
+    assert_eq!(
+        failed,
+        [
+            "scene001/0/000000",
+            "scene001/1/000000",
+            "scene001/2/000000"
+        ]
+    );
+    assert_eq!(scored, 3);
+
+    // baseline --kind sweep: an image claiming 100000 x 100000 is refused when the dataset
+    // opens, before any view is swept; nothing is written.
+    lying_png(&image, 100_000, 100_000, 2, 8);
+    let out = dir.0.join("out-sweep");
+    let mut args: Vec<std::ffi::OsString> = ["baseline", "--kind", "sweep", "--no-pictures"]
+        .iter()
+        .map(Into::into)
+        .collect();
+    args.extend([
+        "--data".into(),
+        data2.into(),
+        "--out".into(),
+        out.clone().into(),
+    ]);
+    let r = adr_mvs(&args, &[]);
+    assert_eq!(r.code, Some(1), "{:?}: {}", r.code, r.stderr);
+    assert_limit_error(&r.stderr, &image);
+    assert!(r.stderr.contains("100000x100000"), "{}", r.stderr);
+    assert!(written_views(&out).is_empty());
 }

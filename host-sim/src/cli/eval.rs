@@ -80,8 +80,20 @@ pub struct EvalReport {
     pub mean: MeanMetrics,
     /// GT views without a prediction (only with `skip_missing`).
     pub skipped: Vec<String>,
+    /// GT views that have a prediction but could not be scored, with the error (only
+    /// [`evaluate_lenient`]; [`evaluate`] fails instead).
+    pub unscored: Vec<Unscored>,
     /// The seam measure pooled over the images that have a tile grid (`None` if none has).
     pub seams: Option<SeamStats>,
+}
+
+/// A GT view [`evaluate_lenient`] could not score, and why.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct Unscored {
+    /// `<set>/<view>/<name>`.
+    pub view: String,
+    /// The error, as printed.
+    pub error: String,
 }
 
 /// A GT view found under `Depths/`.
@@ -226,8 +238,28 @@ pub fn prediction_at_gt_size(
         .map_err(|e| SimError::format(path, format!("prediction {e}")))
 }
 
-/// Scores every GT view of `gt_root` against its prediction under `pred_root`.
+/// Scores every GT view of `gt_root` against its prediction under `pred_root`. A GT view
+/// without a prediction is an error, or with `skip_missing` listed in
+/// [`EvalReport::skipped`]; any other failure (a GT, camera, prediction or tile grid that
+/// cannot be read or does not fit) is an error naming the file.
 pub fn evaluate(pred_root: &Path, gt_root: &Path, skip_missing: bool) -> Result<EvalReport> {
+    evaluate_with(pred_root, gt_root, skip_missing, false)
+}
+
+/// [`evaluate`] with `skip_missing`, except that a view whose files cannot be read or scored
+/// is listed in [`EvalReport::unscored`] with its error and the others are still scored:
+/// what `adr-mvs run` uses, so one bad GT file does not cost the table and the JSON of the
+/// whole run. Errors only where `Depths/` cannot be listed or nothing at all was found.
+pub fn evaluate_lenient(pred_root: &Path, gt_root: &Path) -> Result<EvalReport> {
+    evaluate_with(pred_root, gt_root, true, true)
+}
+
+fn evaluate_with(
+    pred_root: &Path,
+    gt_root: &Path,
+    skip_missing: bool,
+    lenient: bool,
+) -> Result<EvalReport> {
     if !pred_root.join(DEPTHS_DIR).is_dir() {
         return Err(SimError::missing(
             pred_root.join(DEPTHS_DIR),
@@ -237,6 +269,7 @@ pub fn evaluate(pred_root: &Path, gt_root: &Path, skip_missing: bool) -> Result<
     let layout = WhuLayout::new(gt_root);
     let mut rows = Vec::new();
     let mut skipped = Vec::new();
+    let mut unscored = Vec::new();
     for v in gt_views(gt_root)? {
         let Some(pred_path) = find_prediction(pred_root, &v.set, v.view, &v.name) else {
             if skip_missing {
@@ -248,43 +281,16 @@ pub fn evaluate(pred_root: &Path, gt_root: &Path, skip_missing: bool) -> Result<
                 format!("the prediction for {} (.pfm or 16-bit .png)", v.label()),
             ));
         };
-        let cam_path = layout.cam(&v.set, v.view, &v.name);
-        if !cam_path.is_file() {
-            return Err(SimError::missing(&cam_path, "the GT view's camera file"));
+        match score_view(pred_root, &layout, &v, &pred_path) {
+            Ok(row) => rows.push(row),
+            Err(e) if lenient => unscored.push(Unscored {
+                view: v.label(),
+                error: e.to_string(),
+            }),
+            Err(e) => return Err(e),
         }
-        let cam = read_whu_camera(&cam_path)?;
-        let gt_path = layout.depth(&v.set, v.view, &v.name);
-        let gt = load_depth_png(&gt_path)?;
-        let pred = load_prediction(&pred_path)?;
-        // Seams on the prediction as written (the grid's resolution), before any resize.
-        let grid_path = core_grid_path(pred_root, &v.set, v.view, &v.name);
-        let seams = if grid_path.is_file() {
-            let grid = CoreGrid::read(&grid_path)?;
-            Some(seam_stats(
-                &pred.data,
-                pred.width,
-                pred.height,
-                &grid,
-                &grid_path,
-            )?)
-        } else {
-            None
-        };
-        let pred = prediction_at_gt_size(&pred, gt.width, gt.height, &pred_path)?;
-        let range = ScoreRange {
-            d_min: cam.d_min,
-            d_max: cam.d_max,
-            interval: cam.interval,
-        };
-        let metrics = image_metrics(&pred, &gt.data, &range)
-            .map_err(|e| SimError::format(&pred_path, format!("prediction {e}")))?;
-        rows.push(EvalRow {
-            name: v.label(),
-            metrics,
-            seams,
-        });
     }
-    if rows.is_empty() {
+    if rows.is_empty() && unscored.is_empty() {
         return Err(SimError::missing(
             pred_root.join(DEPTHS_DIR),
             "a prediction for at least one GT view",
@@ -299,6 +305,51 @@ pub fn evaluate(pred_root: &Path, gt_root: &Path, skip_missing: bool) -> Result<
         mean: mean_metrics(&per_image),
         rows,
         skipped,
+        unscored,
+        seams,
+    })
+}
+
+/// One GT view scored against the prediction at `pred_path`.
+fn score_view(
+    pred_root: &Path,
+    layout: &WhuLayout,
+    v: &GtView,
+    pred_path: &Path,
+) -> Result<EvalRow> {
+    let cam_path = layout.cam(&v.set, v.view, &v.name);
+    if !cam_path.is_file() {
+        return Err(SimError::missing(&cam_path, "the GT view's camera file"));
+    }
+    let cam = read_whu_camera(&cam_path)?;
+    let gt_path = layout.depth(&v.set, v.view, &v.name);
+    let gt = load_depth_png(&gt_path)?;
+    let pred = load_prediction(pred_path)?;
+    // Seams on the prediction as written (the grid's resolution), before any resize.
+    let grid_path = core_grid_path(pred_root, &v.set, v.view, &v.name);
+    let seams = if grid_path.is_file() {
+        let grid = CoreGrid::read(&grid_path)?;
+        Some(seam_stats(
+            &pred.data,
+            pred.width,
+            pred.height,
+            &grid,
+            &grid_path,
+        )?)
+    } else {
+        None
+    };
+    let pred = prediction_at_gt_size(&pred, gt.width, gt.height, pred_path)?;
+    let range = ScoreRange {
+        d_min: cam.d_min,
+        d_max: cam.d_max,
+        interval: cam.interval,
+    };
+    let metrics = image_metrics(&pred, &gt.data, &range)
+        .map_err(|e| SimError::format(pred_path, format!("prediction {e}")))?;
+    Ok(EvalRow {
+        name: v.label(),
+        metrics,
         seams,
     })
 }
@@ -380,6 +431,9 @@ pub fn report_table(report: &EvalReport) -> String {
             report.skipped.len()
         );
     }
+    for u in &report.unscored {
+        let _ = writeln!(s, "not scored: {}: {}", u.view, u.error);
+    }
     s
 }
 
@@ -428,6 +482,9 @@ pub struct EvalJson<'a> {
     pub images: Vec<ImageJson<'a>>,
     /// GT views without a prediction.
     pub skipped: &'a [String],
+    /// GT views with a prediction that could not be scored (left out when there are none).
+    #[serde(skip_serializing_if = "<[_]>::is_empty")]
+    pub unscored: &'a [Unscored],
 }
 
 impl<'a> EvalJson<'a> {
@@ -457,6 +514,7 @@ impl<'a> EvalJson<'a> {
                 })
                 .collect(),
             skipped: &report.skipped,
+            unscored: &report.unscored,
         }
     }
 }

@@ -22,7 +22,8 @@ use crate::cli::baseline::{
     ERROR_PICTURE_SCALE_M,
 };
 use crate::cli::eval::{
-    core_grid_path, evaluate, json_text, prediction_path, report_table, EvalJson, EvalReport,
+    core_grid_path, evaluate_lenient, json_text, prediction_path, report_table, EvalJson,
+    EvalReport,
 };
 use crate::dataset::{write_depth_png, write_image_png, Dataset, DepthMap, Sample, ViewRecord};
 use crate::error::{Result, SimError};
@@ -267,8 +268,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
         args.out.display()
     );
     // Nothing to score when every view failed.
+    // A GT file that cannot be read costs that view's row, not the table and the JSON.
     let report = if has_gt && totals.views > 0 {
-        let report = evaluate(&args.out, &args.data, true)?;
+        let report = evaluate_lenient(&args.out, &args.data)?;
         print!("{}", report_table(&report));
         Some(report)
     } else {
@@ -310,11 +312,16 @@ pub fn run(args: &RunArgs) -> Result<()> {
         let json = run_json(report.as_ref(), &totals, &failed, profile.as_deref());
         crate::dataset::write_bytes(path, json.as_bytes())?;
     }
-    match failed.first() {
-        None => Ok(()),
-        Some(first) => Err(SimError::ViewsFailed {
+    let unscored = report.as_ref().map_or(&[][..], |r| &r.unscored[..]);
+    match (failed.first(), unscored.first()) {
+        (None, None) => Ok(()),
+        (Some(first), _) => Err(SimError::ViewsFailed {
             failed: failed.len(),
             total: failed.len() + totals.views,
+            first: format!("{}: {}", first.view, first.error),
+        }),
+        (None, Some(first)) => Err(SimError::NotScored {
+            count: unscored.len(),
             first: format!("{}: {}", first.view, first.error),
         }),
     }
