@@ -315,6 +315,28 @@ fn an_all_nan_prediction_is_scored_but_said_to_be_out_of_the_mae_mean() {
     );
     let json = parse_json(&report_json(&rep));
     assert_eq!(json["images_with_mae"], 1, "{json}");
+    // The binary: exit 0, the same line, and the JSON with all three rows.
+    let json_path = pred.0.join("eval.json");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_adr-mvs"))
+        .arg("eval")
+        .arg("--pred")
+        .arg(&pred.0)
+        .arg("--gt")
+        .arg(&gt.0)
+        .arg("--json")
+        .arg(&json_path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("MAE mean over 1 of 2 scored images"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("2/3"), "{stdout}");
+    let json = parse_json(&std::fs::read_to_string(&json_path).unwrap());
+    assert_eq!(json["images"].as_array().unwrap().len(), 3, "{json}");
+    assert_eq!(json["images_scored"], 2, "{json}");
     // Without such an image the table has no such line.
     let (gt, pred) = standard_case("all-nan-none");
     let table =

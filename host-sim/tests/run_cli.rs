@@ -278,11 +278,7 @@ fn whole_image_refuses_an_arena_above_the_limit_and_names_it() {
     let refused = run("1000000");
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(!refused.status.success(), "{stderr}");
-    assert!(
-        matches!(refused.status.code(), Some(1 | 2)),
-        "{:?}",
-        refused.status
-    );
+    assert_eq!(refused.status.code(), Some(1), "{:?}", refused.status);
     assert!(stderr.contains("--whole-image needs a"), "{stderr}");
     assert!(stderr.contains(&format!("{W}x{H}")), "{stderr}");
     assert!(stderr.contains("ADR_MVS_MAX_ARENA_BYTES"), "{stderr}");
@@ -313,6 +309,11 @@ fn an_output_folder_that_cannot_be_written_is_reported_before_any_view_runs() {
     let err = run(&args(&data, &out)).unwrap_err();
     assert!(matches!(err, SimError::Io { .. }), "{err:?}");
     assert!(err.to_string().contains("a-file"), "{err}");
+    // The binary: exit 1, the folder named, no view line.
+    let r = support::adr_mvs(&support::run_cli_args(&data, &out), &[]);
+    assert_eq!(r.code, Some(1), "{}", r.stderr);
+    assert!(r.stderr.contains("a-file"), "{}", r.stderr);
+    assert!(!r.stdout.contains("000000: "), "{}", r.stdout);
     // With a writable folder the same dataset fails on the mono depth, naming it.
     let err = run(&args(&data, &dir.0.join("out"))).unwrap_err();
     assert!(err.to_string().contains("MonoDepths"), "{err}");
@@ -400,7 +401,26 @@ fn an_image_size_that_is_not_a_multiple_of_16_is_padded_and_cropped_back() {
     };
     a.ply = false;
     a.no_pictures = true;
-    run(&a).unwrap();
+    // Through the binary: exit 0 and the view's line.
+    let mut cli: Vec<std::ffi::OsString> = [
+        "run",
+        "--no-pictures",
+        "--tile-core",
+        "48",
+        "--halo",
+        "24",
+        "--source-extra",
+        "384",
+        "--threads",
+        "2",
+    ]
+    .iter()
+    .map(Into::into)
+    .collect();
+    cli.extend(["--data".into(), a.data.into(), "--out".into(), a.out.into()]);
+    let bin = support::adr_mvs(&cli, &[]);
+    assert_eq!(bin.code, Some(0), "{}", bin.stderr);
+    assert!(bin.stdout.contains("scene000/1/000000: "), "{}", bin.stdout);
     let r = &ds.samples[0].reference;
     let depth = pfm::read(prediction_path(&out, &r.set, r.view, &r.name, "pfm")).unwrap();
     assert_eq!((depth.width, depth.height), (540, 360));
@@ -590,10 +610,13 @@ fn a_camera_fault_in_the_last_scene_costs_only_the_views_that_use_it() {
         ),
         "{err:?}"
     );
+    // The camera's own fault, not the shifted numbers read as an empty depth range.
     assert!(
-        err.to_string().contains("Cams/scene001/0/000000.txt"),
+        err.to_string().contains("Cams/scene001/0/000000.txt:1:")
+            && err.to_string().contains("4 x 4 matrix"),
         "{err}"
     );
+    assert!(!err.to_string().contains("depth range"), "{err}");
     for v in 0..3 {
         assert!(out
             .join(format!("Depths/scene000/{v}/000000.pfm"))
@@ -607,6 +630,10 @@ fn a_camera_fault_in_the_last_scene_costs_only_the_views_that_use_it() {
         );
     }
     assert_eq!(json_number(&json, "images_scored") as usize, 3, "{json}");
+    // The binary exits 1.
+    let r = support::adr_mvs(&support::run_cli_args(&data, &dir.0.join("out-bin")), &[]);
+    assert_eq!(r.code, Some(1), "{}", r.stderr);
+    assert!(r.stderr.contains("3 of 6 views failed"), "{}", r.stderr);
 
     // --fail-fast: the dataset does not open, and nothing is written.
     let out = dir.0.join("out-fast");
