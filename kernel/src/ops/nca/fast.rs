@@ -481,14 +481,29 @@ fn interpolate(
     column: &mut [f32],
 ) {
     match c_in {
-        1 => interpolate_fixed::<1>(s_k, taps, d, k, column),
-        2 => interpolate_fixed::<2>(s_k, taps, d, k, column),
-        4 => interpolate_fixed::<4>(s_k, taps, d, k, column),
+        1 => interpolate_narrow::<1>(s_k, taps, d, k, column),
+        2 => interpolate_narrow::<2>(s_k, taps, d, k, column),
+        4 => interpolate_narrow::<4>(s_k, taps, d, k, column),
         8 => interpolate_fixed::<8>(s_k, taps, d, k, column),
         16 => interpolate_fixed::<16>(s_k, taps, d, k, column),
         32 => interpolate_fixed::<32>(s_k, taps, d, k, column),
         _ => interpolate_any(s_k, taps, (c_in, d), k, column),
     }
+}
+
+/// [`interpolate_fixed`] for up to four channels (no wider than the baseline's vectors) in
+/// a function of its own, so its few pointers stay in registers: inlined into the layer's
+/// large loop body they were reloaded from the stack for every candidate, and LLVM left the
+/// four-channel lerp as four scalar ones.
+#[inline(never)]
+fn interpolate_narrow<const C: usize>(
+    s_k: &[f32],
+    taps: (&[f32], &[f32], &[f32]),
+    d: usize,
+    k: usize,
+    column: &mut [f32],
+) {
+    interpolate_fixed::<C>(s_k, taps, d, k, column);
 }
 
 /// [`interpolate`] for `C` channels known at compile time: the padded samples and this
