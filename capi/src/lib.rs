@@ -673,8 +673,8 @@ pub unsafe extern "C" fn adr_tile_arena_bytes_on_features(
 }
 
 /// Writes to `out_len` the floats of a feature store for `views` views of `height x width`
-/// pixels with the configuration stored in `blob` (every view's `F x height/2 x width/2`
-/// features, the reference first).
+/// pixels with the configuration stored in `blob` (every view's `height/2 x width/2 x F`
+/// features, pixel-major, the reference first).
 ///
 /// # Safety
 /// `blob` must point at `len` readable bytes and `out_len` at one writable `size_t`.

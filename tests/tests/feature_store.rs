@@ -58,12 +58,16 @@ fn store_with(w: &NetworkWeights<'_>, job: &Job, side: usize, reverse: bool) -> 
     store
 }
 
-/// The whole-image FPN of every view, one after the other.
+/// The whole-image FPN of every view, one after the other, each turned pixel-major
+/// `(H / 2, W / 2, F)` as the store documents its layout.
 fn whole_features(w: &NetworkWeights<'_>, job: &Job) -> Vec<f32> {
     let config = &w.model.config;
     let one = view_len(config, job.hh, job.ww);
+    let fc = config.feature_channels;
+    let half = one / fc;
     let plane = 3 * job.hh * job.ww;
     let mut all = vec![0.0; one * job.views];
+    let mut channel_first = vec![0.0; one];
     let bytes = fpn_plan(ArenaPlan::new(), w.model.fpn.base, job.hh, job.ww).bytes();
     let mut mem = AlignedBuf::new(&vec![0u8; bytes]);
     for v in 0..job.views {
@@ -73,9 +77,15 @@ fn whole_features(w: &NetworkWeights<'_>, job: &Job) -> Vec<f32> {
             (job.hh, job.ww),
             &job.stats[v],
             &mut Arena::new(mem.bytes_mut()),
-            &mut all[v * one..(v + 1) * one],
+            &mut channel_first,
         )
         .unwrap();
+        let view = &mut all[v * one..(v + 1) * one];
+        for c in 0..fc {
+            for p in 0..half {
+                view[p * fc + c] = channel_first[c * half + p];
+            }
+        }
     }
     all
 }

@@ -26,7 +26,7 @@ use adr_mvs_kernel::net::stages::{
 use adr_mvs_kernel::net::unet::{unet, unet_plan, UnetDims};
 use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::ops::nca::NcaLevel;
-use adr_mvs_kernel::ops::sample::MapDims;
+use adr_mvs_kernel::ops::sample::{MapDims, MapLayout};
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::tol;
 use adr_mvs_tests::golden::{
@@ -304,6 +304,7 @@ fn stages_chained_from_the_images_match_the_twin_in_every_case() {
                 height: h,
                 width: wd,
                 homography: hom,
+                layout: MapLayout::ChannelFirst,
             })
             .collect();
         let scale = RangeScale::new(d_min, d_max, g.scalar("input.interval")).unwrap();

@@ -27,7 +27,7 @@ use adr_mvs_kernel::net::drp::{
 };
 use adr_mvs_kernel::net::fpn::{feature_len, fpn_features, fpn_plan, ImageStats};
 use adr_mvs_kernel::net::ModelWeights;
-use adr_mvs_kernel::ops::sample::MapDims;
+use adr_mvs_kernel::ops::sample::{MapDims, MapLayout};
 use adr_mvs_kernel::simd::Isa;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::{
@@ -476,6 +476,7 @@ fn chained_stage_costs_match_the_twin() {
                     height: h,
                     width: wd,
                     homography: hom,
+                    layout: MapLayout::ChannelFirst,
                 })
                 .collect();
             let scale = RangeScale::new(

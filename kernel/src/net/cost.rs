@@ -15,10 +15,11 @@ use crate::error::{Result, ShapeError};
 use crate::geometry::PairHomography;
 use crate::ops::check_len;
 use crate::ops::linear::linear;
-use crate::ops::sample::{dense_bilinear_taps, MapDims};
+use crate::ops::sample::{dense_bilinear_taps, MapDims, MapLayout};
 use crate::simd::Isa;
 
 mod fast;
+mod warp;
 
 /// The fusion epsilon (GoMVS).
 pub const FUSION_EPS: f32 = 1e-5;
@@ -96,7 +97,8 @@ impl<'c> Candidates<'c> {
 /// `source_dims` (same channels; a tile's source window may be larger than the reference
 /// window), `hom` the pair's homography between these two maps, `candidates`
 /// `(depth, h, w)` (each warped at `base + offset`). `scratch` holds `c` floats (one warped
-/// feature vector).
+/// feature vector). This is the reference loop; [`warp_similarity`] takes a source in
+/// either layout and the fast path.
 ///
 /// # Errors
 /// `ZeroDimension` / `Unsupported` for empty sizes or `depth < 2`; `LengthMismatch` for a
@@ -113,22 +115,56 @@ pub fn similarity(
     scratch: &mut [f32],
     similarity: &mut [f32],
 ) -> Result<()> {
-    let Candidates {
-        offsets: candidates,
-        base,
-    } = candidates;
+    let src = Source {
+        features: source,
+        height: source_dims.height,
+        width: source_dims.width,
+        homography: hom,
+        layout: MapLayout::ChannelFirst,
+    };
+    check_len("source channels", source_dims.channels, dims.channels)?;
+    warp_similarity(
+        Isa::Scalar,
+        reference,
+        dims,
+        &src,
+        candidates,
+        depth,
+        scratch,
+        similarity,
+    )
+}
+
+/// [`similarity`] of a [`Source`] in either layout on `isa`: [`Isa::Scalar`] (and any
+/// channel-first source) runs the reference loop, whose sums are the same in both layouts;
+/// the other variants run the fast path on a pixel-major source (`warp.rs`), whose
+/// sums are in the same order too, so every variant gives the same bits.
+///
+/// # Errors
+/// As [`similarity`]; `Unsupported` for an instruction set this CPU cannot run.
+#[allow(clippy::too_many_arguments)]
+pub fn warp_similarity(
+    isa: Isa,
+    reference: &[f32],
+    dims: MapDims,
+    source: &Source<'_>,
+    candidates: Candidates<'_>,
+    depth: usize,
+    scratch: &mut [f32],
+    similarity: &mut [f32],
+) -> Result<()> {
     let map_len = dims.element_count()?;
     let (c, h, w) = (dims.channels, dims.height, dims.width);
     let n = h * w;
     let vol = volume_len(depth, n)?;
     check_len("reference features", reference.len(), map_len)?;
-    check_len("source channels", source_dims.channels, c)?;
+    let source_dims = MapDims::new(c, source.height, source.width);
     check_len(
         "source features",
-        source.len(),
+        source.features.len(),
         source_dims.element_count()?,
     )?;
-    check_len("candidates", candidates.len(), vol)?;
+    check_len("candidates", candidates.offsets.len(), vol)?;
     check_len("similarity", similarity.len(), vol)?;
     // Bilinear warp (4 taps) plus the correlation, per channel and candidate.
     crate::profile::macs(&[vol, c, 5]);
@@ -137,8 +173,24 @@ pub fn similarity(
     let ref_px = scratch
         .get_mut(..c)
         .ok_or(ShapeError::ScratchTooSmall { need: c, have })?;
-    let (hs, ws) = (source_dims.height, source_dims.width);
+    let isa = isa.checked()?;
+    if isa != Isa::Scalar && source.layout == MapLayout::PixelMajor {
+        let job = warp::Warp {
+            reference,
+            dims,
+            source,
+            candidates,
+            depth,
+        };
+        return warp::run(isa, &job, ref_px, similarity);
+    }
+    let Candidates {
+        offsets: candidates,
+        base,
+    } = candidates;
+    let (hs, ws) = (source.height, source.width);
     let plane = hs * ws;
+    let (features, layout, hom) = (source.features, source.layout, source.homography);
     let inv_c = 1.0 / c as f32;
     for y in 0..h {
         for x in 0..w {
@@ -156,9 +208,12 @@ pub fn similarity(
                         // `sample_bilinear` gives it, fused with the correlation.
                         let t = dense_bilinear_taps(u, v, hs, ws);
                         let mut dot = 0.0f32;
-                        for (&r, src) in ref_px.iter().zip(source.chunks_exact(plane)) {
+                        for (ch, &r) in ref_px.iter().enumerate() {
                             // Tap indices are inside the plane by construction.
-                            let at = |k: usize| src[t[k].0.min(plane - 1)];
+                            let at = |k: usize| {
+                                let i = layout.index(ch, t[k].0.min(plane - 1), c, plane);
+                                features.get(i).copied().unwrap_or(0.0)
+                            };
                             let warped =
                                 t[0].1 * at(0) + t[1].1 * at(1) + t[2].1 * at(2) + t[3].1 * at(3);
                             dot += r * warped;
@@ -314,7 +369,7 @@ pub fn fuse_cost(
 /// One source view of a stage: its feature map and its homography to the reference.
 #[derive(Debug, Clone, Copy)]
 pub struct Source<'s> {
-    /// `(C, height, width)` features (the reference's `C`; any size).
+    /// `C x height x width` features in `layout` (the reference's `C`; any size).
     pub features: &'s [f32],
     /// Feature map height.
     pub height: usize,
@@ -322,6 +377,9 @@ pub struct Source<'s> {
     pub width: usize,
     /// Reference map -> this map homography.
     pub homography: &'s PairHomography,
+    /// How `features` lie: channel-first (the FPN's output) or pixel-major (the feature
+    /// store, which the fast warp reads a tap's channels from as one run).
+    pub layout: MapLayout,
 }
 
 /// Where a stage's view weights come from (they are computed in stage 1 and reused, A10).
@@ -370,12 +428,11 @@ pub fn stage_cost(
     let sims = s.alloc::<f32>(vol.checked_mul(sources.len()).ok_or(ShapeError::Overflow)?)?;
     let scratch = s.alloc::<f32>(dims.channels)?;
     for (src, out) in sources.iter().zip(sims.chunks_exact_mut(vol)) {
-        similarity(
+        warp_similarity(
+            Isa::best(),
             reference,
             dims,
-            src.features,
-            MapDims::new(dims.channels, src.height, src.width),
-            src.homography,
+            src,
             candidates,
             depth,
             scratch,

@@ -3,8 +3,9 @@
 //! [`super::tiled::run_tile`] runs the FPN on each tile's reference window and on every source
 //! window the tile's candidates reach, so neighbouring tiles recompute the same source features
 //! over and over (about 4x a whole-image FPN with the default tiles). With a store, the caller
-//! keeps one `(F, H / 2, W / 2)` map per view (`F` feature channels, `H x W` the image:
-//! [`store_len`] floats in all, two thirds of the f32 RGB images themselves), fills it once
+//! keeps one pixel-major `(H / 2, W / 2, F)` map per view (`F` feature channels, `H x W` the
+//! image: [`store_len`] floats in all, two thirds of the f32 RGB images themselves; pixel-major
+//! so the warp reads a bilinear tap's channels as one run), fills it once
 //! block by block ([`feature_blocks`], [`compute_block`], [`place_block`]) and then runs every
 //! tile on it with [`super::tiled::run_tile_on_features`], whose arena holds no source features
 //! and no FPN scratch ([`super::tiled::tile_plan_on_features`]). [`fill_store`] is that loop in
@@ -32,7 +33,7 @@ use crate::profile::{self, Block};
 /// which keeps every block on the whole image's half-resolution lattice.
 pub const BLOCK_ALIGN: usize = SIZE_DIVISOR;
 
-/// Floats of one view's map `(F, height / 2, width / 2)`.
+/// Floats of one view's map `(height / 2, width / 2, F)`.
 pub const fn view_len(config: &ModelConfig, height: usize, width: usize) -> usize {
     config
         .feature_channels
@@ -315,20 +316,57 @@ pub fn place_block(
         .get_mut(view * one..(view + 1) * one)
         .ok_or(ShapeError::Overflow)?;
     let (bw, bh) = (block.w / 2, block.h / 2);
-    copy_rect(
-        features,
-        (bw, bh),
-        &Rect {
-            x0: 0,
-            y0: 0,
-            w: bw,
-            h: bh,
-        },
-        map,
-        (width / 2, height / 2),
-        (block.x0 / 2, block.y0 / 2),
-        config.feature_channels,
-    )
+    let channels = config.feature_channels;
+    let (sp, dw) = (bw.saturating_mul(bh), width / 2);
+    let (dx, dy) = (block.x0 / 2, block.y0 / 2);
+    // Channel-first block -> pixel-major store: each store row of the block is one run of
+    // `bw C` values, filled channel by channel.
+    for y in 0..bh {
+        let to = ((dy + y) * dw + dx) * channels;
+        let row = map
+            .get_mut(to..to + bw * channels)
+            .ok_or(ShapeError::Overflow)?;
+        for c in 0..channels {
+            let from = c * sp + y * bw;
+            let src = features.get(from..from + bw).ok_or(ShapeError::Overflow)?;
+            for (px, &v) in row.chunks_exact_mut(channels).zip(src) {
+                if let Some(slot) = px.get_mut(c) {
+                    *slot = v;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Copy `rect` of a pixel-major `(sh, sw, channels)` map `src` into the channel-first
+/// `(channels, rect.h, rect.w)` map `dst` (the reference window's features out of the store).
+/// Every index goes through `get`, so a bad size is an error, not a panic.
+pub(crate) fn take_rect_channel_first(
+    src: &[f32],
+    (sw, sh): (usize, usize),
+    rect: &Rect,
+    dst: &mut [f32],
+    channels: usize,
+) -> Result<()> {
+    if rect.x0.saturating_add(rect.w) > sw || rect.y0.saturating_add(rect.h) > sh {
+        return Err(ShapeError::Overflow.into());
+    }
+    let dp = rect.w.saturating_mul(rect.h);
+    for y in 0..rect.h {
+        let from = ((rect.y0 + y) * sw + rect.x0) * channels;
+        let row = src
+            .get(from..from + rect.w * channels)
+            .ok_or(ShapeError::Overflow)?;
+        for c in 0..channels {
+            let to = c * dp + y * rect.w;
+            let out = dst.get_mut(to..to + rect.w).ok_or(ShapeError::Overflow)?;
+            for (o, px) in out.iter_mut().zip(row.chunks_exact(channels)) {
+                *o = px.get(c).copied().unwrap_or(0.0);
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Copy `rect` of every channel of `src` (`(channels, sh, sw)`) to `dst` (`(channels, dh,

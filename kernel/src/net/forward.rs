@@ -16,7 +16,7 @@ use crate::blob::ModelConfig;
 use crate::error::{Error, Result, ShapeError};
 use crate::geometry::{Camera, DepthRange, PairHomography};
 use crate::ops::check_len;
-use crate::ops::sample::MapDims;
+use crate::ops::sample::{MapDims, MapLayout};
 use crate::probe;
 use crate::profile::{self, Block};
 
@@ -130,6 +130,14 @@ pub const fn forward_plan_after(
         max(height, source_height),
         max(width, source_width),
     );
+    // After the FPN: one source map's room to turn each source pixel-major through.
+    let turn = child.child().with::<f32>(
+        config
+            .feature_channels
+            .saturating_mul(source_height / 2)
+            .saturating_mul(source_width / 2),
+    );
+    let child = child.join(turn);
     parent.join(after_fpn_plan(child, config, height, width, views))
 }
 
@@ -282,6 +290,7 @@ pub fn forward(
         source_total = source_total.checked_add(*len).ok_or(ShapeError::Overflow)?;
         *slot = SourceFeatures {
             features: &[],
+            layout: MapLayout::ChannelFirst,
             height: image.height,
             width: image.width,
         };
@@ -317,14 +326,49 @@ pub fn forward(
         )?;
     }
     drop(fpn_span);
+    // Sources pixel-major, the layout the fast warp reads (as the feature store holds them).
+    {
+        let mut t = s.scope();
+        let max_len = source_lens.iter().copied().max().unwrap_or(0);
+        let turn = t.alloc::<f32>(max_len)?;
+        let mut rest: &mut [f32] = src_feats;
+        for &len in source_lens.iter().take(v - 1) {
+            let (f, tail) = core::mem::take(&mut rest).split_at_mut(len);
+            rest = tail;
+            let tmp = turn.get_mut(..len).ok_or(ShapeError::Overflow)?;
+            to_pixel_major(f, fc, tmp)?;
+            f.copy_from_slice(tmp);
+        }
+    }
     let mut rest: &[f32] = src_feats;
     for (slot, &len) in sources.iter_mut().zip(&source_lens).take(v - 1) {
         let (f, tail) = rest.split_at(len);
         rest = tail;
         slot.features = f;
+        slot.layout = MapLayout::PixelMajor;
     }
     let featured = with_features(job, ref_feats, &sources[..v - 1]);
     forward_from_features(weights, &featured, &mut s, out)
+}
+
+/// `src` `(channels, n)` as `dst` `(n, channels)` (both `channels n` long).
+pub(crate) fn to_pixel_major(src: &[f32], channels: usize, dst: &mut [f32]) -> Result<()> {
+    check_len("pixel-major map", dst.len(), src.len())?;
+    if channels == 0 || !src.len().is_multiple_of(channels) {
+        return Err(ShapeError::ZeroDimension {
+            what: "feature channels",
+        }
+        .into());
+    }
+    let n = src.len() / channels;
+    for (c, plane) in src.chunks_exact(n.max(1)).enumerate() {
+        for (p, &v) in plane.iter().enumerate() {
+            if let Some(slot) = dst.get_mut(p * channels + c) {
+                *slot = v;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// `job` with these features for its pixels.
@@ -348,11 +392,13 @@ fn with_features<'a>(
     }
 }
 
-/// One source view's FPN features `(F, height / 2, width / 2)`.
+/// One source view's FPN features, `F x height / 2 x width / 2` in `layout`.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct SourceFeatures<'a> {
     /// The features.
     pub features: &'a [f32],
+    /// How they lie (the fast warp reads pixel-major ones; the reference either).
+    pub layout: MapLayout,
     /// Full-resolution height of the view (or window) they were computed on.
     pub height: usize,
     /// Full-resolution width.
@@ -363,6 +409,7 @@ impl SourceFeatures<'_> {
     /// A placeholder for unused slots.
     pub const EMPTY: SourceFeatures<'static> = SourceFeatures {
         features: &[],
+        layout: MapLayout::ChannelFirst,
         height: 0,
         width: 0,
     };
@@ -496,6 +543,7 @@ pub(crate) fn forward_from_features(
         height: 0,
         width: 0,
         homography: &identity,
+        layout: MapLayout::ChannelFirst,
     };
     let mut sources = [placeholder; MAX_VIEWS];
     for ((slot, hom), src) in sources.iter_mut().zip(&homs).zip(job.sources) {
@@ -504,6 +552,7 @@ pub(crate) fn forward_from_features(
             height: src.height / 2,
             width: src.width / 2,
             homography: hom,
+            layout: src.layout,
         };
     }
     let sources = sources.get(..v - 1).ok_or(ShapeError::Overflow)?;

@@ -16,7 +16,7 @@
 //! this moves the depth is measured per tile configuration in docs/memory.md.
 
 use super::drp::RangeScale;
-use super::feature_store::{check_store, copy_rect, view_len};
+use super::feature_store::{check_store, copy_rect, take_rect_channel_first, view_len};
 use super::forward::{
     after_fpn_plan, feature_buffers, forward_from_features, max, FeatureJob, ForwardOutputs,
     SourceFeatures, MAX_VIEWS, SIZE_DIVISOR,
@@ -30,6 +30,7 @@ use crate::blob::ModelConfig;
 use crate::error::{Error, Result, ShapeError, TileError};
 use crate::geometry::{Camera, DepthRange};
 use crate::ops::check_len;
+use crate::ops::sample::MapLayout;
 use crate::profile::{self, Block};
 
 /// Full-resolution source pixels kept around a footprint so that the FPN features inside it
@@ -625,6 +626,7 @@ pub fn run_tile(
             rest = tail;
             *slot = SourceFeatures {
                 features: f,
+                layout: MapLayout::ChannelFirst,
                 height: r.h,
                 width: r.w,
             };
@@ -644,7 +646,7 @@ pub fn run_tile(
 }
 
 /// Run one tile of `scene` on FPN features computed once per view (`store`:
-/// [`super::feature_store::store_len`] floats, every view's `(F, H / 2, W / 2)` map, the
+/// [`super::feature_store::store_len`] floats, every view's pixel-major `(H / 2, W / 2, F)` map, the
 /// reference first) into `out`, with scratch from `arena` (at least
 /// [`tile_plan_on_features`] for `limits`; exactly what this tile's window needs is checked
 /// before any work).
@@ -689,20 +691,13 @@ pub fn run_tile_on_features(
         h: win.h / 2,
     };
     let reference = store.get(..one).ok_or(ShapeError::Overflow)?;
-    copy_rect(
-        reference,
-        (ww / 2, hh / 2),
-        &half_win,
-        ref_feats,
-        (half_win.w, half_win.h),
-        (0, 0),
-        fc,
-    )?;
+    take_rect_channel_first(reference, (ww / 2, hh / 2), &half_win, ref_feats, fc)?;
     let mut sources = [SourceFeatures::EMPTY; MAX_VIEWS - 1];
     for (i, slot) in sources.iter_mut().enumerate().take(views - 1) {
         let start = (i + 1) * one;
         *slot = SourceFeatures {
             features: store.get(start..start + one).ok_or(ShapeError::Overflow)?,
+            layout: MapLayout::PixelMajor,
             height: hh,
             width: ww,
         };

@@ -27,6 +27,28 @@ pub struct MapDims {
     pub width: usize,
 }
 
+/// How a feature map's values lie in its slice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum MapLayout {
+    /// `(C, H, W)`: one plane per channel (the twin's layout, and what the FPN writes).
+    ChannelFirst,
+    /// `(H, W, C)`: each pixel's channels contiguous, so one bilinear tap of every channel is
+    /// one run of vectors (the feature store's layout, read by the warp + correlation).
+    PixelMajor,
+}
+
+impl MapLayout {
+    /// Index of channel `c` at pixel `p` in a map of `channels` channels and `plane` pixels.
+    #[inline(always)]
+    pub const fn index(self, c: usize, p: usize, channels: usize, plane: usize) -> usize {
+        match self {
+            MapLayout::ChannelFirst => c * plane + p,
+            MapLayout::PixelMajor => p * channels + c,
+        }
+    }
+}
+
 /// Shape of a `(C, D, H, W)` volume.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]

@@ -181,6 +181,16 @@ pub(crate) struct GemmDims {
 pub(crate) trait Vectors: Copy {
     /// [`gemm`] after its checks.
     fn gemm_checked(self, a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]);
+
+    /// Eight channels of the warp + correlation, `r[c]` times the four taps' weighted sum
+    /// `w0 t[0][c] + w1 t[1][c] + w2 t[2][c] + w3 t[3][c]` (in tap order, without fusing), so
+    /// every instruction set gives the same bits (the caller sums the lanes in order).
+    #[inline(always)]
+    fn warp_products8(self, r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+        core::array::from_fn(|c| {
+            r[c] * (w[0] * t[0][c] + w[1] * t[1][c] + w[2] * t[2][c] + w[3] * t[3][c])
+        })
+    }
 }
 
 /// `acc[r N + n] = bias[n] + sum_{j < K} a[r S + j] w[j N + n]` for `r < M`, `n < N`, summed

@@ -5,7 +5,7 @@
 #![allow(unsafe_code)]
 
 use super::{GemmDims, VectorTask, Vectors};
-use core::arch::x86_64::{__m256, _mm256_fmadd_ps, _mm256_set1_ps};
+use core::arch::x86_64::{__m256, _mm256_add_ps, _mm256_fmadd_ps, _mm256_mul_ps, _mm256_set1_ps};
 
 /// Lanes of one AVX register of `f32`.
 const L: usize = 8;
@@ -38,6 +38,26 @@ impl Vectors for Avx2Fma {
         // (the token is made nowhere else and tasks do not keep it past `run`). Slices only.
         unsafe { gemm_avx2(a, w, bias, dims, acc) }
     }
+
+    #[inline(always)]
+    fn warp_products8(self, r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+        // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
+        unsafe { warp_products8_avx2(r, t, w) }
+    }
+}
+
+/// [`Vectors::warp_products8`] in one register: multiplies and adds in the portable form's
+/// order, not fused, so the lanes are its bits.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn warp_products8_avx2(r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+    let v = |a: &[f32; 8]| -> __m256 { bytemuck::cast(*a) };
+    let term = |k: usize| _mm256_mul_ps(_mm256_set1_ps(w[k]), v(t[k]));
+    let warped = _mm256_add_ps(
+        _mm256_add_ps(_mm256_add_ps(term(0), term(1)), term(2)),
+        term(3),
+    );
+    bytemuck::cast(_mm256_mul_ps(v(r), warped))
 }
 
 /// [`super::gemm`]: tiles of 4 rows by 16 columns when the columns allow, else 8 by 8 (eight
