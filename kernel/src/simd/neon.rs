@@ -5,7 +5,7 @@
 #![allow(unsafe_code)]
 
 use super::{GemmDims, VectorTask, Vectors};
-use core::arch::aarch64::{float32x4_t, vdupq_n_f32, vfmaq_f32};
+use core::arch::aarch64::{float32x4_t, vaddq_f32, vdupq_n_f32, vfmaq_f32, vmulq_f32};
 
 /// Lanes of one NEON register of `f32`.
 const Q: usize = 4;
@@ -35,6 +35,27 @@ impl Vectors for Neon {
         // SAFETY: as in `run_task`: every aarch64 CPU has NEON. Slices only.
         unsafe { gemm_neon(a, w, bias, dims, acc) }
     }
+
+    #[inline(always)]
+    fn warp_products8(self, r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+        // SAFETY: as in `run_task`: every aarch64 CPU has NEON. Arrays only.
+        unsafe { warp_products8_neon(r, t, w) }
+    }
+}
+
+/// [`Vectors::warp_products8`] in two registers: multiplies and adds in the portable form's
+/// order, not fused, so the lanes are its bits.
+#[target_feature(enable = "neon")]
+#[inline]
+fn warp_products8_neon(r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+    let mut out = [0.0f32; 8];
+    for half in 0..2 {
+        let at = half * Q;
+        let term = |k: usize| vmulq_f32(vdupq_n_f32(w[k]), load4(t[k], at));
+        let warped = vaddq_f32(vaddq_f32(vaddq_f32(term(0), term(1)), term(2)), term(3));
+        store4(&mut out, at, vmulq_f32(load4(r, at), warped));
+    }
+    out
 }
 
 /// [`super::gemm`] in tiles of 8 rows by 8 columns (16 of the 32 vector registers hold
