@@ -5,7 +5,10 @@
 mod common;
 
 use adr_mvs_kernel::error::{Error, ShapeError};
-use adr_mvs_kernel::ops::attention::{attention_scratch_len, channel_attention};
+use adr_mvs_kernel::ops::attention::{
+    attention_scratch_len, channel_attention, channel_attention_with,
+};
+use adr_mvs_kernel::simd::Isa;
 use common::{assert_close, Rng};
 
 const CHANNELS: [usize; 6] = [1, 3, 5, 7, 16, 17];
@@ -264,5 +267,51 @@ fn pick(rng: &mut Rng, right: usize) -> usize {
         right
     } else {
         rng.below(1700)
+    }
+}
+
+#[test]
+fn every_variant_gives_the_reference_bits() {
+    // Exponentials eight at a time: channel counts below, at and past eight, huge and
+    // non-finite inputs in some pixels, garbage scratch.
+    let mut rng = Rng::new(17);
+    for c in [1, 3, 8, 9, 16, 17, 24] {
+        let n = 11;
+        let mut q = rng.vec(c * n, -3.0, 3.0);
+        let k = rng.vec(c * n, -3.0, 3.0);
+        let mut v = rng.vec(c * n, -3.0, 3.0);
+        q[rng.below(c * n)] = 1e20;
+        v[rng.below(c * n)] = f32::NAN;
+        let run = |isa: Isa| {
+            let (mut dif, mut shared) = (vec![0.0; c * n], vec![0.0; c * n]);
+            let mut scratch = garbage(&mut Rng::new(3), attention_scratch_len(c) + 2);
+            channel_attention_with(
+                isa,
+                &q,
+                &k,
+                &v,
+                c,
+                n,
+                &mut dif,
+                Some(&mut shared),
+                &mut scratch,
+            )
+            .unwrap();
+            (dif, shared)
+        };
+        let want = run(Isa::Scalar);
+        for isa in Isa::available() {
+            let got = run(isa);
+            let same = |a: &[f32], b: &[f32]| {
+                a.iter()
+                    .zip(b)
+                    .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
+            };
+            assert!(
+                same(&got.0, &want.0) && same(&got.1, &want.1),
+                "{} C={c}: differs from the reference",
+                isa.name()
+            );
+        }
     }
 }

@@ -6,8 +6,9 @@ mod common;
 use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::ops::softmax::{
     confidence, depth_regression, softmax_depth, softmax_depth_inplace, softmax_regression,
-    Confidence, Hypotheses,
+    softmax_regression_with, Confidence, Hypotheses,
 };
+use adr_mvs_kernel::simd::Isa;
 use common::{assert_close, Rng};
 
 const DEPTHS: [usize; 9] = [1, 2, 3, 5, 7, 16, 17, 32, 48];
@@ -591,5 +592,70 @@ fn pick(rng: &mut Rng, right: usize) -> usize {
         right
     } else {
         rng.below(2600)
+    }
+}
+
+/// Bits equal, or both NaN.
+fn same_bits(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
+}
+
+#[test]
+fn fused_readout_gives_the_same_bits_on_every_variant() {
+    // The variants take their exponentials eight at a time: depths that are not a multiple
+    // of eight, a row of -inf, NaN and huge logits, both confidences, all hypothesis kinds.
+    let mut rng = Rng::new(41);
+    for &d in &DEPTHS {
+        for &n in &PIXELS {
+            let mut x = logits(&mut rng, d, n);
+            if d > 2 {
+                x[rng.below(d * n)] = f32::NEG_INFINITY;
+                x[rng.below(d * n)] = -1e30;
+            }
+            if n > 1 {
+                x[n - 1] = f32::NAN;
+            }
+            let per_pixel = rng.vec(d * n, 1.0, 90.0);
+            let shared = rng.vec(d, 1.0, 90.0);
+            let (start, step) = (rng.vec(n, 1.0, 9.0), rng.vec(n, 0.1, 2.0));
+            let kinds = [
+                Hypotheses::PerPixel(&per_pixel),
+                Hypotheses::Shared(&shared),
+                Hypotheses::Uniform {
+                    start: &start,
+                    step: &step,
+                },
+            ];
+            for hyp in kinds {
+                for conf in [Confidence::MaxProb, Confidence::Sum4] {
+                    let run = |isa: Isa| {
+                        let (mut depth, mut c) = (vec![0.0; n], vec![0.0; n]);
+                        softmax_regression_with(
+                            isa,
+                            &x,
+                            d,
+                            n,
+                            hyp,
+                            &mut depth,
+                            Some((conf, &mut c)),
+                        )
+                        .unwrap();
+                        (depth, c)
+                    };
+                    let want = run(Isa::Scalar);
+                    for isa in Isa::available() {
+                        let got = run(isa);
+                        assert!(
+                            same_bits(&got.0, &want.0) && same_bits(&got.1, &want.1),
+                            "{} D={d} n={n} {conf:?}: differs from the reference",
+                            isa.name()
+                        );
+                    }
+                }
+            }
+        }
     }
 }

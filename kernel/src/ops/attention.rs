@@ -23,6 +23,7 @@
 use super::check_len;
 use crate::error::{Result, ShapeError};
 use crate::math;
+use crate::simd::{run_task, Isa, VectorTask, Vectors};
 
 /// Operator name for registries.
 pub const NAME: &str = "channel_attention";
@@ -51,7 +52,28 @@ pub fn channel_attention(
     c: usize,
     n: usize,
     f_dif: &mut [f32],
-    mut shared: Option<&mut [f32]>,
+    shared: Option<&mut [f32]>,
+    scratch: &mut [f32],
+) -> Result<()> {
+    channel_attention_with(Isa::best(), q, k, v, c, n, f_dif, shared, scratch)
+}
+
+/// [`channel_attention`] on a chosen instruction set: each row's exponentials are taken eight
+/// at a time ([`crate::simd`]'s `exp8`, each lane `libm`'s bits) and summed in the same order,
+/// so every variant gives the same bits.
+///
+/// # Errors
+/// As [`channel_attention`]; `Unsupported` for an instruction set this CPU cannot run.
+#[allow(clippy::too_many_arguments)]
+pub fn channel_attention_with(
+    isa: Isa,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    c: usize,
+    n: usize,
+    f_dif: &mut [f32],
+    shared: Option<&mut [f32]>,
     scratch: &mut [f32],
 ) -> Result<()> {
     if c == 0 {
@@ -80,38 +102,90 @@ pub fn channel_attention(
     }
     let (k_s, rest) = scratch.split_at_mut(c);
     let v_s = &mut rest[..c];
-    let scale = math::rsqrt(c as f32);
+    let task = Attention {
+        q,
+        k,
+        v,
+        c,
+        n,
+        f_dif,
+        shared,
+        k_s,
+        v_s,
+    };
+    run_task(isa, task)
+}
 
-    // All indices below are `ch * n + s` with `ch < c`, `s < n`: in bounds of the validated
-    // `c * n` slices.
-    for s in 0..n {
-        let mut k_max = f32::NEG_INFINITY;
-        let mut k_min = f32::INFINITY;
-        for ch in 0..c {
-            let kv = k[ch * n + s];
-            k_s[ch] = kv;
-            v_s[ch] = v[ch * n + s];
-            // NaN in k makes every logit of the pixel NaN anyway, so skipping it here is fine.
-            k_max = if kv > k_max { kv } else { k_max };
-            k_min = if kv < k_min { kv } else { k_min };
-        }
-        for i in 0..c {
-            let a = q[i * n + s] * scale;
-            let m = if a >= 0.0 { a * k_max } else { a * k_min };
-            let mut sum = 0.0f32;
-            let mut acc = 0.0f32;
-            for (&kj, &vj) in k_s.iter().zip(v_s.iter()) {
-                let e = math::exp(a * kj - m);
-                sum += e;
-                acc += e * vj;
+/// [`channel_attention_with`]'s validated inputs and scratch, as a [`VectorTask`].
+struct Attention<'a, 'o> {
+    q: &'a [f32],
+    k: &'a [f32],
+    v: &'a [f32],
+    c: usize,
+    n: usize,
+    f_dif: &'o mut [f32],
+    shared: Option<&'o mut [f32]>,
+    k_s: &'o mut [f32],
+    v_s: &'o mut [f32],
+}
+
+/// Logits per `exp8` call.
+const EXP_LANES: usize = 8;
+
+impl VectorTask for Attention<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<V: Vectors>(self, vx: V) {
+        let Attention {
+            q,
+            k,
+            v,
+            c,
+            n,
+            f_dif,
+            mut shared,
+            k_s,
+            v_s,
+        } = self;
+        let scale = math::rsqrt(c as f32);
+        // All indices below are `ch * n + s` with `ch < c`, `s < n`: in bounds of the
+        // validated `c * n` slices.
+        for s in 0..n {
+            let mut k_max = f32::NEG_INFINITY;
+            let mut k_min = f32::INFINITY;
+            for ch in 0..c {
+                let kv = k[ch * n + s];
+                k_s[ch] = kv;
+                v_s[ch] = v[ch * n + s];
+                // NaN in k makes every logit of the pixel NaN anyway, so skipping it here is
+                // fine.
+                k_max = if kv > k_max { kv } else { k_max };
+                k_min = if kv < k_min { kv } else { k_min };
             }
-            // sum >= 1 (the maximal logit contributes exp(0) = 1) unless inputs are non-finite.
-            let sh = acc / sum;
-            f_dif[i * n + s] = v_s[i] - sh;
-            if let Some(out) = shared.as_deref_mut() {
-                out[i * n + s] = sh;
+            for i in 0..c {
+                let a = q[i * n + s] * scale;
+                let m = if a >= 0.0 { a * k_max } else { a * k_min };
+                let mut sum = 0.0f32;
+                let mut acc = 0.0f32;
+                for (kc, vc) in k_s.chunks(EXP_LANES).zip(v_s.chunks(EXP_LANES)) {
+                    let mut x = [0.0f32; EXP_LANES];
+                    for (slot, &kj) in x.iter_mut().zip(kc) {
+                        *slot = a * kj - m;
+                    }
+                    for (&e, &vj) in vx.exp8(x).iter().zip(vc) {
+                        sum += e;
+                        acc += e * vj;
+                    }
+                }
+                // sum >= 1 (the maximal logit contributes exp(0) = 1) unless inputs are
+                // non-finite.
+                let sh = acc / sum;
+                f_dif[i * n + s] = v_s[i] - sh;
+                if let Some(out) = shared.as_deref_mut() {
+                    out[i * n + s] = sh;
+                }
             }
         }
     }
-    Ok(())
 }

@@ -47,7 +47,7 @@ mod fast;
 use super::{check_len, checked_product};
 use crate::error::{Error, Result, ShapeError};
 use crate::math;
-use crate::simd::Isa;
+use crate::simd::{Isa, Portable, Vectors};
 use crate::weights::Weights;
 
 /// Neighbours per output pixel (3x3).
@@ -421,7 +421,7 @@ impl<'a> Plan<'a> {
     /// in `(c, ky, kx)` order from its bias (padding taps add `w x 0`); the channels run side
     /// by side, so the loop vectorises across them without changing any sum.
     #[inline(always)]
-    fn offsets(&self, i: usize, j: usize) -> [f32; OFFSET_CHANNELS] {
+    fn offsets<V: Vectors>(&self, v: V, i: usize, j: usize) -> [f32; OFFSET_CHANNELS] {
         let (h, w, s) = (self.p.height, self.p.width, self.p.stride);
         let plane = h * w;
         let mut window = [0.0f32; OFFSET_WINDOW];
@@ -449,15 +449,27 @@ impl<'a> Plan<'a> {
                 *a += wv * v;
             }
         }
-        acc.map(|a| MAX_OFFSET_PX * math::tanh(a))
+        // The tanh eight at a time (each lane `math::tanh`'s bits on every instruction set).
+        let mut out = [0.0f32; OFFSET_CHANNELS];
+        for (o, a) in out.chunks_mut(8).zip(acc.chunks(8)) {
+            let mut lanes = [0.0f32; 8];
+            for (l, &x) in lanes.iter_mut().zip(a) {
+                *l = x;
+            }
+            for (slot, t) in o.iter_mut().zip(v.tanh8(lanes)) {
+                *slot = MAX_OFFSET_PX * t;
+            }
+        }
+        out
     }
 
     /// The nine neighbours of output pixel `(i, j)`; `offsets` also receives the raw
     /// offsets (zeros for GCA). Inlined so it compiles inside the fast path's instruction-set
     /// task.
     #[inline(always)]
-    fn neighbours(
+    fn neighbours<V: Vectors>(
         &self,
+        v: V,
         i: usize,
         j: usize,
         offsets: &mut [f32; OFFSET_CHANNELS],
@@ -467,7 +479,7 @@ impl<'a> Plan<'a> {
         let lv = &self.level;
         let nca = self.p.mode == Aggregation::Nca;
         *offsets = if nca {
-            self.offsets(i, j)
+            self.offsets(v, i, j)
         } else {
             [0.0; OFFSET_CHANNELS]
         };
@@ -571,7 +583,7 @@ pub fn nca_geometry(
     let mut off = [0.0f32; OFFSET_CHANNELS];
     for i in 0..ho {
         for j in 0..wo {
-            let nbs = plan.neighbours(i, j, &mut off);
+            let nbs = plan.neighbours(Portable, i, j, &mut off);
             let at = i * wo + j;
             // ch * plane + at < 18 * plane, k * plane + at < 9 * plane: checked lengths.
             for (ch, &o) in off.iter().enumerate() {
@@ -787,7 +799,7 @@ fn nca_layer(
     let mut off = [0.0f32; OFFSET_CHANNELS];
     for i in 0..ho {
         for j in 0..wo {
-            let nbs = plan.neighbours(i, j, &mut off);
+            let nbs = plan.neighbours(Portable, i, j, &mut off);
             let c_s = level
                 .start
                 .get((p.stride * i) * w + p.stride * j)

@@ -24,6 +24,7 @@
 use super::check_len;
 use crate::error::{Result, ShapeError};
 use crate::math;
+use crate::simd::{run_task, Isa, VectorTask, Vectors};
 
 /// Operator name of [`softmax_depth`] for registries.
 pub const SOFTMAX_NAME: &str = "softmax_depth";
@@ -226,7 +227,25 @@ pub fn softmax_regression(
     n: usize,
     hypotheses: Hypotheses<'_>,
     depth: &mut [f32],
-    mut confidence: Option<(Confidence, &mut [f32])>,
+    confidence: Option<(Confidence, &mut [f32])>,
+) -> Result<()> {
+    softmax_regression_with(Isa::best(), logits, d, n, hypotheses, depth, confidence)
+}
+
+/// [`softmax_regression`] on a chosen instruction set: the exponentials are taken eight
+/// candidates at a time ([`crate::simd`]'s `exp8`, each lane `libm`'s bits) and everything
+/// else is the same scalar code, so every variant gives the same bits.
+///
+/// # Errors
+/// As [`softmax_regression`]; `Unsupported` for an instruction set this CPU cannot run.
+pub fn softmax_regression_with(
+    isa: Isa,
+    logits: &[f32],
+    d: usize,
+    n: usize,
+    hypotheses: Hypotheses<'_>,
+    depth: &mut [f32],
+    confidence: Option<(Confidence, &mut [f32])>,
 ) -> Result<()> {
     let total = volume_len(d, n)?;
     check_len("softmax_regression logits", logits.len(), total)?;
@@ -235,35 +254,81 @@ pub fn softmax_regression(
         check_len("softmax_regression confidence", c.len(), n)?;
     }
     hypotheses.check(d, n, total)?;
-    for (j, out) in depth.iter_mut().enumerate() {
-        let m = pixel_max(logits, d, n, j);
-        let mut sum = Neumaier::default();
-        let mut num = Neumaier::default();
-        let mut idx = Neumaier::default();
-        for l in 0..d {
-            let e = math::exp(logits[l * n + j] - m);
-            sum.add(e);
-            num.add(e * hypotheses.at(l, j, n));
-            idx.add(l as f32 * e);
-        }
-        let sum = sum.value();
-        let inv = 1.0 / sum;
-        *out = num.value() / sum;
-        if let Some((kind, conf)) = confidence.as_mut() {
-            conf[j] = match kind {
-                Confidence::MaxProb => inv,
-                Confidence::Sum4 => {
-                    let (lo, hi) = sum4_window(idx.value() / sum, d);
-                    let mut s = 0.0f32;
-                    for l in lo..=hi {
-                        s += math::exp(logits[l * n + j] - m) * inv;
-                    }
-                    s
+    let task = Readout {
+        logits,
+        d,
+        n,
+        hypotheses,
+        depth,
+        confidence,
+    };
+    run_task(isa, task)
+}
+
+/// [`softmax_regression_with`]'s validated inputs, as a [`VectorTask`].
+struct Readout<'a, 'o> {
+    logits: &'a [f32],
+    d: usize,
+    n: usize,
+    hypotheses: Hypotheses<'a>,
+    depth: &'o mut [f32],
+    confidence: Option<(Confidence, &'o mut [f32])>,
+}
+
+/// Candidates per `exp8` call.
+const EXP_LANES: usize = 8;
+
+impl VectorTask for Readout<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<V: Vectors>(self, v: V) {
+        let Readout {
+            logits,
+            d,
+            n,
+            hypotheses,
+            depth,
+            mut confidence,
+        } = self;
+        // Every index is `l * n + j` with `l < d`, `j < n`: inside the validated volume.
+        for (j, out) in depth.iter_mut().enumerate() {
+            let m = pixel_max(logits, d, n, j);
+            let mut sum = Neumaier::default();
+            let mut num = Neumaier::default();
+            let mut idx = Neumaier::default();
+            for l0 in (0..d).step_by(EXP_LANES) {
+                let lanes = EXP_LANES.min(d - l0);
+                let mut x = [0.0f32; EXP_LANES];
+                for (i, slot) in x.iter_mut().enumerate().take(lanes) {
+                    *slot = logits[(l0 + i) * n + j] - m;
                 }
-            };
+                let e8 = v.exp8(x);
+                for (i, &e) in e8.iter().enumerate().take(lanes) {
+                    let l = l0 + i;
+                    sum.add(e);
+                    num.add(e * hypotheses.at(l, j, n));
+                    idx.add(l as f32 * e);
+                }
+            }
+            let sum = sum.value();
+            let inv = 1.0 / sum;
+            *out = num.value() / sum;
+            if let Some((kind, conf)) = confidence.as_mut() {
+                conf[j] = match kind {
+                    Confidence::MaxProb => inv,
+                    Confidence::Sum4 => {
+                        let (lo, hi) = sum4_window(idx.value() / sum, d);
+                        let mut s = 0.0f32;
+                        for l in lo..=hi {
+                            s += math::exp(logits[l * n + j] - m) * inv;
+                        }
+                        s
+                    }
+                };
+            }
         }
     }
-    Ok(())
 }
 
 /// The inclusive index window `[idx - 1, idx + 2] ∩ [0, d - 1]` of [`Confidence::Sum4`] for

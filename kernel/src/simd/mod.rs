@@ -182,6 +182,21 @@ pub(crate) trait Vectors: Copy {
     /// [`gemm`] after its checks.
     fn gemm_checked(self, a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]);
 
+    /// `e^x` of eight values, each lane [`crate::math::exp`]'s bits (NaN, infinities and
+    /// subnormal results included), so an operator may take its exponentials eight at a time
+    /// without changing any output.
+    #[inline(always)]
+    fn exp8(self, x: [f32; 8]) -> [f32; 8] {
+        x.map(crate::math::exp)
+    }
+
+    /// `tanh x` of eight values, each lane [`crate::math::tanh`]'s bits (as
+    /// [`Vectors::exp8`] for `exp`).
+    #[inline(always)]
+    fn tanh8(self, x: [f32; 8]) -> [f32; 8] {
+        x.map(crate::math::tanh)
+    }
+
     /// Eight channels of the warp + correlation, `r[c]` times the four taps' weighted sum
     /// `w0 t[0][c] + w1 t[1][c] + w2 t[2][c] + w3 t[3][c]` (in tap order, without fusing), so
     /// every instruction set gives the same bits (the caller sums the lanes in order).

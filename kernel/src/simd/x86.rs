@@ -5,7 +5,13 @@
 #![allow(unsafe_code)]
 
 use super::{GemmDims, VectorTask, Vectors};
-use core::arch::x86_64::{__m256, _mm256_add_ps, _mm256_fmadd_ps, _mm256_mul_ps, _mm256_set1_ps};
+use core::arch::x86_64::{
+    __m256, __m256i, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256, _mm256_andnot_si256,
+    _mm256_blendv_ps, _mm256_castps_si256, _mm256_castsi256_ps, _mm256_cmp_ps, _mm256_cmpeq_epi32,
+    _mm256_cmpgt_epi32, _mm256_cvtepi32_ps, _mm256_cvttps_epi32, _mm256_div_ps, _mm256_fmadd_ps,
+    _mm256_mul_ps, _mm256_set1_epi32, _mm256_set1_ps, _mm256_setzero_ps, _mm256_slli_epi32,
+    _mm256_srli_epi32, _mm256_sub_epi32, _mm256_sub_ps, _mm256_xor_si256, _CMP_LT_OQ,
+};
 
 /// Lanes of one AVX register of `f32`.
 const L: usize = 8;
@@ -44,6 +50,228 @@ impl Vectors for Avx2Fma {
         // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
         unsafe { warp_products8_avx2(r, t, w) }
     }
+
+    #[inline(always)]
+    fn tanh8(self, x: [f32; 8]) -> [f32; 8] {
+        // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
+        bytemuck::cast(unsafe { tanh8_avx2(bytemuck::cast(x)) })
+    }
+
+    #[inline(always)]
+    fn exp8(self, x: [f32; 8]) -> [f32; 8] {
+        // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
+        bytemuck::cast(unsafe { exp8_avx2(bytemuck::cast(x)) })
+    }
+}
+
+/// [`Vectors::tanh8`]: the FreeBSD `tanhf` that `libm` ports (through its `expm1f`), every
+/// branch taken in every lane and the lane's own picked at the end, each operation the scalar
+/// one, so each lane is `libm::tanhf`'s bits (checked in this module's test). Only the
+/// `expm1f` branches `tanhf` reaches are built: its argument is `2 |x|` for `0.2554 < |x| <=
+/// 10` (so `k` is 1 to 29) or `-2 |x|` below that (so `k` is 0 or -1).
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn tanh8_avx2(x: __m256) -> __m256 {
+    // `libm`'s constants, by their bit patterns.
+    const LN2_HI: f32 = f32::from_bits(0x3f31_7180);
+    const LN2_LO: f32 = f32::from_bits(0x3717_f7d1);
+    const INV_LN2: f32 = core::f32::consts::LOG2_E;
+    const Q1: f32 = -3.333_321_2e-2;
+    const Q2: f32 = 1.580_717e-3;
+    let int = _mm256_set1_epi32;
+    let f = _mm256_set1_ps;
+    let above = |a: __m256i, b: i32| _mm256_cmpgt_epi32(a, int(b));
+    let pick = |mask: __m256i, yes: __m256, no: __m256| {
+        _mm256_blendv_ps(no, yes, _mm256_castsi256_ps(mask))
+    };
+    let pick_i = |mask: __m256i, yes: __m256i, no: __m256i| {
+        _mm256_castps_si256(pick(
+            mask,
+            _mm256_castsi256_ps(yes),
+            _mm256_castsi256_ps(no),
+        ))
+    };
+    let bits = _mm256_castps_si256(x);
+    let sign_bit = _mm256_and_si256(bits, int(i32::MIN));
+    let w = _mm256_and_si256(bits, int(0x7fff_ffff));
+    let ax = _mm256_castsi256_ps(w);
+    let large = above(w, 0x4120_0000); // |x| > 10 or NaN
+    let upper = above(w, 0x3f0c_9f54); // |x| > log(3) / 2
+    let middle = above(w, 0x3e82_c578); // |x| > log(5/3) / 2
+    let normal = above(w, 0x007f_ffff); // |x| >= 2^-126
+
+    // expm1(y), y = 2|x| above log(5/3) / 2, else -2|x|.
+    let y = pick(
+        middle,
+        _mm256_mul_ps(f(2.0), ax),
+        _mm256_mul_ps(f(-2.0), ax),
+    );
+    let ybits = _mm256_castps_si256(y);
+    let hy = _mm256_and_si256(ybits, int(0x7fff_ffff));
+    let y_neg = _mm256_cmpgt_epi32(int(0), ybits);
+    let reduce = above(hy, 0x3eb1_7218);
+    let near = _mm256_cmpgt_epi32(int(0x3f85_1592), hy);
+    let y_tiny = _mm256_cmpgt_epi32(int(0x3300_0000), hy);
+    // k = +-1 just above 0.5 ln2, round(y / ln2) beyond, 0 below.
+    let k_round = _mm256_cvttps_epi32(_mm256_add_ps(
+        _mm256_mul_ps(f(INV_LN2), y),
+        pick(y_neg, f(-0.5), f(0.5)),
+    ));
+    let k_one = pick_i(y_neg, int(-1), int(1));
+    let k = pick_i(reduce, pick_i(near, k_one, k_round), int(0));
+    let kf = _mm256_cvtepi32_ps(k);
+    // Near: hi = y -+ LN2_HI, lo = +-LN2_LO (kf = +-1 gives these exactly).
+    let hi = pick(
+        near,
+        pick(
+            y_neg,
+            _mm256_add_ps(y, f(LN2_HI)),
+            _mm256_sub_ps(y, f(LN2_HI)),
+        ),
+        _mm256_sub_ps(y, _mm256_mul_ps(kf, f(LN2_HI))),
+    );
+    let lo = pick(
+        near,
+        pick(y_neg, f(-LN2_LO), f(LN2_LO)),
+        _mm256_mul_ps(kf, f(LN2_LO)),
+    );
+    let xr = _mm256_sub_ps(hi, lo);
+    let c_red = _mm256_sub_ps(_mm256_sub_ps(hi, xr), lo);
+    let xr = pick(reduce, xr, y);
+    let c = pick(reduce, c_red, _mm256_setzero_ps());
+    let hfx = _mm256_mul_ps(f(0.5), xr);
+    let hxs = _mm256_mul_ps(xr, hfx);
+    let r1 = _mm256_add_ps(
+        f(1.0),
+        _mm256_mul_ps(hxs, _mm256_add_ps(f(Q1), _mm256_mul_ps(hxs, f(Q2)))),
+    );
+    let t = _mm256_sub_ps(f(3.0), _mm256_mul_ps(r1, hfx));
+    let e = _mm256_mul_ps(
+        hxs,
+        _mm256_div_ps(
+            _mm256_sub_ps(r1, t),
+            _mm256_sub_ps(f(6.0), _mm256_mul_ps(xr, t)),
+        ),
+    );
+    let k_zero = _mm256_sub_ps(xr, _mm256_sub_ps(_mm256_mul_ps(xr, e), hxs));
+    let e = _mm256_sub_ps(
+        _mm256_sub_ps(_mm256_mul_ps(xr, _mm256_sub_ps(e, c)), c),
+        hxs,
+    );
+    let k_minus = _mm256_sub_ps(_mm256_mul_ps(f(0.5), _mm256_sub_ps(xr, e)), f(0.5));
+    let below_quarter = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(xr, f(-0.25)));
+    let k_plus = pick(
+        below_quarter,
+        _mm256_mul_ps(f(-2.0), _mm256_sub_ps(e, _mm256_add_ps(xr, f(0.5)))),
+        _mm256_add_ps(f(1.0), _mm256_mul_ps(f(2.0), _mm256_sub_ps(xr, e))),
+    );
+    // k in 2..=29 here: 2^k and 2^-k are normal.
+    let twopk = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(k, int(0x7f))));
+    let uf = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_sub_epi32(int(0x7f), k)));
+    let k_small = _mm256_mul_ps(
+        _mm256_add_ps(_mm256_sub_ps(xr, e), _mm256_sub_ps(f(1.0), uf)),
+        twopk,
+    );
+    let k_big = _mm256_mul_ps(
+        _mm256_add_ps(_mm256_sub_ps(xr, _mm256_add_ps(e, uf)), f(1.0)),
+        twopk,
+    );
+    let k_many = pick(_mm256_cmpgt_epi32(int(23), k), k_small, k_big);
+    let is = |v: i32| _mm256_cmpeq_epi32(k, int(v));
+    let em1 = pick(
+        is(0),
+        k_zero,
+        pick(is(-1), k_minus, pick(is(1), k_plus, k_many)),
+    );
+    let em1 = pick(y_tiny, y, em1);
+
+    // tanh from expm1, by range.
+    let two = f(2.0);
+    let t_upper = _mm256_sub_ps(f(1.0), _mm256_div_ps(two, _mm256_add_ps(em1, two)));
+    let t_mid = _mm256_div_ps(em1, _mm256_add_ps(em1, two));
+    let t_low = _mm256_div_ps(
+        _mm256_castsi256_ps(_mm256_xor_si256(_mm256_castps_si256(em1), int(i32::MIN))),
+        _mm256_add_ps(em1, two),
+    );
+    let t_large = _mm256_add_ps(f(1.0), _mm256_div_ps(_mm256_setzero_ps(), ax));
+    let tt = pick(
+        large,
+        t_large,
+        pick(upper, t_upper, pick(middle, t_mid, pick(normal, t_low, ax))),
+    );
+    _mm256_castsi256_ps(_mm256_xor_si256(_mm256_castps_si256(tt), sign_bit))
+}
+
+/// [`Vectors::exp8`]: the FreeBSD `expf` that `libm` ports, every branch taken in every lane
+/// and the lane's own picked at the end, each operation the scalar one (no fusing), so each
+/// lane is `libm::expf`'s bits (checked over a sweep of bit patterns in this module's test).
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn exp8_avx2(x: __m256) -> __m256 {
+    // `libm`'s constants, by their bit patterns.
+    const LN2_HI: f32 = f32::from_bits(0x3f31_7200);
+    const LN2_LO: f32 = f32::from_bits(0x35bf_be8e);
+    const INV_LN2: f32 = core::f32::consts::LOG2_E;
+    const P1: f32 = 1.666_662_5e-1;
+    const P2: f32 = -2.766_733_3e-3;
+    let int = _mm256_set1_epi32;
+    let f = _mm256_set1_ps;
+    // `a > b` on the magnitudes' bit patterns (both below 2^31, so the signed compare is it).
+    let above = |a: __m256i, b: i32| _mm256_cmpgt_epi32(a, int(b));
+    let pick = |mask: __m256i, yes: __m256, no: __m256| {
+        _mm256_blendv_ps(no, yes, _mm256_castsi256_ps(mask))
+    };
+    let bits = _mm256_castps_si256(x);
+    let hx = _mm256_and_si256(bits, int(0x7fff_ffff));
+    let sign = _mm256_srli_epi32::<31>(bits);
+    let negative = _mm256_cmpgt_epi32(sign, int(0));
+    let is_nan = above(hx, 0x7f80_0000);
+    // x >= 88.722839: overflow (x * 2^127); x <= -103.972084: 0.
+    let overflow = _mm256_andnot_si256(negative, above(hx, 0x42b1_7217));
+    let underflow = _mm256_and_si256(negative, above(hx, 0x42cf_f1b4));
+    // |x| <= 2^-14: 1 + x.
+    let tiny = _mm256_cmpgt_epi32(int(0x3900_0001), hx);
+    // k: round(x / ln2) above 1.5 ln2, +-1 above 0.5 ln2, else 0.
+    let big = above(hx, 0x3f85_1592);
+    let mid = above(hx, 0x3eb1_7218);
+    let half = pick(negative, f(-0.5), f(0.5));
+    let k_big = _mm256_cvttps_epi32(_mm256_add_ps(_mm256_mul_ps(f(INV_LN2), x), half));
+    let k_mid = _mm256_sub_epi32(int(1), _mm256_add_epi32(sign, sign));
+    let k = _mm256_castps_si256(pick(
+        big,
+        _mm256_castsi256_ps(k_big),
+        pick(mid, _mm256_castsi256_ps(k_mid), _mm256_castsi256_ps(int(0))),
+    ));
+    let kf = _mm256_cvtepi32_ps(k);
+    // With k = 0 these give hi = x, lo = 0 and r = x exactly, the scalar branch's values.
+    let hi = _mm256_sub_ps(x, _mm256_mul_ps(kf, f(LN2_HI)));
+    let lo = _mm256_mul_ps(kf, f(LN2_LO));
+    let r = _mm256_sub_ps(hi, lo);
+    let rr = _mm256_mul_ps(r, r);
+    let c = _mm256_sub_ps(
+        r,
+        _mm256_mul_ps(rr, _mm256_add_ps(f(P1), _mm256_mul_ps(rr, f(P2)))),
+    );
+    let t = _mm256_div_ps(_mm256_mul_ps(r, c), _mm256_sub_ps(f(2.0), c));
+    let y = _mm256_add_ps(f(1.0), _mm256_add_ps(_mm256_sub_ps(t, lo), hi));
+    // scalbn(y, k): pre-scale by 2^127 above k = 127, by 2^-102 below k = -126 (one step is
+    // enough for the k a finite, non-flushed x gives), then multiply by 2^k.
+    let k_high = above(k, 127);
+    let k_low = _mm256_cmpgt_epi32(int(-126), k);
+    let y = pick(k_high, _mm256_mul_ps(y, f(f32::from_bits(0x7f00_0000))), y);
+    let k = _mm256_sub_epi32(k, _mm256_and_si256(k_high, int(127)));
+    let y = pick(k_low, _mm256_mul_ps(y, f(f32::from_bits(0x0c80_0000))), y);
+    let k = _mm256_add_epi32(k, _mm256_and_si256(k_low, int(102)));
+    let scale = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(k, int(127))));
+    let scaled = _mm256_mul_ps(y, scale);
+    let result = pick(tiny, _mm256_add_ps(f(1.0), x), scaled);
+    let result = pick(underflow, _mm256_setzero_ps(), result);
+    let result = pick(
+        overflow,
+        _mm256_mul_ps(x, f(f32::from_bits(0x7f00_0000))),
+        result,
+    );
+    pick(is_nan, x, result)
 }
 
 /// [`Vectors::warp_products8`] in one register: multiplies and adds in the portable form's
@@ -141,3 +369,94 @@ fn store8(acc: &mut [f32], at: usize, v: __m256) {
 }
 
 const _: () = assert!(super::GEMM_ROW_BLOCK.is_multiple_of(8) && super::GEMM_COL_BLOCK == L);
+
+#[cfg(all(test, feature = "std"))]
+mod tests {
+    use super::{exp8_avx2, tanh8_avx2};
+    use core::arch::x86_64::__m256;
+
+    /// `tanh8_avx2` is `libm::tanhf` to the bit over every 97th bit pattern and the range
+    /// thresholds of both `tanhf` and the `expm1f` it calls.
+    #[test]
+    fn tanh8_is_libm_tanhf_to_the_bit() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return;
+        }
+        let edges = [
+            0x4120_0000u32,
+            0x3f0c_9f54,
+            0x3e82_c578,
+            0x0080_0000,
+            // |x| where 2|x| crosses expm1f's thresholds (0.5 ln2, 1.5 ln2, 2^-25, k = 23).
+            0x3e31_7218,
+            0x3f05_1592,
+            0x3280_0000,
+            0x40ff_0000,
+            0x7f80_0000,
+        ];
+        check(edges, tanh8_avx2, libm::tanhf, "tanh");
+    }
+
+    /// Every 97th bit pattern, and three patterns around each edge with both signs, through
+    /// `fast` eight at a time against `scalar`, to the bit.
+    fn check<const N: usize>(
+        edges: [u32; N],
+        fast: unsafe fn(__m256) -> __m256,
+        scalar: fn(f32) -> f32,
+        name: &str,
+    ) {
+        let mut values: Vec<u32> = (0..=u32::MAX / 97).map(|i| i * 97).collect();
+        for e in edges {
+            for d in 0..3u32 {
+                for v in [e - 1 + d, (e - 1 + d) | 0x8000_0000] {
+                    values.push(v);
+                }
+            }
+        }
+        let mut bad = 0usize;
+        for chunk in values.chunks(8) {
+            let mut lanes = [0.0f32; 8];
+            for (l, &b) in lanes.iter_mut().zip(chunk) {
+                *l = f32::from_bits(b);
+            }
+            // SAFETY: the callers checked that the CPU has AVX2 and FMA.
+            let got: [f32; 8] = bytemuck::cast(unsafe { fast(bytemuck::cast(lanes)) });
+            for (&x, &g) in lanes.iter().zip(&got).take(chunk.len()) {
+                let want = scalar(x);
+                let same = g.to_bits() == want.to_bits() || (g.is_nan() && want.is_nan());
+                if !same {
+                    if bad < 5 {
+                        eprintln!("{name}({x:e} = {:#x}) = {g:e}, libm {want:e}", x.to_bits());
+                    }
+                    bad += 1;
+                }
+            }
+        }
+        assert_eq!(
+            bad,
+            0,
+            "{name}: {bad} of {} values differ from libm",
+            values.len()
+        );
+    }
+
+    /// `exp8_avx2` is `libm::expf` to the bit over a sweep of every 97th bit pattern (both
+    /// signs, NaN, infinities, the overflow, underflow and tiny thresholds and subnormal
+    /// results), plus the thresholds themselves and their neighbours.
+    #[test]
+    fn exp8_is_libm_expf_to_the_bit() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return;
+        }
+        let edges = [
+            0x42b1_7218u32,
+            0x42ae_ac50,
+            0x42cf_f1b5,
+            0x3900_0000,
+            0x3eb1_7218,
+            0x3f85_1592,
+            0x7f80_0000,
+        ];
+        check(edges, exp8_avx2, libm::expf, "exp");
+    }
+}

@@ -224,7 +224,7 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
     let mut off = [0.0f32; super::OFFSET_CHANNELS];
     for i in 0..ho {
         for j in 0..wo {
-            let nbs = plan.neighbours(i, j, &mut off);
+            let nbs = plan.neighbours(v, i, j, &mut off);
             let centre = (p.stride * i) * w + p.stride * j;
             let c_s = level.start.get(centre).copied().unwrap_or(0.0);
             let c_t = level.step.get(centre).copied().unwrap_or(0.0);
