@@ -613,7 +613,7 @@ pub fn max_pixels() -> usize {
 }
 
 /// A size limit: the positive number in environment variable `var`, else `default`.
-pub(crate) fn limit_from_env(var: &str, default: usize) -> usize {
+pub fn limit_from_env(var: &str, default: usize) -> usize {
     std::env::var(var)
         .ok()
         .and_then(|v| v.trim().parse::<usize>().ok())

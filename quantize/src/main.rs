@@ -6,8 +6,10 @@
 //! `--data`) a depth change above `--max-mae-delta-cm` / `--max-p99-delta-cm`; `convert
 //! --keep-auto` could not meet its budget even with every layer kept.
 
-use adr_mvs_host_sim::dataset::{Dataset, Sample};
-use adr_mvs_host_sim::tiling::{default_threads, ModelBlob, Stitched, TileConfig};
+use adr_mvs_host_sim::dataset::{limit_from_env, read_bounded, Dataset, Sample};
+use adr_mvs_host_sim::tiling::{
+    default_threads, ModelBlob, Stitched, TileConfig, DEFAULT_MAX_BLOB_BYTES, MAX_BLOB_ENV,
+};
 use adr_mvs_kernel::blob::{Blob, MAGIC};
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_quantize::aligned::AlignedBytes;
@@ -237,8 +239,12 @@ struct DataArgs {
 /// A failure: its one-line message and exit code.
 struct Failure(String, u8);
 
+/// A model file (an export or a blob), read through `adr-mvs`'s bound on weight files (1 GiB,
+/// `ADR_MVS_MAX_BLOB_BYTES`), so an endless or huge input is an error, not memory until the
+/// process aborts.
 fn read(path: &Path) -> Result<Vec<u8>, Failure> {
-    std::fs::read(path).map_err(|e| Failure(format!("{}: {e}", path.display()), 1))
+    let limit = limit_from_env(MAX_BLOB_ENV, DEFAULT_MAX_BLOB_BYTES);
+    read_bounded(path, limit, MAX_BLOB_ENV, "a model file").map_err(|e| Failure(e.to_string(), 1))
 }
 
 fn read_blob(path: &Path) -> Result<AlignedBytes, Failure> {

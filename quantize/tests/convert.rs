@@ -568,6 +568,48 @@ fn cli_convert_inspect_check() {
 }
 
 #[test]
+fn an_endless_or_oversized_model_file_is_an_error_not_memory() {
+    // /dev/zero never ends: read through the bound, it is refused after 1 GiB + 1 byte, or at
+    // once with a lower bound.
+    let out = Command::new(env!("CARGO_BIN_EXE_quantize"))
+        .args(["inspect", "--blob", "/dev/zero"])
+        .env("ADR_MVS_MAX_BLOB_BYTES", "4096")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("/dev/zero")
+            && stderr.contains("4096")
+            && stderr.contains("ADR_MVS_MAX_BLOB_BYTES"),
+        "{stderr}"
+    );
+    // A regular file over the bound is refused on its length, before it is read.
+    let big = tmp("big.safetensors");
+    std::fs::write(&big, vec![0u8; 8192]).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_quantize"))
+        .args([
+            "convert",
+            "--in",
+            big.to_str().unwrap(),
+            "--dtype",
+            "f16",
+            "--out",
+        ])
+        .arg(tmp("big.blob"))
+        .env("ADR_MVS_MAX_BLOB_BYTES", "4096")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("8192") && stderr.contains("above the limit"),
+        "{stderr}"
+    );
+    assert!(!tmp("big.blob").exists(), "nothing written");
+}
+
+#[test]
 fn cli_errors_are_one_line_with_non_zero_exit() {
     let missing = tmp("does-not-exist.safetensors");
     let out = tmp("never.blob");
