@@ -352,7 +352,7 @@ pub fn forward(
 }
 
 /// `src` `(channels, n)` as `dst` `(n, channels)` (both `channels n` long).
-pub(crate) fn to_pixel_major(src: &[f32], channels: usize, dst: &mut [f32]) -> Result<()> {
+fn to_pixel_major(src: &[f32], channels: usize, dst: &mut [f32]) -> Result<()> {
     check_len("pixel-major map", dst.len(), src.len())?;
     if channels == 0 || !src.len().is_multiple_of(channels) {
         return Err(ShapeError::ZeroDimension {
