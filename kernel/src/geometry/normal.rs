@@ -134,21 +134,33 @@ pub fn depth_to_normal(
     Ok(())
 }
 
+/// Taps per axis of the neighbourhood.
+const TAPS: usize = (2 * TAP_RADIUS + 1) as usize;
+
 /// The intrinsics in f64, for the fit.
 struct Camera64 {
     fx: f64,
     fy: f64,
     cx: f64,
     cy: f64,
+    /// `dx / fx` for each tap's pixel offset `dx` (the same quotients the fit would divide out
+    /// per tap and pixel, computed once).
+    tap_x: [f64; TAPS],
+    /// `dy / fy` likewise.
+    tap_y: [f64; TAPS],
 }
 
 impl Camera64 {
     fn new(k: &Intrinsics) -> Self {
+        let (fx, fy) = (f64::from(k.fx()), f64::from(k.fy()));
+        let offset = |t: usize| ((t as isize - TAP_RADIUS) * DILATION) as f64;
         Self {
-            fx: f64::from(k.fx()),
-            fy: f64::from(k.fy()),
+            fx,
+            fy,
             cx: f64::from(k.cx()),
             cy: f64::from(k.cy()),
+            tap_x: core::array::from_fn(|t| offset(t) / fx),
+            tap_y: core::array::from_fn(|t| offset(t) / fy),
         }
     }
 
@@ -174,9 +186,9 @@ fn pixel_normal(
 ) -> Option<[f64; 3]> {
     // Pass 1: A^T 1 in the frame sheared by the centre ray, s' = T_c A^T 1.
     let (mut sx, mut sy, mut sz) = (0.0f64, 0.0, 0.0);
-    for_each_point(depth, height, width, x, y, |dx, dy, d| {
-        sx += d * (dx / cam.fx);
-        sy += d * (dy / cam.fy);
+    for_each_point(depth, height, width, x, y, |ix, iy, d| {
+        sx += d * cam.tap_x[ix];
+        sy += d * cam.tap_y[iy];
         sz += d;
     });
     let (a, b) = cam.ray(x, y);
@@ -193,9 +205,9 @@ fn pixel_normal(
     };
     let (mut mxx, mut mxy, mut mxz, mut myy, mut myz, mut mzz) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
     let (mut tx, mut ty) = (0.0f64, 0.0);
-    for_each_point(depth, height, width, x, y, |dx, dy, d| {
-        let px = d * (dx / cam.fx - alpha);
-        let py = d * (dy / cam.fy - beta);
+    for_each_point(depth, height, width, x, y, |ix, iy, d| {
+        let px = d * (cam.tap_x[ix] - alpha);
+        let py = d * (cam.tap_y[iy] - beta);
         mxx += px * px;
         mxy += px * py;
         mxz += px * d;
@@ -242,9 +254,10 @@ fn pixel_normal(
     }
 }
 
-/// Call `f(dx, dy, depth)` (in f64) for every in-bounds, nonzero-depth tap of the 5x5 dilation-2
-/// neighbourhood of `(x, y)`, with the tap's pixel offsets. Zero depths are skipped because
-/// zero points add nothing to any sum (exactly like the reference's zero padding).
+/// Call `f(tx, ty, depth)` for every in-bounds, nonzero-depth tap of the 5x5 dilation-2
+/// neighbourhood of `(x, y)`, with the tap's indices (`0..TAPS` per axis, the pixel offset
+/// `(t - TAP_RADIUS) DILATION`) and its depth in f64. Zero depths are skipped because zero
+/// points add nothing to any sum (exactly like the reference's zero padding).
 #[inline(always)]
 fn for_each_point(
     depth: &[f32],
@@ -252,24 +265,22 @@ fn for_each_point(
     width: usize,
     x: usize,
     y: usize,
-    mut f: impl FnMut(f64, f64, f64),
+    mut f: impl FnMut(usize, usize, f64),
 ) {
-    for ty in -TAP_RADIUS..=TAP_RADIUS {
-        let dy = ty * DILATION;
-        let row = y as isize + dy;
+    for ty in 0..TAPS {
+        let row = y as isize + (ty as isize - TAP_RADIUS) * DILATION;
         if row < 0 || row >= height as isize {
             continue;
         }
-        for tx in -TAP_RADIUS..=TAP_RADIUS {
-            let dx = tx * DILATION;
-            let col = x as isize + dx;
+        for tx in 0..TAPS {
+            let col = x as isize + (tx as isize - TAP_RADIUS) * DILATION;
             if col < 0 || col >= width as isize {
                 continue;
             }
             // In bounds: 0 <= row < height, 0 <= col < width, depth.len() == height * width.
             let d = depth[row as usize * width + col as usize];
             if d != 0.0 {
-                f(dx as f64, dy as f64, f64::from(d));
+                f(tx, ty, f64::from(d));
             }
         }
     }
