@@ -16,22 +16,12 @@ use adr_mvs_kernel::ops::nca::{
 };
 use adr_mvs_kernel::simd::Isa;
 use adr_mvs_kernel::weights::Weights;
+mod common;
+
+use common::values;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::hint::black_box;
 use std::time::Duration;
-
-/// Deterministic pseudo-random values in [lo, hi).
-fn values(n: usize, seed: u32, lo: f32, hi: f32) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(0x9E37_79B9) | 1;
-    (0..n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            lo + (hi - lo) * ((s >> 8) as f32 / (1u32 << 24) as f32)
-        })
-        .collect()
-}
 
 /// Fused multiply-adds per call of [`fma_chains`]: iterations x chains x lanes.
 #[cfg(target_arch = "x86_64")]

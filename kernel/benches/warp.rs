@@ -9,22 +9,12 @@ use adr_mvs_kernel::geometry::{Camera, Intrinsics, PairHomography};
 use adr_mvs_kernel::net::cost::{warp_similarity, Candidates, Source};
 use adr_mvs_kernel::ops::sample::{MapDims, MapLayout};
 use adr_mvs_kernel::simd::Isa;
+mod common;
+
+use common::values;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::hint::black_box;
 use std::time::Duration;
-
-/// Deterministic pseudo-random values in [lo, hi).
-fn values(n: usize, seed: u32, lo: f32, hi: f32) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(0x9E37_79B9) | 1;
-    (0..n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            lo + (hi - lo) * ((s >> 8) as f32 / (1u32 << 24) as f32)
-        })
-        .collect()
-}
 
 fn warp(c: &mut Criterion) {
     let (ch, h, w, d) = (8usize, 192usize, 384usize, 48usize);

@@ -1,7 +1,7 @@
 //! The warp + correlation on every SIMD variant (`net::cost::warp_similarity` with a
 //! pixel-major source) against the reference loop (`net::cost::similarity`, channel-first,
-//! itself checked against the twin by `tests/golden_net.rs`): channel counts with and without
-//! a fixed-size copy, awkward map sizes, a source larger than the reference, candidates that
+//! itself checked against the twin by `tests/golden_net.rs`): channel counts the fast path
+//! takes and ones it leaves to the reference loop, awkward map sizes, a source larger than the reference, candidates that
 //! land outside the source or behind its camera, NaN features, garbage scratch. Both layouts
 //! sum in the same order, so every variant must give the reference's bits.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -131,7 +131,7 @@ fn run_case(case: &Case, seed: u64) -> (usize, usize) {
 #[test]
 fn every_variant_gives_the_reference_bits_on_a_pixel_major_source() {
     let cases = [
-        // The fixed-size copies: 4, 8 (the edge model), 16, 32.
+        // The fast path's counts: 8 (the edge model), 16, 32.
         Case {
             c: 8,
             dims: (6, 10),
@@ -156,7 +156,7 @@ fn every_variant_gives_the_reference_bits_on_a_pixel_major_source() {
             source: (4, 4),
             depth: 2,
         },
-        // Counts without one: 1, 3, 20.
+        // Counts that stay on the reference loop (in the pixel-major layout): 1, 3, 4, 20.
         Case {
             c: 1,
             dims: (7, 3),

@@ -137,8 +137,8 @@ pub fn similarity(
 
 /// [`similarity`] of a [`Source`] in either layout on `isa`: [`Isa::Scalar`] (and any
 /// channel-first source) runs the reference loop, whose sums are the same in both layouts;
-/// the other variants run the fast path on a pixel-major source (`warp.rs`), whose
-/// sums are in the same order too, so every variant gives the same bits.
+/// the other variants run the fast path on a pixel-major source of 8, 16, 24 or 32 channels
+/// (`warp.rs`), whose sums are in the same order too, so every variant gives the same bits.
 ///
 /// # Errors
 /// As [`similarity`]; `Unsupported` for an instruction set this CPU cannot run.
@@ -174,7 +174,7 @@ pub fn warp_similarity(
         .get_mut(..c)
         .ok_or(ShapeError::ScratchTooSmall { need: c, have })?;
     let isa = isa.checked()?;
-    if isa != Isa::Scalar && source.layout == MapLayout::PixelMajor {
+    if isa != Isa::Scalar && source.layout == MapLayout::PixelMajor && warp::handles(c) {
         let job = warp::Warp {
             reference,
             dims,
@@ -182,7 +182,7 @@ pub fn warp_similarity(
             candidates,
             depth,
         };
-        return warp::run(isa, &job, ref_px, similarity);
+        return warp::run(isa, &job, similarity);
     }
     let Candidates {
         offsets: candidates,

@@ -19,6 +19,9 @@ pub struct LinearTaps {
     pub taps: [Option<(usize, f32)>; 2],
 }
 
+/// Sample counts up to this take [`crate::math::floor_small`] (exact for `|t| < 2^22`).
+const FLOAT_FLOOR_LIMIT: usize = 1 << 22;
+
 impl LinearTaps {
     /// No tap: the position is out of range (or not finite), the value is 0.
     pub const NONE: LinearTaps = LinearTaps { taps: [None, None] };
@@ -31,7 +34,13 @@ impl LinearTaps {
         if !(t > -1.0 && t < n as f32) {
             return Self::NONE;
         }
-        let f = libm::floorf(t);
+        // The float-only floor is exact below 2^22 and inlines into vectorised callers (the
+        // warp's fast path); `floorf` is a call. Both give the same value.
+        let f = if n <= FLOAT_FLOOR_LIMIT {
+            crate::math::floor_small(t)
+        } else {
+            libm::floorf(t)
+        };
         let w = t - f;
         // f is in [-1, n]: the cast is exact and cannot saturate.
         let i0 = f as isize;

@@ -64,6 +64,21 @@ impl Vectors for Avx2Fma {
     }
 }
 
+/// `a > b` lane by lane on bit patterns below 2^31 (float magnitudes), where the signed
+/// compare is the unsigned one: the branch conditions of the `libm` ports below.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn above(a: __m256i, b: i32) -> __m256i {
+    _mm256_cmpgt_epi32(a, _mm256_set1_epi32(b))
+}
+
+/// `yes` where `mask`'s lane is all ones, else `no`: a branch taken per lane.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn pick(mask: __m256i, yes: __m256, no: __m256) -> __m256 {
+    _mm256_blendv_ps(no, yes, _mm256_castsi256_ps(mask))
+}
+
 /// [`Vectors::tanh8`]: the FreeBSD `tanhf` that `libm` ports (through its `expm1f`), every
 /// branch taken in every lane and the lane's own picked at the end, each operation the scalar
 /// one, so each lane is `libm::tanhf`'s bits (checked in this module's test). Only the
@@ -80,10 +95,6 @@ fn tanh8_avx2(x: __m256) -> __m256 {
     const Q2: f32 = 1.580_717e-3;
     let int = _mm256_set1_epi32;
     let f = _mm256_set1_ps;
-    let above = |a: __m256i, b: i32| _mm256_cmpgt_epi32(a, int(b));
-    let pick = |mask: __m256i, yes: __m256, no: __m256| {
-        _mm256_blendv_ps(no, yes, _mm256_castsi256_ps(mask))
-    };
     let pick_i = |mask: __m256i, yes: __m256i, no: __m256i| {
         _mm256_castps_si256(pick(
             mask,
@@ -216,11 +227,6 @@ fn exp8_avx2(x: __m256) -> __m256 {
     const P2: f32 = -2.766_733_3e-3;
     let int = _mm256_set1_epi32;
     let f = _mm256_set1_ps;
-    // `a > b` on the magnitudes' bit patterns (both below 2^31, so the signed compare is it).
-    let above = |a: __m256i, b: i32| _mm256_cmpgt_epi32(a, int(b));
-    let pick = |mask: __m256i, yes: __m256, no: __m256| {
-        _mm256_blendv_ps(no, yes, _mm256_castsi256_ps(mask))
-    };
     let bits = _mm256_castps_si256(x);
     let hx = _mm256_and_si256(bits, int(0x7fff_ffff));
     let sign = _mm256_srli_epi32::<31>(bits);

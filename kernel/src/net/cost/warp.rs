@@ -4,8 +4,8 @@
 //! The reference loop reads each of a tap's `C` channels from its own plane (`4 C` scattered
 //! loads per candidate); here a tap's channels are one contiguous run, so the warped vector
 //! is four runs of vector multiply-adds and its product with the reference pixel's channels
-//! one more ([`Vectors::warp_products8`], eight channels a register). Channel counts that are
-//! not a multiple of eight (none the network uses) take a scalar loop.
+//! one more ([`Vectors::warp_products8`], eight channels a register). Other channel counts
+//! (none the network uses) stay on the reference loop, which reads either layout.
 //!
 //! Sums keep the reference's order (the taps in order per channel, then the channels
 //! ascending from 0), so every variant gives the reference's bits.
@@ -31,20 +31,24 @@ pub(super) struct Warp<'a> {
     pub(super) depth: usize,
 }
 
-/// Run `job` on `isa` into `out` (`(depth, h, w)`), `ref_px` (`C` floats) as scratch for
-/// the channel counts without a fixed-size copy.
+/// Whether the fast path takes `channels` (whole registers of eight, up to 32); the
+/// reference loop takes any other count, in either layout.
+pub(super) const fn handles(channels: usize) -> bool {
+    matches!(channels, 8 | 16 | 24 | 32)
+}
+
+/// Run `job` on `isa` into `out` (`(depth, h, w)`); the caller checked [`handles`].
 ///
 /// # Errors
-/// `Unsupported` if this CPU cannot run `isa`; `Overflow` if a slice is shorter than the
-/// caller's checks promised.
-pub(super) fn run(isa: Isa, job: &Warp<'_>, ref_px: &mut [f32], out: &mut [f32]) -> Result<()> {
-    run_task(isa, WarpTask { job, ref_px, out })?
+/// `Unsupported` if this CPU cannot run `isa` or the channel count is not one [`handles`];
+/// `Overflow` if a slice is shorter than the caller's checks promised.
+pub(super) fn run(isa: Isa, job: &Warp<'_>, out: &mut [f32]) -> Result<()> {
+    run_task(isa, WarpTask { job, out })?
 }
 
 /// One call as a [`VectorTask`].
 struct WarpTask<'j, 'a> {
     job: &'j Warp<'a>,
-    ref_px: &'j mut [f32],
     out: &'j mut [f32],
 }
 
@@ -53,66 +57,27 @@ impl VectorTask for WarpTask<'_, '_> {
 
     #[inline(always)]
     fn run<V: Vectors>(self, v: V) -> Result<()> {
-        let WarpTask { job, ref_px, out } = self;
+        let WarpTask { job, out } = self;
         match job.dims.channels {
             8 => warp_fixed::<V, 1>(v, job, out),
             16 => warp_fixed::<V, 2>(v, job, out),
             24 => warp_fixed::<V, 3>(v, job, out),
             32 => warp_fixed::<V, 4>(v, job, out),
-            _ => warp_any(job, ref_px, out),
+            other => Err(ShapeError::Unsupported {
+                what: "channels of the fast warp (8, 16, 24 or 32)",
+                got: other,
+            }
+            .into()),
         }
     }
 }
 
-/// Map sides up to this use the float-only floor of [`axis_taps`], exact below `2^22`.
-const FAST_FLOOR_SIDE: usize = 1 << 22;
-
-/// [`dense_bilinear_taps`] to the bit (the same taps, weights and products; a missing tap is
-/// index 0, weight 0), with the floor computed in float arithmetic (`math::floor_small`, exact
-/// on these values) instead of a call to `floorf`, which the instruction-set task cannot
-/// inline. Indices are clamped into the map as well (the taps are inside it already).
+/// [`dense_bilinear_taps`] with every index clamped into the map (they are inside it
+/// already; the clamp lets the loads' bounds checks go).
 #[inline(always)]
 fn taps(u: f32, v: f32, hs: usize, ws: usize) -> [(usize, f32); 4] {
     let plane = hs * ws;
-    let clamp = |t: [(usize, f32); 4]| t.map(|(i, w)| (i.min(plane.saturating_sub(1)), w));
-    if hs > FAST_FLOOR_SIDE || ws > FAST_FLOOR_SIDE {
-        return clamp(dense_bilinear_taps(u, v, hs, ws));
-    }
-    let (tx, ty) = (axis_taps(u, ws), axis_taps(v, hs));
-    let mut t = [(0, 0.0); 4];
-    for (a, yt) in ty.iter().enumerate() {
-        for (b, xt) in tx.iter().enumerate() {
-            if let (Some((iy, wy)), Some((ix, wx))) = (yt, xt) {
-                if let Some(slot) = t.get_mut(a * 2 + b) {
-                    *slot = (iy * ws + ix, wy * wx);
-                }
-            }
-        }
-    }
-    clamp(t)
-}
-
-/// One axis of [`taps`]: `ops::interp::LinearTaps::new`'s taps for position `p` over `n`
-/// samples (`n <= 2^22`), the same indices and weights.
-#[inline(always)]
-fn axis_taps(p: f32, n: usize) -> [Option<(usize, f32)>; 2] {
-    // Also rejects NaN.
-    if !(p > -1.0 && p < n as f32) {
-        return [None, None];
-    }
-    let f = crate::math::floor_small(p);
-    let w = p - f;
-    // f is in [-1, n - 1]: the cast is exact.
-    let i0 = f as isize;
-    let lo = usize::try_from(i0)
-        .ok()
-        .filter(|&i| i < n)
-        .map(|i| (i, 1.0 - w));
-    let hi = usize::try_from(i0 + 1)
-        .ok()
-        .filter(|&i| i < n)
-        .map(|i| (i, w));
-    [lo, hi]
+    dense_bilinear_taps(u, v, hs, ws).map(|(i, w)| (i.min(plane.saturating_sub(1)), w))
 }
 
 /// Channels per [`Vectors::warp_products8`] call.
@@ -174,56 +139,6 @@ fn warp_fixed<V: Vectors, const G: usize>(v: V, job: &Warp<'_>, out: &mut [f32])
                             for p in v.warp_products8(rg, runs, wts) {
                                 dot += p;
                             }
-                        }
-                        dot * inv_c
-                    }
-                    None => 0.0,
-                };
-            }
-        }
-    }
-    Ok(())
-}
-
-/// [`Warp`] for any channel count, `ref_px` holding the reference pixel's channels.
-#[inline(always)]
-fn warp_any(job: &Warp<'_>, ref_px: &mut [f32], out: &mut [f32]) -> Result<()> {
-    let Warp {
-        reference,
-        dims,
-        source,
-        candidates,
-        depth,
-    } = *job;
-    let (c, h, w) = (dims.channels, dims.height, dims.width);
-    let n = h * w;
-    let (hs, ws) = (source.height, source.width);
-    let (features, hom) = (source.features, source.homography);
-    let inv_c = 1.0 / c as f32;
-    let run = |p: usize| features.get(p * c..p * c + c).unwrap_or(&[]);
-    for y in 0..h {
-        for x in 0..w {
-            let rotated = hom.rotate_pixel(x as f32, y as f32);
-            let j = y * w + x;
-            for (ch, slot) in ref_px.iter_mut().enumerate() {
-                *slot = reference.get(ch * n + j).copied().unwrap_or(0.0);
-            }
-            for l in 0..depth {
-                let idx = l * n + j;
-                let (Some(&offset), Some(slot)) = (candidates.offsets.get(idx), out.get_mut(idx))
-                else {
-                    return Err(ShapeError::Overflow.into());
-                };
-                *slot = match hom.map_rotated(rotated, offset + candidates.base) {
-                    Some([u, v]) => {
-                        let t = taps(u, v, hs, ws);
-                        let (a, b, cc, e) = (run(t[0].0), run(t[1].0), run(t[2].0), run(t[3].0));
-                        let mut dot = 0.0f32;
-                        for (ch, &rv) in ref_px.iter().enumerate() {
-                            let at = |s: &[f32]| s.get(ch).copied().unwrap_or(0.0);
-                            let warped =
-                                t[0].1 * at(a) + t[1].1 * at(b) + t[2].1 * at(cc) + t[3].1 * at(e);
-                            dot += rv * warped;
                         }
                         dot * inv_c
                     }
