@@ -65,6 +65,9 @@ pub const COSINE_EPS: f32 = 1e-6;
 const OFFSET_WEIGHT_LEN: usize = OFFSET_CHANNELS * OFFSET_WINDOW;
 /// Values in the offset conv's window: 3 normal channels x 3 x 3.
 const OFFSET_WINDOW: usize = 3 * 9;
+/// The 18 offset channels padded to three 8-lane vectors, so the offset conv's inner loop is
+/// whole vectors (at 18 LLVM unrolled it into scalar multiply-adds).
+const OFFSET_LANES: usize = 24;
 /// Depth taps of the convolution after the gather.
 const DEPTH_TAPS: usize = 3;
 
@@ -373,9 +376,10 @@ struct Plan<'a> {
     level: NcaLevel<'a>,
     /// The offset conv's weights dequantised once per call and transposed to
     /// `[window tap][offset channel]`, so each window value meets all 18 channels in one
-    /// vector pass (zeros for GCA).
-    offset_t: [f32; OFFSET_WEIGHT_LEN],
-    offset_bias: &'a [f32],
+    /// vector pass (zeros for GCA; padding channels 18..24 zero).
+    offset_t: [f32; OFFSET_WINDOW * OFFSET_LANES],
+    /// The offset conv's bias, padded as `offset_t` (zeros for GCA).
+    offset_bias: [f32; OFFSET_LANES],
 }
 
 impl<'a> Plan<'a> {
@@ -402,17 +406,23 @@ impl<'a> Plan<'a> {
         if p.mode == Aggregation::Nca {
             w.offset.dequantize_into(0, &mut offset)?;
         }
-        let mut offset_t = [0.0f32; OFFSET_WEIGHT_LEN];
+        let mut offset_t = [0.0f32; OFFSET_WINDOW * OFFSET_LANES];
         for (o, row) in offset.chunks_exact(OFFSET_WINDOW).enumerate() {
             for (t, &v) in row.iter().enumerate() {
-                offset_t[t * OFFSET_CHANNELS + o] = v;
+                offset_t[t * OFFSET_LANES + o] = v;
+            }
+        }
+        let mut offset_bias = [0.0f32; OFFSET_LANES];
+        if p.mode == Aggregation::Nca {
+            for (slot, &b) in offset_bias.iter_mut().zip(w.offset_bias) {
+                *slot = b;
             }
         }
         Ok(Plan {
             p: *p,
             level: *level,
             offset_t,
-            offset_bias: w.offset_bias,
+            offset_bias,
         })
     }
 
@@ -440,23 +450,28 @@ impl<'a> Plan<'a> {
                 }
             }
         }
-        let mut acc = [0.0f32; OFFSET_CHANNELS];
-        for (a, &b) in acc.iter_mut().zip(self.offset_bias) {
-            *a = b;
-        }
-        for (wt, &v) in self.offset_t.chunks_exact(OFFSET_CHANNELS).zip(&window) {
-            for (a, &wv) in acc.iter_mut().zip(wt) {
-                *a += wv * v;
+        // Three 8-lane accumulators in locals: one array of 24 stayed on the stack and its
+        // multiply-adds scalar.
+        let lanes8 =
+            |b: &[f32]| -> [f32; 8] { core::array::from_fn(|n| b.get(n).copied().unwrap_or(0.0)) };
+        let mut acc = [
+            lanes8(&self.offset_bias[..8]),
+            lanes8(&self.offset_bias[8..16]),
+            lanes8(&self.offset_bias[16..]),
+        ];
+        let (rows, _) = self.offset_t.as_chunks::<OFFSET_LANES>();
+        for (wt, &v) in rows.iter().zip(&window) {
+            let (w8, _) = wt.as_chunks::<8>();
+            for (a, wv) in acc.iter_mut().zip(w8) {
+                for (x, &y) in a.iter_mut().zip(wv) {
+                    *x += y * v;
+                }
             }
         }
         // The tanh eight at a time (each lane `math::tanh`'s bits on every instruction set).
         let mut out = [0.0f32; OFFSET_CHANNELS];
-        for (o, a) in out.chunks_mut(8).zip(acc.chunks(8)) {
-            let mut lanes = [0.0f32; 8];
-            for (l, &x) in lanes.iter_mut().zip(a) {
-                *l = x;
-            }
-            for (slot, t) in o.iter_mut().zip(v.tanh8(lanes)) {
+        for (o, &a) in out.chunks_mut(8).zip(&acc) {
+            for (slot, t) in o.iter_mut().zip(v.tanh8(a)) {
                 *slot = MAX_OFFSET_PX * t;
             }
         }

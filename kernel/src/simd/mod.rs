@@ -372,3 +372,114 @@ fn gemm_tiles_portable(a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: 
 }
 
 const _: () = assert!(GEMM_ROW_BLOCK.is_multiple_of(PORTABLE_ROWS));
+
+#[cfg(all(test, feature = "std"))]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::{gemm, run_task, GemmDims, Isa, VectorTask, Vectors, GEMM_COL_BLOCK};
+
+    /// One [`gemm`] call as a task, so it runs on the chosen instruction set's kernels.
+    struct GemmTask<'a> {
+        a: &'a [f32],
+        w: &'a [f32],
+        bias: &'a [f32],
+        dims: GemmDims,
+        acc: &'a mut [f32],
+    }
+
+    impl VectorTask for GemmTask<'_> {
+        type Output = crate::error::Result<()>;
+        fn run<V: Vectors>(self, v: V) -> Self::Output {
+            gemm(v, self.a, self.w, self.bias, self.dims, self.acc)
+        }
+    }
+
+    /// The definition, one term at a time in `j` order, fused or not.
+    fn naive(a: &[f32], w: &[f32], bias: &[f32], d: GemmDims, fused: bool) -> Vec<f32> {
+        let mut out = vec![0.0; d.rows * d.cols];
+        for r in 0..d.rows {
+            for n in 0..d.cols {
+                let mut s = bias[n];
+                for j in 0..d.inner {
+                    let (x, y) = (a[r * d.row_stride + j], w[j * d.cols + n]);
+                    s = if fused { x.mul_add(y, s) } else { s + x * y };
+                }
+                out[r * d.cols + n] = s;
+            }
+        }
+        out
+    }
+
+    /// Every variant against the definition to the bit, at row counts that leave every kind
+    /// of band tail (8 to 56), column counts of one and several registers, inner lengths
+    /// 1 to 37, overlapping rows, and garbage in the accumulator rows past `rows`.
+    #[test]
+    fn every_variant_is_the_definition_at_awkward_sizes() {
+        let value = |i: usize| ((i * 7919) % 2003) as f32 / 1000.0 - 1.0;
+        for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+            for rows in (8..=56).step_by(8) {
+                for cols in [8, 16, 24, 32, 64] {
+                    for (inner, row_stride) in [(1, 1), (5, 2), (27, 9), (36, 12), (37, 37)] {
+                        let dims = GemmDims {
+                            row_stride,
+                            inner,
+                            rows,
+                            cols,
+                        };
+                        let a: Vec<f32> = (0..(rows - 1) * row_stride + inner).map(value).collect();
+                        let w: Vec<f32> = (0..inner * cols).map(|i| value(i + 11)).collect();
+                        let bias: Vec<f32> = (0..cols).map(|i| value(i + 5)).collect();
+                        let mut acc = vec![f32::NAN; rows * cols + GEMM_COL_BLOCK];
+                        let task = GemmTask {
+                            a: &a,
+                            w: &w,
+                            bias: &bias,
+                            dims,
+                            acc: &mut acc,
+                        };
+                        run_task(isa, task).unwrap().unwrap();
+                        let fused = matches!(isa, Isa::Avx2Fma | Isa::Neon);
+                        let want = naive(&a, &w, &bias, dims, fused);
+                        let what = format!("{isa:?} rows {rows} cols {cols} inner {inner}");
+                        for (k, (g, e)) in acc.iter().zip(&want).enumerate() {
+                            assert_eq!(g.to_bits(), e.to_bits(), "{what} at {k}: {g} vs {e}");
+                        }
+                        assert!(acc[rows * cols..].iter().all(|x| x.is_nan()), "{what}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Short slices and part blocks are refused before any work, on every variant.
+    #[test]
+    fn short_slices_are_refused() {
+        let dims = GemmDims {
+            row_stride: 2,
+            inner: 4,
+            rows: 8,
+            cols: 8,
+        };
+        let (a, w, bias) = (vec![1.0; 18], vec![1.0; 32], vec![0.0; 8]);
+        for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+            let mut acc = vec![7.0; 64];
+            let short_a = GemmTask {
+                a: &a[..17],
+                w: &w,
+                bias: &bias,
+                dims,
+                acc: &mut acc,
+            };
+            assert!(run_task(isa, short_a).unwrap().is_err());
+            let part_rows = GemmTask {
+                a: &a,
+                w: &w,
+                bias: &bias,
+                dims: GemmDims { rows: 6, ..dims },
+                acc: &mut acc,
+            };
+            assert!(run_task(isa, part_rows).unwrap().is_err());
+            assert!(acc.iter().all(|&x| x == 7.0));
+        }
+    }
+}

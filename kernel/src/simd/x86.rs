@@ -1,6 +1,7 @@
 //! AVX2 + FMA variants (x86-64). The only module of the kernel with `unsafe` on this
 //! architecture: entering code compiled with `#[target_feature(enable = "avx2,fma")]` from
-//! code compiled without it. Loads and stores go through `bytemuck` (safe, unaligned), the
+//! code compiled without it, and the GEMM's unchecked loads and stores (its sizes checked once
+//! per call). Everything else loads and stores through `bytemuck` (safe, unaligned), the
 //! arithmetic through the safe `core::arch` intrinsics inside target-feature functions.
 #![allow(unsafe_code)]
 
@@ -9,8 +10,9 @@ use core::arch::x86_64::{
     __m256, __m256i, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256, _mm256_andnot_si256,
     _mm256_blendv_ps, _mm256_castps_si256, _mm256_castsi256_ps, _mm256_cmp_ps, _mm256_cmpeq_epi32,
     _mm256_cmpgt_epi32, _mm256_cvtepi32_ps, _mm256_cvttps_epi32, _mm256_div_ps, _mm256_fmadd_ps,
-    _mm256_mul_ps, _mm256_set1_epi32, _mm256_set1_ps, _mm256_setzero_ps, _mm256_slli_epi32,
-    _mm256_srli_epi32, _mm256_sub_epi32, _mm256_sub_ps, _mm256_xor_si256, _CMP_LT_OQ,
+    _mm256_loadu_ps, _mm256_mul_ps, _mm256_set1_epi32, _mm256_set1_ps, _mm256_setzero_ps,
+    _mm256_slli_epi32, _mm256_srli_epi32, _mm256_storeu_ps, _mm256_sub_epi32, _mm256_sub_ps,
+    _mm256_xor_si256, _CMP_LT_OQ,
 };
 
 /// Lanes of one AVX register of `f32`.
@@ -294,51 +296,93 @@ fn warp_products8_avx2(r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8]
     bytemuck::cast(_mm256_mul_ps(v(r), warped))
 }
 
-/// [`super::gemm`]: tiles of 4 rows by 16 columns when the columns allow, else 8 by 8 (eight
-/// accumulator registers either way, enough to keep two FMA pipes busy through their
-/// latency, with registers left for the weights and the broadcast).
+/// [`super::gemm`] in register tiles of twelve accumulators: 6 rows by 16 columns when the
+/// columns allow, else 12 rows by 8 (so per inner step 12 FMAs meet 8 or 13 loads and
+/// broadcasts, and two FMA pipes stay busy through their latency), with 4 x 16 or 8 x 8
+/// tiles for the rows a 12- or 24-row band leaves (the rows are a multiple of 8).
+///
+/// The loads are unchecked: the sizes are checked here once per call, so the inner loop is
+/// the FMAs, their loads and one counter (with checked loads it was half bookkeeping).
 #[target_feature(enable = "avx2,fma")]
 fn gemm_avx2(a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]) {
-    if dims.cols.is_multiple_of(2 * L) {
-        gemm_tiles::<4, 2>(a, w, bias, dims, acc);
-    } else {
-        gemm_tiles::<8, 1>(a, w, bias, dims, acc);
-    }
-}
-
-/// Tiles of `R` rows by `NV` registers of columns; `R` divides the rows and `NV L` the
-/// columns (the callers' blocks).
-#[target_feature(enable = "avx2,fma")]
-#[inline]
-fn gemm_tiles<const R: usize, const NV: usize>(
-    a: &[f32],
-    w: &[f32],
-    bias: &[f32],
-    dims: GemmDims,
-    acc: &mut [f32],
-) {
     let GemmDims {
         row_stride,
         inner,
         rows,
         cols,
     } = dims;
+    // What the unchecked tiles rely on (`super::gemm` checked the same; repeated so this
+    // function is sound on its own): whole row and column blocks, and every slice at least
+    // as long as the sizes reach (`a` to the last row's end).
+    let a_need = rows
+        .checked_sub(1)
+        .and_then(|r| r.checked_mul(row_stride))
+        .and_then(|n| n.checked_add(inner));
+    let fits = rows.is_multiple_of(super::GEMM_ROW_BLOCK)
+        && cols.is_multiple_of(L)
+        && a_need.is_some_and(|n| a.len() >= n)
+        && inner.checked_mul(cols).is_some_and(|n| w.len() >= n)
+        && bias.len() >= cols
+        && rows.checked_mul(cols).is_some_and(|n| acc.len() >= n);
+    if rows == 0 || cols == 0 || !fits {
+        return;
+    }
+    if cols.is_multiple_of(2 * L) {
+        let wide = rows - rows % 12;
+        bands::<6, 2>(a, w, bias, dims, acc, 0..wide);
+        bands::<4, 2>(a, w, bias, dims, acc, wide..rows);
+    } else {
+        let wide = rows - rows % 24;
+        bands::<12, 1>(a, w, bias, dims, acc, 0..wide);
+        bands::<8, 1>(a, w, bias, dims, acc, wide..rows);
+    }
+}
+
+/// Tiles of `R` rows by `NV` registers of columns over the rows `band` (its length a
+/// multiple of `R`) and every column. Only [`gemm_avx2`] calls it, after its size checks.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn bands<const R: usize, const NV: usize>(
+    a: &[f32],
+    w: &[f32],
+    bias: &[f32],
+    dims: GemmDims,
+    acc: &mut [f32],
+    band: core::ops::Range<usize>,
+) {
+    let GemmDims {
+        row_stride,
+        inner,
+        cols,
+        ..
+    } = dims;
+    let (a, w, bias, out) = (a.as_ptr(), w.as_ptr(), bias.as_ptr(), acc.as_mut_ptr());
+    // In bounds, for every load and store below: `gemm_avx2` checked `cols` a multiple of
+    // `L` (and of `NV L` when `NV = 2`), `bias.len() >= cols`, `w.len() >= inner cols`,
+    // `acc.len() >= rows cols` and `a.len() >= (rows - 1) row_stride + inner`, and `band`
+    // ends at most at `rows`. So with `n0 + NV L <= cols`, `r0 + R <= rows` and `j < inner`,
+    // bias and `w` row `j` are read at `n0 .. n0 + NV L`, inside `cols`; `a` at
+    // `(r0 + r) row_stride + j < (rows - 1) row_stride + inner`; and `acc` is written at
+    // `(r0 + r) cols + n0 .. + NV L <= rows cols`. Pointers are offset with `wrapping_add`
+    // (safe) and only dereferenced at those places.
     for n0 in (0..cols).step_by(NV * L) {
-        let b: [__m256; NV] = core::array::from_fn(|v| load8(bias, n0 + v * L));
-        for r0 in (0..rows).step_by(R) {
-            let mut a_rows = [&[][..]; R];
-            for (r, dst) in a_rows.iter_mut().enumerate() {
-                let at = (r0 + r) * row_stride;
-                let Some(row) = a.get(at..at + inner) else {
-                    return;
-                };
-                *dst = row;
-            }
+        let b: [__m256; NV] = core::array::from_fn(|v| {
+            // SAFETY: bias[n0 + v L .. + L] is inside `cols` (above); unaligned load.
+            unsafe { _mm256_loadu_ps(bias.wrapping_add(n0 + v * L)) }
+        });
+        for r0 in band.clone().step_by(R) {
             let mut t = [b; R];
-            for (j, wj) in w.chunks_exact(cols).take(inner).enumerate() {
-                let wv: [__m256; NV] = core::array::from_fn(|v| load8(wj, n0 + v * L));
-                for (tr, ar) in t.iter_mut().zip(&a_rows) {
-                    let s = _mm256_set1_ps(ar.get(j).copied().unwrap_or(0.0));
+            let a_block = a.wrapping_add(r0 * row_stride);
+            for j in 0..inner {
+                let w_row = w.wrapping_add(j * cols + n0);
+                let wv: [__m256; NV] = core::array::from_fn(|v| {
+                    // SAFETY: w[j cols + n0 + v L .. + L] is inside row `j` (above).
+                    unsafe { _mm256_loadu_ps(w_row.wrapping_add(v * L)) }
+                });
+                for (r, tr) in t.iter_mut().enumerate() {
+                    // SAFETY: a[(r0 + r) row_stride + j] is inside `a` (above).
+                    let x = unsafe { *a_block.wrapping_add(r * row_stride + j) };
+                    let s = _mm256_set1_ps(x);
                     for (x, &wn) in tr.iter_mut().zip(&wv) {
                         *x = _mm256_fmadd_ps(s, wn, *x);
                     }
@@ -346,31 +390,12 @@ fn gemm_tiles<const R: usize, const NV: usize>(
             }
             for (r, tr) in t.iter().enumerate() {
                 for (v, &x) in tr.iter().enumerate() {
-                    store8(acc, (r0 + r) * cols + n0 + v * L, x);
+                    let at = (r0 + r) * cols + n0 + v * L;
+                    // SAFETY: acc[at .. at + L] is inside `rows cols` (above); unaligned.
+                    unsafe { _mm256_storeu_ps(out.wrapping_add(at), x) };
                 }
             }
         }
-    }
-}
-
-/// Eight values of `v` from index `at` as a vector (zeros past the slice's end, which the
-/// callers' length checks rule out).
-#[inline(always)]
-fn load8(v: &[f32], at: usize) -> __m256 {
-    let mut lanes = [0.0f32; L];
-    if let Some(src) = v.get(at..at + L) {
-        lanes.copy_from_slice(src);
-    }
-    bytemuck::cast(lanes)
-}
-
-/// Store eight lanes at `acc[at..at + 8]` (dropped if out of range, which the callers'
-/// length checks rule out).
-#[inline(always)]
-fn store8(acc: &mut [f32], at: usize, v: __m256) {
-    let lanes: [f32; L] = bytemuck::cast(v);
-    if let Some(dst) = acc.get_mut(at..at + L) {
-        dst.copy_from_slice(&lanes);
     }
 }
 
