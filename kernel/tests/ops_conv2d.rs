@@ -238,6 +238,16 @@ fn tiled_strategy_shapes() {
         Conv2dParams::new(3, 5, 4, 33, 1, 2, 0),
         Conv2dParams::new(2, 2, 4, 40, 3, 2, 0).with_activation(FusedActivation::Relu),
     ]);
+    // Output channels in blocks: of four (two blocks; per group; stride 2), of two (six
+    // outputs; four taps' rows too long for a block of four) and single (too long for two).
+    cases.extend([
+        Conv2dParams::new(3, 8, 4, 21, 3, 1, 1),
+        Conv2dParams::new(4, 8, 5, 19, 3, 1, 1).with_groups(2),
+        Conv2dParams::new(3, 8, 5, 35, 3, 2, 1).with_activation(FusedActivation::Relu),
+        Conv2dParams::new(3, 6, 4, 18, 3, 1, 1).with_pad_mode(PadMode::Replicate),
+        Conv2dParams::new(20, 8, 3, 18, 3, 1, 1),
+        Conv2dParams::new(40, 4, 3, 18, 3, 1, 1),
+    ]);
     let mut strided = Conv2dParams::new(3, 4, 9, 35, 3, 1, 1);
     strided.stride_h = 2;
     cases.push(strided);

@@ -544,70 +544,122 @@ fn interior_columns(p: &Conv2dParams, out_w: usize) -> (usize, usize) {
 }
 
 /// The tiled strategy of [`conv2d`] for horizontal stride `S` (`p.stride_w == S`,
-/// `cols.1 - cols.0 >= TILE`, `row_len <= MAX_TILED_TAPS`).
+/// `cols.1 - cols.0 >= TILE`, `row_len <= MAX_TILED_TAPS`): output channels in blocks of
+/// four or two where their group and the tap buffer allow, so each input run loaded for a
+/// tap feeds that many accumulator tiles (one channel at a time, the loop was bound by its
+/// loads and by one add chain per tile).
 #[inline(always)]
 fn tiled<const S: usize>(
     p: &Conv2dParams,
     g: &Geometry,
-    (lo, hi): (usize, usize),
+    cols: (usize, usize),
     input: &[f32],
     weights: &Weights<'_>,
     bias: Option<&[f32]>,
     out: &mut [f32],
 ) -> Result<()> {
+    // A block never straddles two groups (it divides the outputs per group), and its
+    // weights fit the stack buffer.
+    let fits = |n: usize| g.out_per_group.is_multiple_of(n) && n * g.row_len <= MAX_TILED_TAPS;
+    let block = if fits(4) {
+        4
+    } else if fits(2) {
+        2
+    } else {
+        1
+    };
+    let out_plane = g.out_h * g.out_w;
+    let wb = (weights, bias);
+    for (k, maps) in out.chunks_exact_mut(block * out_plane).enumerate() {
+        let o0 = k * block;
+        match block {
+            4 => tiled_block::<S, 4>(p, g, cols, input, wb, (o0, maps))?,
+            2 => tiled_block::<S, 2>(p, g, cols, input, wb, (o0, maps))?,
+            _ => tiled_block::<S, 1>(p, g, cols, input, wb, (o0, maps))?,
+        }
+    }
+    Ok(())
+}
+
+/// [`tiled`] for the `B` output channels from `o0` (one group's), whose maps are `maps`.
+/// Each output's sum runs in the same order as one channel at a time, so the values do not
+/// depend on `B`.
+#[inline(always)]
+fn tiled_block<const S: usize, const B: usize>(
+    p: &Conv2dParams,
+    g: &Geometry,
+    (lo, hi): (usize, usize),
+    input: &[f32],
+    (weights, bias): (&Weights<'_>, Option<&[f32]>),
+    (o0, maps): (usize, &mut [f32]),
+) -> Result<()> {
     let (h, w) = (p.in_height, p.in_width);
     let (kh, kw, dil) = (p.kernel_h, p.kernel_w, p.dilation_w);
     let plane = h * w;
+    let out_plane = g.out_h * g.out_w;
+    let n = g.row_len;
     let mut buf = [0.0f32; MAX_TILED_TAPS];
-    let taps = buf.get_mut(..g.row_len).ok_or(NOT_ONE_ROW)?; // row_len <= MAX: checked
-    for (o, out_map) in out.chunks_exact_mut(g.out_h * g.out_w).enumerate() {
-        let Some(row) = weights.row(o * g.row_len, g.row_len) else {
+    // B n <= MAX_TILED_TAPS: checked by `tiled`. Channel q's taps are `taps[q n..]`.
+    let taps = buf.get_mut(..B * n).ok_or(NOT_ONE_ROW)?;
+    let mut b = [0.0f32; B];
+    for (q, (t, bq)) in taps.chunks_exact_mut(n).zip(b.iter_mut()).enumerate() {
+        let Some(row) = weights.row((o0 + q) * n, n) else {
             return Err(NOT_ONE_ROW.into()); // ruled out by `validate`
         };
-        for (j, t) in taps.iter_mut().enumerate() {
+        for (j, t) in t.iter_mut().enumerate() {
             *t = row.at(j);
         }
-        let first_in = (o / g.out_per_group) * g.in_per_group;
-        let b = bias.map_or(0.0, |b| b[o]);
-        for (oy, out_row) in out_map.chunks_exact_mut(g.out_w).enumerate() {
-            // Interior tiles; the last one is shifted left to end at `hi` (it recomputes a few
-            // columns with the same arithmetic, so the values are unchanged).
-            let mut next = lo;
-            while next < hi {
-                let start = next.min(hi - TILE);
-                let mut acc = [b; TILE];
-                for cl in 0..g.in_per_group {
-                    let base = (first_in + cl) * plane;
-                    for ky in 0..kh {
-                        let py = oy * p.stride_h + ky * p.dilation_h;
-                        let Some(iy) = source_index(py, p.pad_h, h, p.pad_mode) else {
+        *bq = bias.map_or(0.0, |b| b[o0 + q]);
+    }
+    let taps = &*taps;
+    let first_in = (o0 / g.out_per_group) * g.in_per_group;
+    for oy in 0..g.out_h {
+        // Interior tiles; the last one is shifted left to end at `hi` (it recomputes a few
+        // columns with the same arithmetic, so the values are unchanged).
+        let mut next = lo;
+        while next < hi {
+            let start = next.min(hi - TILE);
+            let mut acc: [[f32; TILE]; B] = core::array::from_fn(|q| [b[q]; TILE]);
+            for cl in 0..g.in_per_group {
+                let base = (first_in + cl) * plane;
+                for ky in 0..kh {
+                    let py = oy * p.stride_h + ky * p.dilation_h;
+                    let Some(iy) = source_index(py, p.pad_h, h, p.pad_mode) else {
+                        continue;
+                    };
+                    let in_row = &input[base + iy * w..base + (iy + 1) * w];
+                    let at = (cl * kh + ky) * kw;
+                    for kx in 0..kw {
+                        // start S >= lo S >= pad and (start + TILE - 1) S + kx d - pad < W
+                        // by the choice of [lo, hi): the run is inside the row.
+                        let a = start * S + kx * dil - p.pad_w;
+                        let Some(src) = in_row.get(a..a + (TILE - 1) * S + 1) else {
                             continue;
                         };
-                        let in_row = &input[base + iy * w..base + (iy + 1) * w];
-                        let tap_row = &taps[(cl * kh + ky) * kw..(cl * kh + ky + 1) * kw];
-                        for (kx, &t) in tap_row.iter().enumerate() {
-                            // start S >= lo S >= pad and (start + TILE - 1) S + kx d - pad < W
-                            // by the choice of [lo, hi): the run is inside the row.
-                            let a = start * S + kx * dil - p.pad_w;
-                            let Some(src) = in_row.get(a..a + (TILE - 1) * S + 1) else {
-                                continue;
-                            };
-                            // Constant trip count and slice length: no bounds checks remain,
-                            // and the loop vectorises (with de-interleaving loads for S = 2).
+                        // Constant trip counts and slice lengths: no bounds checks remain,
+                        // and the loops vectorise (with de-interleaving loads for S = 2).
+                        for (q, acc) in acc.iter_mut().enumerate() {
+                            let t = taps[q * n + at + kx];
                             for (j, acc) in acc.iter_mut().enumerate() {
                                 *acc += t * src[j * S];
                             }
                         }
                     }
                 }
-                for (d, a) in out_row[start..start + TILE].iter_mut().zip(acc) {
+            }
+            for (q, acc) in acc.iter().enumerate() {
+                let row = q * out_plane + oy * g.out_w;
+                for (d, &a) in maps[row + start..row + start + TILE].iter_mut().zip(acc) {
                     *d = p.activation.apply(a);
                 }
-                next = start + TILE;
             }
-            // Border columns, one by one with the padding rule.
+            next = start + TILE;
+        }
+        // Border columns, one by one with the padding rule.
+        for q in 0..B {
+            let taps = &taps[q * n..(q + 1) * n];
             for ox in (0..lo).chain(hi..g.out_w) {
-                let mut acc = b;
+                let mut acc = b[q];
                 for cl in 0..g.in_per_group {
                     let base = (first_in + cl) * plane;
                     for ky in 0..kh {
@@ -624,7 +676,7 @@ fn tiled<const S: usize>(
                         }
                     }
                 }
-                out_row[ox] = p.activation.apply(acc);
+                maps[q * out_plane + oy * g.out_w + ox] = p.activation.apply(acc);
             }
         }
     }

@@ -469,11 +469,14 @@ impl<'a> Plan<'a> {
             }
         }
         // The tanh eight at a time (each lane `math::tanh`'s bits on every instruction set).
+        // Constant indices and no iterator adapters or array helpers: LLVM left `zip` and
+        // `map` here out of line once the caller grew, a call and a `vzeroupper` per pixel.
+        let t = [v.tanh8(acc[0]), v.tanh8(acc[1]), v.tanh8(acc[2])];
         let mut out = [0.0f32; OFFSET_CHANNELS];
-        for (o, &a) in out.chunks_mut(8).zip(&acc) {
-            for (slot, t) in o.iter_mut().zip(v.tanh8(a)) {
-                *slot = MAX_OFFSET_PX * t;
-            }
+        let mut k = 0;
+        while k < OFFSET_CHANNELS {
+            out[k] = MAX_OFFSET_PX * t[k / 8][k % 8];
+            k += 1;
         }
         out
     }

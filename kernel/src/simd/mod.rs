@@ -215,6 +215,7 @@ pub(crate) trait Vectors: Copy {
 /// # Errors
 /// `LengthMismatch` if a slice is shorter than the sizes need or `M`, `N` are not whole
 /// blocks (checked before any work).
+#[inline(always)]
 pub(crate) fn gemm<V: Vectors>(
     v: V,
     a: &[f32],
