@@ -197,6 +197,14 @@ pub(crate) trait Vectors: Copy {
         x.map(crate::math::tanh)
     }
 
+    /// `a u + b v` lane by lane, unfused and in that order (the NCA's depth interpolation of
+    /// eight channels), so every instruction set gives the same bits. Explicit because LLVM
+    /// left the unrolled form scalar inside the layer's large loop.
+    #[inline(always)]
+    fn lerp8(self, a: f32, u: &[f32; 8], b: f32, v: &[f32; 8]) -> [f32; 8] {
+        core::array::from_fn(|c| a * u[c] + b * v[c])
+    }
+
     /// Eight channels of the warp + correlation, `r[c]` times the four taps' weighted sum
     /// `w0 t[0][c] + w1 t[1][c] + w2 t[2][c] + w3 t[3][c]` (in tap order, without fusing), so
     /// every instruction set gives the same bits (the caller sums the lanes in order).

@@ -54,6 +54,12 @@ impl Vectors for Avx2Fma {
     }
 
     #[inline(always)]
+    fn lerp8(self, a: f32, u: &[f32; 8], b: f32, v: &[f32; 8]) -> [f32; 8] {
+        // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
+        unsafe { lerp8_avx2(a, u, b, v) }
+    }
+
+    #[inline(always)]
     fn tanh8(self, x: [f32; 8]) -> [f32; 8] {
         // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
         bytemuck::cast(unsafe { tanh8_avx2(bytemuck::cast(x)) })
@@ -64,6 +70,18 @@ impl Vectors for Avx2Fma {
         // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
         bytemuck::cast(unsafe { exp8_avx2(bytemuck::cast(x)) })
     }
+}
+
+/// [`Vectors::lerp8`]: two products and their sum, unfused.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn lerp8_avx2(a: f32, u: &[f32; 8], b: f32, v: &[f32; 8]) -> [f32; 8] {
+    let (u, v): (__m256, __m256) = (bytemuck::cast(*u), bytemuck::cast(*v));
+    let s = _mm256_add_ps(
+        _mm256_mul_ps(_mm256_set1_ps(a), u),
+        _mm256_mul_ps(_mm256_set1_ps(b), v),
+    );
+    bytemuck::cast(s)
 }
 
 /// `a > b` lane by lane on bit patterns below 2^31 (float magnitudes), where the signed

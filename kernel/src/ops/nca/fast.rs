@@ -236,7 +236,7 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
             }
             for (k, (nb, s_k)) in nbs.iter().zip(samples.chunks_exact(sample_len)).enumerate() {
                 depth_taps(nb, (c_s, c_t, level.depth_base), tap_rows, tap_lo, tap_hi);
-                interpolate(s_k, (tap_rows, tap_lo, tap_hi), (c_in, d), k, column);
+                interpolate(v, s_k, (tap_rows, tap_lo, tap_hi), (c_in, d), k, column);
             }
             if single {
                 let b = bias.first().copied().unwrap_or(0.0);
@@ -473,7 +473,8 @@ fn depth_taps(
 /// The network's channel counts get a copy with `C` fixed, so the per-candidate loop has
 /// no loop over channels to set up (at `C = 1` that setup was most of the layer's time).
 #[inline(always)]
-fn interpolate(
+fn interpolate<V: Vectors>(
+    v: V,
     s_k: &[f32],
     taps: (&[f32], &[f32], &[f32]),
     (c_in, d): (usize, usize),
@@ -484,9 +485,9 @@ fn interpolate(
         1 => interpolate_narrow::<1>(s_k, taps, d, k, column),
         2 => interpolate_narrow::<2>(s_k, taps, d, k, column),
         4 => interpolate_narrow::<4>(s_k, taps, d, k, column),
-        8 => interpolate_fixed::<8>(s_k, taps, d, k, column),
-        16 => interpolate_fixed::<16>(s_k, taps, d, k, column),
-        32 => interpolate_fixed::<32>(s_k, taps, d, k, column),
+        8 => interpolate_wide::<V, 8>(v, s_k, taps, d, k, column),
+        16 => interpolate_wide::<V, 16>(v, s_k, taps, d, k, column),
+        32 => interpolate_wide::<V, 32>(v, s_k, taps, d, k, column),
         _ => interpolate_any(s_k, taps, (c_in, d), k, column),
     }
 }
@@ -535,6 +536,41 @@ fn interpolate_fixed<const C: usize>(
         let (x0, x1) = x.split_at(C);
         for ((o, &u), &v) in dst.iter_mut().zip(x0).zip(x1) {
             *o = a * u + b * v;
+        }
+    }
+}
+
+/// [`interpolate_fixed`] for a multiple of eight channels, eight at a time through
+/// [`Vectors::lerp8`] (the same products and sums): written as slices, LLVM left the
+/// unrolled lerp scalar inside the layer's large loop.
+#[inline(always)]
+fn interpolate_wide<V: Vectors, const C: usize>(
+    v: V,
+    s_k: &[f32],
+    (rows, lo, hi): (&[f32], &[f32], &[f32]),
+    d: usize,
+    k: usize,
+    column: &mut [f32],
+) {
+    let gathered = C * NEIGHBOURS;
+    let at = k * C;
+    let (Some(s_k), Some(col)) = (s_k.get(..(d + 2) * C), column.get_mut(gathered..)) else {
+        return;
+    };
+    if at + C > gathered {
+        return;
+    }
+    for (((dst_row, &row), &a), &b) in col.chunks_exact_mut(gathered).zip(rows).zip(lo).zip(hi) {
+        // Rows are 0..=D by construction, as in `interpolate_fixed`.
+        let r = (row.to_bits() as usize).min(d) * C;
+        let (Some(x), Some(dst)) = (s_k.get(r..r + 2 * C), dst_row.get_mut(at..at + C)) else {
+            continue;
+        };
+        let (x0, x1) = x.split_at(C);
+        let ((u8s, _), (v8s, _)) = (x0.as_chunks::<8>(), x1.as_chunks::<8>());
+        let (dst8s, _) = dst.as_chunks_mut::<8>();
+        for ((o, u), w) in dst8s.iter_mut().zip(u8s).zip(v8s) {
+            *o = v.lerp8(a, u, b, w);
         }
     }
 }
