@@ -6,6 +6,9 @@
 //! budgets (the config block rewritten, the CRC recomputed). The fuzzer picks one per
 //! input: that reaches the budget-dependent shapes (2 candidates, the U-Net's odd depths)
 //! and keeps a pass cheap enough for 10^6 runs in a session.
+//!
+//! Build with `cargo +nightly fuzz build -O --no-trace-compares tile_forward`: compare
+//! tracing in the kernel's inner loops took most of the time (docs/testing.md).
 #![no_main]
 
 mod common;
@@ -24,7 +27,7 @@ use std::sync::OnceLock;
 /// fuzzed for 75,852 runs at 36 per second; docs/testing.md).
 const BUDGETS: [[usize; 3]; 4] = [[2, 2, 2], [3, 5, 2], [4, 3, 3], [8, 6, 4]];
 
-/// The embedded model with stage budgets `budgets[k]`.
+/// The embedded model with stage budgets `BUDGETS[k]`.
 fn model(k: usize) -> &'static ModelBlob {
     static MODELS: [OnceLock<ModelBlob>; BUDGETS.len()] =
         [const { OnceLock::new() }; BUDGETS.len()];
