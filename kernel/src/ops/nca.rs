@@ -379,7 +379,7 @@ struct Plan<'a> {
     /// vector pass (zeros for GCA; padding channels 18..24 zero).
     offset_t: [f32; OFFSET_WINDOW * OFFSET_LANES],
     /// The offset conv's bias, padded as `offset_t` (zeros for GCA).
-    offset_bias: [f32; OFFSET_LANES],
+    offset_bias: [[f32; 8]; OFFSET_LANES / 8],
 }
 
 impl<'a> Plan<'a> {
@@ -412,10 +412,10 @@ impl<'a> Plan<'a> {
                 offset_t[t * OFFSET_LANES + o] = v;
             }
         }
-        let mut offset_bias = [0.0f32; OFFSET_LANES];
+        let mut offset_bias = [[0.0f32; 8]; OFFSET_LANES / 8];
         if p.mode == Aggregation::Nca {
-            for (slot, &b) in offset_bias.iter_mut().zip(w.offset_bias) {
-                *slot = b;
+            for (k, &b) in w.offset_bias.iter().enumerate().take(OFFSET_CHANNELS) {
+                offset_bias[k / 8][k % 8] = b;
             }
         }
         Ok(Plan {
@@ -452,13 +452,7 @@ impl<'a> Plan<'a> {
         }
         // Three 8-lane accumulators in locals: one array of 24 stayed on the stack and its
         // multiply-adds scalar.
-        let lanes8 =
-            |b: &[f32]| -> [f32; 8] { core::array::from_fn(|n| b.get(n).copied().unwrap_or(0.0)) };
-        let mut acc = [
-            lanes8(&self.offset_bias[..8]),
-            lanes8(&self.offset_bias[8..16]),
-            lanes8(&self.offset_bias[16..]),
-        ];
+        let mut acc = self.offset_bias;
         let (rows, _) = self.offset_t.as_chunks::<OFFSET_LANES>();
         for (wt, &v) in rows.iter().zip(&window) {
             let (w8, _) = wt.as_chunks::<8>();

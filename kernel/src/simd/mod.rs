@@ -232,6 +232,23 @@ pub(crate) fn gemm<V: Vectors>(
     dims: GemmDims,
     acc: &mut [f32],
 ) -> Result<()> {
+    check_gemm(a, w, bias, dims, acc)?;
+    v.gemm_checked(a, w, bias, dims, acc);
+    Ok(())
+}
+
+/// [`gemm`]'s checks: whole row and column blocks, and every slice as long as the sizes reach
+/// (`a` to the last row's end). The kernels with unchecked loads call it too.
+///
+/// # Errors
+/// `LengthMismatch` naming the first slice or size that does not fit.
+pub(crate) fn check_gemm(
+    a: &[f32],
+    w: &[f32],
+    bias: &[f32],
+    dims: GemmDims,
+    acc: &[f32],
+) -> Result<()> {
     let bad = |what, got, expected| {
         Err(Error::Shape(ShapeError::LengthMismatch {
             what,
@@ -277,7 +294,6 @@ pub(crate) fn gemm<V: Vectors>(
     if acc.len() < acc_need {
         return bad("gemm acc", acc.len(), acc_need);
     }
-    v.gemm_checked(a, w, bias, dims, acc);
     Ok(())
 }
 

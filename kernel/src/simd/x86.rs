@@ -323,26 +323,10 @@ fn warp_products8_avx2(r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8]
 /// the FMAs, their loads and one counter (with checked loads it was half bookkeeping).
 #[target_feature(enable = "avx2,fma")]
 fn gemm_avx2(a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]) {
-    let GemmDims {
-        row_stride,
-        inner,
-        rows,
-        cols,
-    } = dims;
-    // What the unchecked tiles rely on (`super::gemm` checked the same; repeated so this
-    // function is sound on its own): whole row and column blocks, and every slice at least
-    // as long as the sizes reach (`a` to the last row's end).
-    let a_need = rows
-        .checked_sub(1)
-        .and_then(|r| r.checked_mul(row_stride))
-        .and_then(|n| n.checked_add(inner));
-    let fits = rows.is_multiple_of(super::GEMM_ROW_BLOCK)
-        && cols.is_multiple_of(L)
-        && a_need.is_some_and(|n| a.len() >= n)
-        && inner.checked_mul(cols).is_some_and(|n| w.len() >= n)
-        && bias.len() >= cols
-        && rows.checked_mul(cols).is_some_and(|n| acc.len() >= n);
-    if rows == 0 || cols == 0 || !fits {
+    let GemmDims { rows, cols, .. } = dims;
+    // What the unchecked tiles rely on (`super::gemm` checked the same; checked again so
+    // this function is sound on its own).
+    if super::check_gemm(a, w, bias, dims, acc).is_err() {
         return;
     }
     if cols.is_multiple_of(2 * L) {

@@ -35,7 +35,9 @@ use super::{
     NcaVariant, NcaWeights, Neighbour, Plan, SkipAdd, VolumeLayout, DEPTH_TAPS, NEIGHBOURS,
 };
 use crate::error::{Result, ShapeError};
-use crate::simd::{gemm, run_task, GemmDims, VectorTask, Vectors, GEMM_COL_BLOCK, GEMM_ROW_BLOCK};
+use crate::simd::{
+    gemm, run_task, GemmDims, Portable, VectorTask, Vectors, GEMM_COL_BLOCK, GEMM_ROW_BLOCK,
+};
 
 /// `n` rounded up to a multiple of `block` (saturating).
 const fn round_up(n: usize, block: usize) -> usize {
@@ -485,9 +487,9 @@ fn interpolate<V: Vectors>(
         1 => interpolate_narrow::<1>(s_k, taps, d, k, column),
         2 => interpolate_narrow::<2>(s_k, taps, d, k, column),
         4 => interpolate_narrow::<4>(s_k, taps, d, k, column),
-        8 => interpolate_wide::<V, 8>(v, s_k, taps, d, k, column),
-        16 => interpolate_wide::<V, 16>(v, s_k, taps, d, k, column),
-        32 => interpolate_wide::<V, 32>(v, s_k, taps, d, k, column),
+        8 => interpolate_fixed::<V, 8>(v, s_k, taps, d, k, column),
+        16 => interpolate_fixed::<V, 16>(v, s_k, taps, d, k, column),
+        32 => interpolate_fixed::<V, 32>(v, s_k, taps, d, k, column),
         _ => interpolate_any(s_k, taps, (c_in, d), k, column),
     }
 }
@@ -504,14 +506,18 @@ fn interpolate_narrow<const C: usize>(
     k: usize,
     column: &mut [f32],
 ) {
-    interpolate_fixed::<C>(s_k, taps, d, k, column);
+    // Fewer than eight channels never take `lerp8`, so the portable kernels serve.
+    interpolate_fixed::<Portable, C>(Portable, s_k, taps, d, k, column);
 }
 
 /// [`interpolate`] for `C` channels known at compile time: the padded samples and this
 /// neighbour's place in a column row are checked once, so each candidate costs one bounds
-/// check and `2 C` multiply-adds.
+/// check and `2 C` multiply-adds. A multiple of eight channels goes eight at a time through
+/// [`Vectors::lerp8`] (the same products and sums): as plain slices, LLVM left that lerp
+/// scalar inside the layer's large loop.
 #[inline(always)]
-fn interpolate_fixed<const C: usize>(
+fn interpolate_fixed<V: Vectors, const C: usize>(
+    v: V,
     s_k: &[f32],
     (rows, lo, hi): (&[f32], &[f32], &[f32]),
     d: usize,
@@ -534,43 +540,16 @@ fn interpolate_fixed<const C: usize>(
             continue;
         };
         let (x0, x1) = x.split_at(C);
-        for ((o, &u), &v) in dst.iter_mut().zip(x0).zip(x1) {
-            *o = a * u + b * v;
-        }
-    }
-}
-
-/// [`interpolate_fixed`] for a multiple of eight channels, eight at a time through
-/// [`Vectors::lerp8`] (the same products and sums): written as slices, LLVM left the
-/// unrolled lerp scalar inside the layer's large loop.
-#[inline(always)]
-fn interpolate_wide<V: Vectors, const C: usize>(
-    v: V,
-    s_k: &[f32],
-    (rows, lo, hi): (&[f32], &[f32], &[f32]),
-    d: usize,
-    k: usize,
-    column: &mut [f32],
-) {
-    let gathered = C * NEIGHBOURS;
-    let at = k * C;
-    let (Some(s_k), Some(col)) = (s_k.get(..(d + 2) * C), column.get_mut(gathered..)) else {
-        return;
-    };
-    if at + C > gathered {
-        return;
-    }
-    for (((dst_row, &row), &a), &b) in col.chunks_exact_mut(gathered).zip(rows).zip(lo).zip(hi) {
-        // Rows are 0..=D by construction, as in `interpolate_fixed`.
-        let r = (row.to_bits() as usize).min(d) * C;
-        let (Some(x), Some(dst)) = (s_k.get(r..r + 2 * C), dst_row.get_mut(at..at + C)) else {
-            continue;
-        };
-        let (x0, x1) = x.split_at(C);
-        let ((u8s, _), (v8s, _)) = (x0.as_chunks::<8>(), x1.as_chunks::<8>());
-        let (dst8s, _) = dst.as_chunks_mut::<8>();
-        for ((o, u), w) in dst8s.iter_mut().zip(u8s).zip(v8s) {
-            *o = v.lerp8(a, u, b, w);
+        if C.is_multiple_of(8) {
+            let ((u8s, _), (w8s, _)) = (x0.as_chunks::<8>(), x1.as_chunks::<8>());
+            let (dst8s, _) = dst.as_chunks_mut::<8>();
+            for ((o, u), w) in dst8s.iter_mut().zip(u8s).zip(w8s) {
+                *o = v.lerp8(a, u, b, w);
+            }
+        } else {
+            for ((o, &u), &w) in dst.iter_mut().zip(x0).zip(x1) {
+                *o = a * u + b * w;
+            }
         }
     }
 }
