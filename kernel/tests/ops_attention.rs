@@ -315,3 +315,58 @@ fn every_variant_gives_the_reference_bits() {
         }
     }
 }
+
+#[test]
+fn pixel_blocks_give_the_bits_of_one_pixel_at_a_time() {
+    // Blocks of eight pixels and the per-pixel tail: every pixel of a 27-pixel call equals
+    // the same pixel run alone (n = 1 never takes a block), on every variant.
+    let mut rng = Rng::new(29);
+    for c in [1, 5, 8, 16, 17] {
+        let n = 27;
+        let mut q = rng.vec(c * n, -3.0, 3.0);
+        let k = rng.vec(c * n, -3.0, 3.0);
+        let mut v = rng.vec(c * n, -3.0, 3.0);
+        q[rng.below(c * n)] = -1e20;
+        v[rng.below(c * n)] = f32::INFINITY;
+        for isa in Isa::available() {
+            let mut scratch = garbage(&mut rng, attention_scratch_len(c));
+            let (mut dif, mut shared) = (garbage(&mut rng, c * n), garbage(&mut rng, c * n));
+            channel_attention_with(
+                isa,
+                &q,
+                &k,
+                &v,
+                c,
+                n,
+                &mut dif,
+                Some(&mut shared),
+                &mut scratch,
+            )
+            .unwrap();
+            for s in 0..n {
+                let one = |t: &[f32]| (0..c).map(|ch| t[ch * n + s]).collect::<Vec<_>>();
+                let (mut d1, mut s1) = (vec![0.0; c], vec![0.0; c]);
+                channel_attention_with(
+                    isa,
+                    &one(&q),
+                    &one(&k),
+                    &one(&v),
+                    c,
+                    1,
+                    &mut d1,
+                    Some(&mut s1),
+                    &mut scratch,
+                )
+                .unwrap();
+                let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+                for ch in 0..c {
+                    assert!(
+                        same(dif[ch * n + s], d1[ch]) && same(shared[ch * n + s], s1[ch]),
+                        "{} C={c} pixel {s} channel {ch}",
+                        isa.name()
+                    );
+                }
+            }
+        }
+    }
+}

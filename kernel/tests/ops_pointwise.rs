@@ -500,3 +500,50 @@ fn pick(rng: &mut Rng, right: usize) -> usize {
         rng.below(1700)
     }
 }
+
+#[test]
+fn linear_over_several_pixel_chunks_matches_f64() {
+    // Past the operator's 256-pixel chunks: a full chunk, a second one and a short tail.
+    let mut rng = Rng::new(55);
+    let (c_in, c_out, n) = (5, 3, 601);
+    let x = rng.vec(c_in * n, -2.0, 2.0);
+    let ws = WeightSet::new(&mut rng, c_out, c_in);
+    let bias = rng.vec(c_out, -1.0, 1.0);
+    for (w, w64) in ws.views() {
+        let want = linear_oracle(&x, c_in, n, &w64, Some(&bias), c_out);
+        let mut out = garbage(&mut rng, c_out * n);
+        linear(&x, c_in, n, w, Some(&bias), c_out, &mut out).unwrap();
+        assert_close(
+            &format!("linear {:?} n={n}", w.dtype()),
+            &out,
+            &want,
+            1e-5,
+            1e-5,
+        );
+    }
+}
+
+#[test]
+fn layer_norm_in_pixel_blocks_gives_the_bits_of_one_pixel_at_a_time() {
+    // `layer_norm` takes eight pixels per vector and the rest one at a time;
+    // `layer_norm_inplace` always goes one pixel at a time: the same bits either way.
+    let mut rng = Rng::new(56);
+    for c in [1, 3, 8, 17] {
+        let n = 37;
+        let mut x = rng.vec(c * n, -3.0, 3.0);
+        x[rng.below(c * n)] = f32::NAN;
+        x[rng.below(c * n)] = 1e30;
+        let g = rng.vec(c, 0.5, 1.5);
+        let b = rng.vec(c, -0.5, 0.5);
+        let mut out = garbage(&mut rng, c * n);
+        layer_norm(&x, c, n, &g, &b, DEFAULT_EPS, &mut out).unwrap();
+        let mut one = x.clone();
+        layer_norm_inplace(&mut one, c, n, &g, &b, DEFAULT_EPS).unwrap();
+        for (i, (a, e)) in out.iter().zip(&one).enumerate() {
+            assert!(
+                a.to_bits() == e.to_bits() || (a.is_nan() && e.is_nan()),
+                "c={c} element {i}: {a} against {e}"
+            );
+        }
+    }
+}

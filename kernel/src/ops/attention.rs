@@ -149,9 +149,13 @@ impl VectorTask for Attention<'_, '_> {
             v_s,
         } = self;
         let scale = math::rsqrt(c as f32);
+        let blocks = n / EXP_LANES;
+        for b in 0..blocks {
+            pixel_block(vx, (q, k, v), (c, n), b * EXP_LANES, f_dif, shared.as_deref_mut());
+        }
         // All indices below are `ch * n + s` with `ch < c`, `s < n`: in bounds of the
         // validated `c * n` slices.
-        for s in 0..n {
+        for s in blocks * EXP_LANES..n {
             let mut k_max = f32::NEG_INFINITY;
             let mut k_min = f32::INFINITY;
             for ch in 0..c {
@@ -185,6 +189,78 @@ impl VectorTask for Attention<'_, '_> {
                 if let Some(out) = shared.as_deref_mut() {
                     out[i * n + s] = sh;
                 }
+            }
+        }
+    }
+}
+
+/// Eight pixels `s0..s0 + 8` at once, one pixel per lane: each lane does the per-pixel loop's
+/// operations in its order (the extremes of `k`, then per row the logits, exponentials and
+/// the two sums over `j` in order), so the bits are those of one pixel at a time, while the
+/// sums are vector adds rather than a chain of scalar ones per row. The caller has checked
+/// that `q`, `k`, `v` and the outputs hold `c n` values and that `s0 + 8 <= n`.
+#[inline(always)]
+fn pixel_block<V: Vectors>(
+    vx: V,
+    (q, k, v): (&[f32], &[f32], &[f32]),
+    (c, n): (usize, usize),
+    s0: usize,
+    f_dif: &mut [f32],
+    mut shared: Option<&mut [f32]>,
+) {
+    type Lanes = [f32; EXP_LANES];
+    let lanes = |t: &[f32], ch: usize| -> Lanes {
+        let at = ch * n + s0;
+        t.get(at..at + EXP_LANES)
+            .and_then(|r| <&Lanes>::try_from(r).ok().copied())
+            .unwrap_or([f32::NAN; EXP_LANES])
+    };
+    let scale = math::rsqrt(c as f32);
+    let mut k_max = [f32::NEG_INFINITY; EXP_LANES];
+    let mut k_min = [f32::INFINITY; EXP_LANES];
+    for ch in 0..c {
+        let kv = lanes(k, ch);
+        for ((hi, lo), &x) in k_max.iter_mut().zip(&mut k_min).zip(&kv) {
+            *hi = if x > *hi { x } else { *hi };
+            *lo = if x < *lo { x } else { *lo };
+        }
+    }
+    for i in 0..c {
+        let qi = lanes(q, i);
+        let mut a = [0.0f32; EXP_LANES];
+        let mut m = [0.0f32; EXP_LANES];
+        for l in 0..EXP_LANES {
+            a[l] = qi[l] * scale;
+            m[l] = if a[l] >= 0.0 {
+                a[l] * k_max[l]
+            } else {
+                a[l] * k_min[l]
+            };
+        }
+        let mut sum = [0.0f32; EXP_LANES];
+        let mut acc = [0.0f32; EXP_LANES];
+        for j in 0..c {
+            let (kj, vj) = (lanes(k, j), lanes(v, j));
+            let mut x = [0.0f32; EXP_LANES];
+            for l in 0..EXP_LANES {
+                x[l] = a[l] * kj[l] - m[l];
+            }
+            let e = vx.exp8(x);
+            for l in 0..EXP_LANES {
+                sum[l] += e[l];
+                acc[l] += e[l] * vj[l];
+            }
+        }
+        let vi = lanes(v, i);
+        let at = i * n + s0;
+        if let Some(dst) = f_dif.get_mut(at..at + EXP_LANES) {
+            for (l, o) in dst.iter_mut().enumerate() {
+                *o = vi[l] - acc[l] / sum[l];
+            }
+        }
+        if let Some(dst) = shared.as_deref_mut().and_then(|o| o.get_mut(at..at + EXP_LANES)) {
+            for (l, o) in dst.iter_mut().enumerate() {
+                *o = acc[l] / sum[l];
             }
         }
     }

@@ -11,6 +11,7 @@
 
 use super::check_len;
 use crate::error::{Result, ShapeError};
+use crate::simd::{run_task, Isa, VectorTask, Vectors};
 use crate::weights::Weights;
 
 /// Operator name for registries.
@@ -69,19 +70,76 @@ pub fn linear(
         }
     }
 
-    for (o, out_row) in output.chunks_exact_mut(n.max(1)).take(c_out).enumerate() {
-        let b = bias.map_or(0.0, |b| b[o]);
-        out_row.fill(b);
-        // Rows were validated above; `None` cannot happen here, and skipping is harmless.
-        let Some(row) = weights.row(o * c_in, c_in) else {
-            continue;
-        };
-        for (i, x_row) in input.chunks_exact(n.max(1)).take(c_in).enumerate() {
-            let w = row.at(i);
-            for (y, &x) in out_row.iter_mut().zip(x_row) {
-                *y += w * x;
+    let task = Linear {
+        input,
+        c_in,
+        n,
+        weights,
+        bias,
+        c_out,
+        output,
+    };
+    run_task(Isa::best(), task)
+}
+
+/// Pixels per chunk: the chunk's `C_out` output runs stay in L1 while every input channel is
+/// added to them (over whole rows of `N` pixels each `axpy` streamed the output row through
+/// the caches once per input channel).
+const PIXEL_CHUNK: usize = 256;
+
+/// [`linear`]'s validated operands, as a [`VectorTask`] so its `axpy`s are built for the
+/// chosen instruction set's vectors.
+struct Linear<'a, 'o> {
+    input: &'a [f32],
+    c_in: usize,
+    n: usize,
+    weights: Weights<'a>,
+    bias: Option<&'a [f32]>,
+    c_out: usize,
+    output: &'o mut [f32],
+}
+
+impl VectorTask for Linear<'_, '_> {
+    type Output = ();
+
+    /// Per chunk of pixels, each output starts at its bias and gets `w * x` added for each
+    /// input channel in order: per output the sum of the whole-row loop, so the bits do not
+    /// depend on the chunking or the vectors.
+    #[inline(always)]
+    fn run<V: Vectors>(self, _v: V) {
+        let Linear {
+            input,
+            c_in,
+            n,
+            weights,
+            bias,
+            c_out,
+            output,
+        } = self;
+        let mut p0 = 0;
+        while p0 < n {
+            let len = PIXEL_CHUNK.min(n - p0);
+            for o in 0..c_out {
+                let b = bias.and_then(|b| b.get(o).copied()).unwrap_or(0.0);
+                // Lengths and rows were validated by `linear`; a miss is skipped, not read.
+                let (Some(out), Some(row)) = (
+                    output.get_mut(o * n + p0..o * n + p0 + len),
+                    weights.row(o * c_in, c_in),
+                ) else {
+                    continue;
+                };
+                out.fill(b);
+                for i in 0..c_in {
+                    let w = row.at(i);
+                    let Some(x) = input.get(i * n + p0..i * n + p0 + len) else {
+                        continue;
+                    };
+                    for (y, &x) in out.iter_mut().zip(x) {
+                        *y += w * x;
+                    }
+                }
             }
+            p0 += len;
         }
     }
-    Ok(())
 }

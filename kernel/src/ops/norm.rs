@@ -20,6 +20,7 @@
 
 use crate::error::{Error, Result, ShapeError};
 use crate::math;
+use crate::simd::{run_task, Isa, VectorTask, Vectors};
 
 /// Operator name for registries.
 pub const NAME: &str = "layer_norm";
@@ -115,14 +116,101 @@ pub fn layer_norm(
         }
         .into());
     }
-    for j in 0..n {
-        let (mean, inv_std) = pixel_stats(input, c, n, j, eps);
-        for ch in 0..c {
-            let i = ch * n + j;
-            output[i] = (input[i] - mean) * inv_std * gamma[ch] + beta[ch];
+    let task = LayerNorm {
+        input,
+        c,
+        n,
+        gamma,
+        beta,
+        eps,
+        output,
+    };
+    run_task(Isa::best(), task)
+}
+
+/// Pixels per block of [`LayerNorm`]: one per lane of a vector of eight.
+const LANES: usize = 8;
+
+/// [`layer_norm`]'s validated operands, as a [`VectorTask`].
+struct LayerNorm<'a, 'o> {
+    input: &'a [f32],
+    c: usize,
+    n: usize,
+    gamma: &'a [f32],
+    beta: &'a [f32],
+    eps: f32,
+    output: &'o mut [f32],
+}
+
+impl VectorTask for LayerNorm<'_, '_> {
+    type Output = ();
+
+    /// Blocks of eight pixels, one per lane, each lane doing [`pixel_stats`]' operations in
+    /// its order (so the bits are those of one pixel at a time), then the pixels left over
+    /// one at a time.
+    #[inline(always)]
+    fn run<V: Vectors>(self, _v: V) {
+        let LayerNorm {
+            input,
+            c,
+            n,
+            gamma,
+            beta,
+            eps,
+            output,
+        } = self;
+        let inv_c = 1.0 / c as f32;
+        let blocks = n / LANES;
+        // Every index is `ch * n + j` with `ch < c`, `j < n`: inside the validated `c n`
+        // slices; a miss (which cannot happen) reads NaN and writes nothing.
+        let lanes = |ch: usize, j0: usize| -> [f32; LANES] {
+            let at = ch * n + j0;
+            input
+                .get(at..at + LANES)
+                .and_then(|r| <&[f32; LANES]>::try_from(r).ok().copied())
+                .unwrap_or([f32::NAN; LANES])
+        };
+        for b in 0..blocks {
+            let j0 = b * LANES;
+            let mut sum = [0.0f32; LANES];
+            for ch in 0..c {
+                let x = lanes(ch, j0);
+                for l in 0..LANES {
+                    sum[l] += x[l];
+                }
+            }
+            let mean = sum.map(|s| s * inv_c);
+            let mut sq = [0.0f32; LANES];
+            for ch in 0..c {
+                let x = lanes(ch, j0);
+                for l in 0..LANES {
+                    let d = x[l] - mean[l];
+                    sq[l] += d * d;
+                }
+            }
+            let inv_std = sq.map(|q| math::rsqrt(q * inv_c + eps));
+            for ch in 0..c {
+                let x = lanes(ch, j0);
+                let (g, bt) = (
+                    gamma.get(ch).copied().unwrap_or(0.0),
+                    beta.get(ch).copied().unwrap_or(0.0),
+                );
+                let at = ch * n + j0;
+                if let Some(dst) = output.get_mut(at..at + LANES) {
+                    for (l, o) in dst.iter_mut().enumerate() {
+                        *o = (x[l] - mean[l]) * inv_std[l] * g + bt;
+                    }
+                }
+            }
+        }
+        for j in blocks * LANES..n {
+            let (mean, inv_std) = pixel_stats(input, c, n, j, eps);
+            for ch in 0..c {
+                let i = ch * n + j;
+                output[i] = (input[i] - mean) * inv_std * gamma[ch] + beta[ch];
+            }
         }
     }
-    Ok(())
 }
 
 /// Layer norm of `x` (`C x N`, channel-first) in place. Same maths and errors as
