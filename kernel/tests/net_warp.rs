@@ -156,6 +156,13 @@ fn every_variant_gives_the_reference_bits_on_a_pixel_major_source() {
             source: (4, 4),
             depth: 2,
         },
+        // Eight-pixel blocks across rows with a tail of 7, three channel groups.
+        Case {
+            c: 24,
+            dims: (5, 19),
+            source: (7, 23),
+            depth: 9,
+        },
         // Counts that stay on the reference loop (in the pixel-major layout): 1, 3, 4, 20.
         Case {
             c: 1,

@@ -205,6 +205,20 @@ pub(crate) trait Vectors: Copy {
         core::array::from_fn(|c| a * u[c] + b * v[c])
     }
 
+    /// `w0 t[0][c] + w1 t[1][c] + w2 t[2][c] + w3 t[3][c]` lane by lane, in tap order and
+    /// without fusing: the warped vector inside [`Vectors::warp_products8`], for callers
+    /// that multiply by the reference after a [`Vectors::transpose8`].
+    #[inline(always)]
+    fn warp_sum8(self, t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+        core::array::from_fn(|c| w[0] * t[0][c] + w[1] * t[1][c] + w[2] * t[2][c] + w[3] * t[3][c])
+    }
+
+    /// The 8 x 8 transpose, `out[i][j] = m[j][i]` (moves only, so no bit changes).
+    #[inline(always)]
+    fn transpose8(self, m: &[[f32; 8]; 8]) -> [[f32; 8]; 8] {
+        core::array::from_fn(|i| core::array::from_fn(|j| m[j][i]))
+    }
+
     /// Eight channels of the warp + correlation, `r[c]` times the four taps' weighted sum
     /// `w0 t[0][c] + w1 t[1][c] + w2 t[2][c] + w3 t[3][c]` (in tap order, without fusing), so
     /// every instruction set gives the same bits (the caller sums the lanes in order).

@@ -10,9 +10,10 @@ use core::arch::x86_64::{
     __m256, __m256i, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256, _mm256_andnot_si256,
     _mm256_blendv_ps, _mm256_castps_si256, _mm256_castsi256_ps, _mm256_cmp_ps, _mm256_cmpeq_epi32,
     _mm256_cmpgt_epi32, _mm256_cvtepi32_ps, _mm256_cvttps_epi32, _mm256_div_ps, _mm256_fmadd_ps,
-    _mm256_loadu_ps, _mm256_mul_ps, _mm256_set1_epi32, _mm256_set1_ps, _mm256_setzero_ps,
-    _mm256_slli_epi32, _mm256_srli_epi32, _mm256_storeu_ps, _mm256_sub_epi32, _mm256_sub_ps,
-    _mm256_xor_si256, _CMP_LT_OQ,
+    _mm256_loadu_ps, _mm256_mul_ps, _mm256_permute2f128_ps, _mm256_set1_epi32, _mm256_set1_ps,
+    _mm256_setzero_ps, _mm256_shuffle_ps, _mm256_slli_epi32, _mm256_srli_epi32, _mm256_storeu_ps,
+    _mm256_sub_epi32, _mm256_sub_ps, _mm256_unpackhi_ps, _mm256_unpacklo_ps, _mm256_xor_si256,
+    _CMP_LT_OQ,
 };
 
 /// Lanes of one AVX register of `f32`.
@@ -51,6 +52,18 @@ impl Vectors for Avx2Fma {
     fn warp_products8(self, r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
         // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
         unsafe { warp_products8_avx2(r, t, w) }
+    }
+
+    #[inline(always)]
+    fn warp_sum8(self, t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+        // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
+        unsafe { warp_sum8_avx2(t, w) }
+    }
+
+    #[inline(always)]
+    fn transpose8(self, m: &[[f32; 8]; 8]) -> [[f32; 8]; 8] {
+        // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
+        unsafe { transpose8_avx2(m) }
     }
 
     #[inline(always)]
@@ -312,6 +325,64 @@ fn warp_products8_avx2(r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8]
         term(3),
     );
     bytemuck::cast(_mm256_mul_ps(v(r), warped))
+}
+
+/// [`Vectors::warp_sum8`]: the four weighted taps summed in order, not fused.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn warp_sum8_avx2(t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+    let term = |k: usize| {
+        let tk: __m256 = bytemuck::cast(*t[k]);
+        _mm256_mul_ps(_mm256_set1_ps(w[k]), tk)
+    };
+    let sum = _mm256_add_ps(
+        _mm256_add_ps(_mm256_add_ps(term(0), term(1)), term(2)),
+        term(3),
+    );
+    bytemuck::cast(sum)
+}
+
+/// [`Vectors::transpose8`] in three rounds of shuffles: pairs of rows interleaved, then
+/// pairs of pairs, then the 128-bit halves exchanged.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn transpose8_avx2(m: &[[f32; 8]; 8]) -> [[f32; 8]; 8] {
+    let r: [__m256; 8] = core::array::from_fn(|i| bytemuck::cast(m[i]));
+    let (t0, t1) = (
+        _mm256_unpacklo_ps(r[0], r[1]),
+        _mm256_unpackhi_ps(r[0], r[1]),
+    );
+    let (t2, t3) = (
+        _mm256_unpacklo_ps(r[2], r[3]),
+        _mm256_unpackhi_ps(r[2], r[3]),
+    );
+    let (t4, t5) = (
+        _mm256_unpacklo_ps(r[4], r[5]),
+        _mm256_unpackhi_ps(r[4], r[5]),
+    );
+    let (t6, t7) = (
+        _mm256_unpacklo_ps(r[6], r[7]),
+        _mm256_unpackhi_ps(r[6], r[7]),
+    );
+    let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    let out = [
+        _mm256_permute2f128_ps::<0x20>(s0, s4),
+        _mm256_permute2f128_ps::<0x20>(s1, s5),
+        _mm256_permute2f128_ps::<0x20>(s2, s6),
+        _mm256_permute2f128_ps::<0x20>(s3, s7),
+        _mm256_permute2f128_ps::<0x31>(s0, s4),
+        _mm256_permute2f128_ps::<0x31>(s1, s5),
+        _mm256_permute2f128_ps::<0x31>(s2, s6),
+        _mm256_permute2f128_ps::<0x31>(s3, s7),
+    ];
+    out.map(bytemuck::cast)
 }
 
 /// [`super::gemm`] in register tiles of twelve accumulators: 6 rows by 16 columns when the

@@ -12,6 +12,7 @@
 
 use super::{Candidates, Source};
 use crate::error::{Result, ShapeError};
+use crate::geometry::MIN_PROJECTED_DEPTH;
 use crate::ops::sample::{dense_bilinear_taps, MapDims};
 use crate::simd::{run_task, Isa, VectorTask, Vectors};
 
@@ -109,10 +110,21 @@ fn warp_fixed<V: Vectors, const G: usize>(v: V, job: &Warp<'_>, out: &mut [f32])
             .and_then(|s| s.first_chunk::<LANES>())
             .unwrap_or(&zeros)
     };
-    for y in 0..h {
-        for x in 0..w {
+    // Blocks of eight pixels where the block path's index arithmetic is exact, then the
+    // pixels left over one at a time.
+    let blocks = if hs <= BLOCK_AXIS_LIMIT && ws <= BLOCK_AXIS_LIMIT && hs * ws <= BLOCK_PLANE_LIMIT
+    {
+        n / PIXELS
+    } else {
+        0
+    };
+    for b in 0..blocks {
+        warp_block::<V, G>(v, job, b * PIXELS, out)?;
+    }
+    for j in blocks * PIXELS..n {
+        let (y, x) = (j / w, j % w);
+        {
             let rotated = hom.rotate_pixel(x as f32, y as f32);
-            let j = y * w + x;
             let mut r = [[0.0f32; LANES]; G];
             for (ch, slot) in r.iter_mut().flatten().enumerate() {
                 *slot = reference.get(ch * n + j).copied().unwrap_or(0.0);
@@ -145,6 +157,148 @@ fn warp_fixed<V: Vectors, const G: usize>(v: V, job: &Warp<'_>, out: &mut [f32])
                     None => 0.0,
                 };
             }
+        }
+    }
+    Ok(())
+}
+
+/// Pixels per [`warp_block`]: one per lane.
+const PIXELS: usize = 8;
+/// Largest map side the block path takes: its floor is [`crate::math::floor_small`], as
+/// [`dense_bilinear_taps`]' is up to this size.
+const BLOCK_AXIS_LIMIT: usize = 1 << 22;
+/// Largest map (pixels) the block path takes: tap indices are computed as floats and read
+/// back through their mantissa bits, which is exact below `2^23`.
+const BLOCK_PLANE_LIMIT: usize = 1 << 23;
+/// `2^23`: floats from here to `2^24` are the integers, one apart.
+const TWO_POW_23: f32 = 8_388_608.0;
+/// The mantissa bits of an `f32`.
+const MANTISSA: u32 = 0x007F_FFFF;
+
+/// One axis of a bilinear sample at `t` over `n` samples (`nf = n as f32`), as
+/// [`crate::ops::interp::LinearTaps::new`] computes it: the lower sample's position as a
+/// float, the two weights (zero for a sample outside `0..n`) and whether each exists.
+#[inline(always)]
+fn axis(t: f32, nf: f32) -> (f32, [f32; 2], [bool; 2]) {
+    // NaN fails both comparisons.
+    let valid = t > -1.0 && t < nf;
+    let t = if valid { t } else { 0.0 };
+    let f = crate::math::floor_small(t);
+    let w = t - f;
+    let ok = [valid && f >= 0.0, valid && f + 1.0 < nf];
+    (f, [1.0 - w, w], ok)
+}
+
+/// Pixels `j0..j0 + 8` of [`warp_fixed`], one per lane, every candidate at once for the
+/// eight: the candidates' offsets and the outputs are contiguous runs, the projection and the
+/// taps are computed in vector arithmetic, and the warped vectors of the eight pixels are
+/// transposed ([`Vectors::transpose8`]) so that the sum over the channels is eight vector
+/// adds rather than a chain of scalar ones per candidate. Each lane does the per-pixel
+/// loop's operations on the same values in the same order (the taps of
+/// [`dense_bilinear_taps`], the warped vector of [`Vectors::warp_products8`], the channels
+/// summed ascending from 0), so the bits are the same. The caller has checked the slices,
+/// that `j0 + 8 <= h w` and the map limits above.
+#[inline(always)]
+fn warp_block<V: Vectors, const G: usize>(
+    v: V,
+    job: &Warp<'_>,
+    j0: usize,
+    out: &mut [f32],
+) -> Result<()> {
+    type Lanes = [f32; PIXELS];
+    let Warp {
+        reference,
+        dims,
+        source,
+        candidates,
+        depth,
+    } = *job;
+    let (w, n) = (dims.width, dims.height * dims.width);
+    let c = G * LANES;
+    let (wsf, hsf) = (source.width as f32, source.height as f32);
+    let (features, hom) = (source.features, source.homography);
+    let (rot, trans) = (hom.rot(), hom.trans());
+    let inv_c = 1.0 / c as f32;
+    let zeros = [0.0f32; LANES];
+    let group = |p: usize, g: usize| -> &[f32; LANES] {
+        features
+            .get(p * c + g * LANES..)
+            .and_then(|s| s.first_chunk::<LANES>())
+            .unwrap_or(&zeros)
+    };
+    // `rotate_pixel`'s operations per lane.
+    let xs: Lanes = core::array::from_fn(|k| ((j0 + k) % w) as f32);
+    let ys: Lanes = core::array::from_fn(|k| ((j0 + k) / w) as f32);
+    let rotated: [Lanes; 3] = core::array::from_fn(|r| {
+        core::array::from_fn(|k| rot[r][0] * xs[k] + rot[r][1] * ys[k] + rot[r][2])
+    });
+    // The reference's channels of the eight pixels, channel-major (each one run).
+    let mut r = [[[0.0f32; PIXELS]; LANES]; G];
+    for (ch, row) in r.iter_mut().flatten().enumerate() {
+        if let Some(run) = reference.get(ch * n + j0..).and_then(|s| s.first_chunk()) {
+            *row = *run;
+        }
+    }
+    for l in 0..depth {
+        let at = l * n + j0;
+        let (Some(offsets), Some(dst)) = (
+            candidates
+                .offsets
+                .get(at..)
+                .and_then(|s| s.first_chunk::<PIXELS>()),
+            out.get_mut(at..)
+                .and_then(|s| s.first_chunk_mut::<PIXELS>()),
+        ) else {
+            return Err(ShapeError::Overflow.into());
+        };
+        let mut ok = [false; PIXELS];
+        let mut index = [[0usize; PIXELS]; 4];
+        let mut weight = [[0.0f32; PIXELS]; 4];
+        for k in 0..PIXELS {
+            // `map_rotated`: behind the camera (NaN included) or not finite is no sample.
+            let d = offsets[k] + candidates.base;
+            let p2 = rotated[2][k] * d + trans[2];
+            let u = (rotated[0][k] * d + trans[0]) / p2;
+            let v_ = (rotated[1][k] * d + trans[1]) / p2;
+            ok[k] = p2 >= MIN_PROJECTED_DEPTH && u.is_finite() && v_.is_finite();
+            let (fx, wx, okx) = axis(u, wsf);
+            let (fy, wy, oky) = axis(v_, hsf);
+            for (a, (&wya, &oya)) in wy.iter().zip(&oky).enumerate() {
+                for (b, (&wxb, &oxb)) in wx.iter().zip(&okx).enumerate() {
+                    let t = a * 2 + b;
+                    let exists = oya && oxb;
+                    // (fy + a) ws + fx + b is an integer below 2^23: exact, and its bits
+                    // above 2^23 are the integer.
+                    let at = (fy + a as f32) * wsf + (fx + b as f32);
+                    let at = if exists { at } else { 0.0 };
+                    index[t][k] = ((at + TWO_POW_23).to_bits() & MANTISSA) as usize;
+                    weight[t][k] = if exists { wya * wxb } else { 0.0 };
+                }
+            }
+        }
+        let mut dot = [0.0f32; PIXELS];
+        for (g, rg) in r.iter().enumerate() {
+            let warped: [[f32; LANES]; PIXELS] = core::array::from_fn(|k| {
+                let runs = [
+                    group(index[0][k], g),
+                    group(index[1][k], g),
+                    group(index[2][k], g),
+                    group(index[3][k], g),
+                ];
+                v.warp_sum8(
+                    runs,
+                    [weight[0][k], weight[1][k], weight[2][k], weight[3][k]],
+                )
+            });
+            let by_channel = v.transpose8(&warped);
+            for (rc, wc) in rg.iter().zip(&by_channel) {
+                for k in 0..PIXELS {
+                    dot[k] += rc[k] * wc[k];
+                }
+            }
+        }
+        for k in 0..PIXELS {
+            dst[k] = if ok[k] { dot[k] * inv_c } else { 0.0 };
         }
     }
     Ok(())
