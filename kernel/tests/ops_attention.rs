@@ -358,7 +358,8 @@ fn pixel_blocks_give_the_bits_of_one_pixel_at_a_time() {
                     &mut scratch,
                 )
                 .unwrap();
-                let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+                let same =
+                    |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
                 for ch in 0..c {
                     assert!(
                         same(dif[ch * n + s], d1[ch]) && same(shared[ch * n + s], s1[ch]),

@@ -151,7 +151,14 @@ impl VectorTask for Attention<'_, '_> {
         let scale = math::rsqrt(c as f32);
         let blocks = n / EXP_LANES;
         for b in 0..blocks {
-            pixel_block(vx, (q, k, v), (c, n), b * EXP_LANES, f_dif, shared.as_deref_mut());
+            pixel_block(
+                vx,
+                (q, k, v),
+                (c, n),
+                b * EXP_LANES,
+                f_dif,
+                shared.as_deref_mut(),
+            );
         }
         // All indices below are `ch * n + s` with `ch < c`, `s < n`: in bounds of the
         // validated `c * n` slices.
@@ -258,7 +265,10 @@ fn pixel_block<V: Vectors>(
                 *o = vi[l] - acc[l] / sum[l];
             }
         }
-        if let Some(dst) = shared.as_deref_mut().and_then(|o| o.get_mut(at..at + EXP_LANES)) {
+        if let Some(dst) = shared
+            .as_deref_mut()
+            .and_then(|o| o.get_mut(at..at + EXP_LANES))
+        {
             for (l, o) in dst.iter_mut().enumerate() {
                 *o = acc[l] / sum[l];
             }
