@@ -432,8 +432,9 @@ fn candidates_similarity_view_weights_and_cost_match_the_twin() {
 }
 
 /// The kernel's own chain from the inputs to each stage's cost: FPN features of every view,
-/// homographies, the DRP (from the twin's D_cur, the U-Net not being in the kernel yet),
-/// candidates, warp + correlation, stage-1 view weights (reused), fusion.
+/// homographies, the DRP (from the twin's D_cur, so each stage's cost is checked apart
+/// from the kernel's own earlier stages), candidates, warp + correlation, stage-1 view
+/// weights (reused), fusion.
 #[test]
 fn chained_stage_costs_match_the_twin() {
     let mut mem = AlignedBuf::new(&vec![0u8; ARENA_BYTES]);
