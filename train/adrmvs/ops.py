@@ -135,7 +135,9 @@ def grid_sample_3d_threaded(vol: torch.Tensor, grid: torch.Tensor) -> torch.Tens
     sample); a point count the threads do not divide runs as one chunk."""
     b, c = vol.shape[:2]
     n = grid.shape[1]
-    parts = max(1, min(torch.get_num_threads(), n))
+    # The split serves the CPU sampler only; a GPU's runs over every point at once.
+    threads = torch.get_num_threads() if vol.device.type == "cpu" else 1
+    parts = max(1, min(threads, n))
     if n % parts:
         parts = 1
     v = vol.unsqueeze(1).expand(b, parts, *vol.shape[1:]).reshape(b * parts, *vol.shape[1:])

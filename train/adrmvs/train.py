@@ -45,21 +45,29 @@ def _to(batch, dev):
     return {k: v.to(dev) for k, v in batch.items()}
 
 
+def pick_device(name: str) -> torch.device:
+    """`auto`: the GPU where PyTorch sees one, else the CPU; otherwise the named device."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
 @torch.no_grad()
 def validate(model, ds, max_samples=None, indices=None):
     """Mean metrics of D_ref and of the scaled mono prior (the baseline) over `ds` (its first
-    `max_samples`, or the samples `indices`)."""
+    `max_samples`, or the samples `indices`), the model on whatever device it is on."""
     model.eval()
+    dev = next(model.parameters()).device
     per, per_mono = [], []
     if indices is None:
         indices = range(len(ds) if max_samples is None else min(len(ds), max_samples))
     for i in indices:
         s = ds[i]
-        batch = {k: v.unsqueeze(0) for k, v in s.items()}
+        batch = _to({k: v.unsqueeze(0) for k, v in s.items()}, dev)
         out = model(batch)
         gt = s["depth_gt"]
         d_min, d_max, itv = float(s["d_min"]), float(s["d_max"]), float(s["interval"])
-        per.append(image_metrics(out["depth_ref"][0], gt, d_min, d_max, itv))
+        per.append(image_metrics(out["depth_ref"][0].cpu(), gt, d_min, d_max, itv))
         mono = ops.scale_mono_depth(s["mono_depth"], s["mono_range"][0], s["mono_range"][1],
                                     d_min, d_max)
         per_mono.append(image_metrics(mono, gt, d_min, d_max, itv))
@@ -96,7 +104,14 @@ def build_parser():
     ap = argparse.ArgumentParser(description="Train the ADR-MVS twin")
     ap.add_argument("--data", required=True, help="WHU-layout training root")
     ap.add_argument("--val-data", help="WHU-layout validation root (default: none)")
-    ap.add_argument("--name", required=True, help="run folder under train/runs/")
+    ap.add_argument("--name", required=True, help="run folder under the runs root")
+    ap.add_argument("--runs-root", default=str(RUNS),
+                    help="where run folders live (default: train/runs/)")
+    ap.add_argument("--device", default="cpu",
+                    help="cpu, cuda, cuda:N or auto (the GPU if PyTorch sees one)")
+    ap.add_argument("--max-minutes", type=float, default=None,
+                    help="stop (with a checkpoint) once this much wall time has passed; the "
+                         "same command resumes")
     ap.add_argument("--config", default="edge", choices=["edge", "paper"])
     ap.add_argument("--no-drp", action="store_true", help="ablation: fixed predefined ranges")
     ap.add_argument("--gca", action="store_true", help="ablation: GoMVS GCA instead of NCA")
@@ -131,7 +146,8 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(argv)
     torch.set_num_threads(args.threads)
-    run = RUNS / args.name
+    dev = pick_device(args.device)
+    run = Path(args.runs_root) / args.name
     run.mkdir(parents=True, exist_ok=True)
     log = run / "log.jsonl"
     cfg = config_by_name(args.config, use_drp=not args.no_drp,
@@ -143,6 +159,7 @@ def main(argv=None):
     if args.init:
         model.load_state_dict(torch.load(args.init, map_location="cpu",
                                          weights_only=False)["model"])
+    model.to(dev)
     params = list(model.parameters())
     if args.only == "drp":
         if not cfg.use_drp:
@@ -166,9 +183,10 @@ def main(argv=None):
         torch.set_rng_state(ck["rng"]["torch"])
         np.random.set_state(ck["rng"]["numpy"])
         random.setstate(ck["rng"]["python"])
-        _log(log, {"event": "resume", "step": step})
+        _log(log, {"event": "resume", "step": step, "device": str(dev)})
     else:
-        _log(log, {"event": "start", "config": dataclasses.asdict(cfg), "args": vars(args)})
+        _log(log, {"event": "start", "config": dataclasses.asdict(cfg), "args": vars(args),
+                   "device": str(dev)})
     ds = WhuDataset(args.data, args.views, crop=tuple(args.crop), train=not args.fixed_crop,
                     seed=args.seed + step)
     if args.max_samples:
@@ -181,10 +199,19 @@ def main(argv=None):
                                          generator=gen, num_workers=0, drop_last=True)
     set_train_mode(model, args.only)
     t0 = time.time()
-    while step < args.steps:
+    deadline = None if args.max_minutes is None else t0 + 60.0 * args.max_minutes
+    stopped = False
+    while step < args.steps and not stopped:
         for batch in loader:
             if step >= args.steps:
                 break
+            if deadline is not None and time.time() >= deadline:
+                # Out of wall time: keep the progress; the same command resumes from here.
+                save_ckpt(last, model, opt, sched, step, args)
+                _log(log, {"event": "time budget", "step": step, "elapsed_s": time.time() - t0})
+                stopped = True
+                break
+            batch = _to(batch, dev)
             out = model(batch)
             loss, terms = total_loss(out, batch, use_drp=cfg.use_drp, ranges_only=args.only == "drp",
                                      range_quantiles=args.range_quantile)
@@ -203,7 +230,8 @@ def main(argv=None):
             if val is not None and (step % args.val_every == 0 or step == args.steps):
                 _log(log, {"step": step, "val": validate(model, val, args.val_samples)})
                 set_train_mode(model, args.only)
-    _log(log, {"event": "done", "step": step, "elapsed_s": time.time() - t0})
+    if not stopped:
+        _log(log, {"event": "done", "step": step, "elapsed_s": time.time() - t0})
     return run
 
 
