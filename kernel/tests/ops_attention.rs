@@ -270,6 +270,32 @@ fn pick(rng: &mut Rng, right: usize) -> usize {
     }
 }
 
+/// `(f_dif, shared)` of `isa` on `q, k, v`, with garbage in the outputs and the scratch
+/// beforehand.
+fn attend(
+    isa: Isa,
+    (q, k, v): (&[f32], &[f32], &[f32]),
+    c: usize,
+    n: usize,
+    rng: &mut Rng,
+) -> (Vec<f32>, Vec<f32>) {
+    let mut scratch = garbage(rng, attention_scratch_len(c) + 2);
+    let (mut dif, mut shared) = (garbage(rng, c * n), garbage(rng, c * n));
+    channel_attention_with(
+        isa,
+        q,
+        k,
+        v,
+        c,
+        n,
+        &mut dif,
+        Some(&mut shared),
+        &mut scratch,
+    )
+    .unwrap();
+    (dif, shared)
+}
+
 #[test]
 fn every_variant_gives_the_reference_bits() {
     // Exponentials eight at a time: channel counts below, at and past eight, huge and
@@ -282,23 +308,7 @@ fn every_variant_gives_the_reference_bits() {
         let mut v = rng.vec(c * n, -3.0, 3.0);
         q[rng.below(c * n)] = 1e20;
         v[rng.below(c * n)] = f32::NAN;
-        let run = |isa: Isa| {
-            let (mut dif, mut shared) = (vec![0.0; c * n], vec![0.0; c * n]);
-            let mut scratch = garbage(&mut Rng::new(3), attention_scratch_len(c) + 2);
-            channel_attention_with(
-                isa,
-                &q,
-                &k,
-                &v,
-                c,
-                n,
-                &mut dif,
-                Some(&mut shared),
-                &mut scratch,
-            )
-            .unwrap();
-            (dif, shared)
-        };
+        let run = |isa: Isa| attend(isa, (&q, &k, &v), c, n, &mut Rng::new(3));
         let want = run(Isa::Scalar);
         for isa in Isa::available() {
             let got = run(isa);
@@ -329,35 +339,10 @@ fn pixel_blocks_give_the_bits_of_one_pixel_at_a_time() {
         q[rng.below(c * n)] = -1e20;
         v[rng.below(c * n)] = f32::INFINITY;
         for isa in Isa::available() {
-            let mut scratch = garbage(&mut rng, attention_scratch_len(c));
-            let (mut dif, mut shared) = (garbage(&mut rng, c * n), garbage(&mut rng, c * n));
-            channel_attention_with(
-                isa,
-                &q,
-                &k,
-                &v,
-                c,
-                n,
-                &mut dif,
-                Some(&mut shared),
-                &mut scratch,
-            )
-            .unwrap();
+            let (dif, shared) = attend(isa, (&q, &k, &v), c, n, &mut rng);
             for s in 0..n {
                 let one = |t: &[f32]| (0..c).map(|ch| t[ch * n + s]).collect::<Vec<_>>();
-                let (mut d1, mut s1) = (vec![0.0; c], vec![0.0; c]);
-                channel_attention_with(
-                    isa,
-                    &one(&q),
-                    &one(&k),
-                    &one(&v),
-                    c,
-                    1,
-                    &mut d1,
-                    Some(&mut s1),
-                    &mut scratch,
-                )
-                .unwrap();
+                let (d1, s1) = attend(isa, (&one(&q), &one(&k), &one(&v)), c, 1, &mut rng);
                 let same =
                     |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
                 for ch in 0..c {

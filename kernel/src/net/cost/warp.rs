@@ -84,6 +84,16 @@ fn taps(u: f32, v: f32, hs: usize, ws: usize) -> [(usize, f32); 4] {
 /// Channels per [`Vectors::warp_products8`] call.
 const LANES: usize = 8;
 
+/// Group `g` of the `c` channels of source pixel `p` in pixel-major `features` (zeros for an
+/// index past the map, which the taps rule out).
+#[inline(always)]
+fn channel_group(features: &[f32], c: usize, p: usize, g: usize) -> &[f32; LANES] {
+    features
+        .get(p * c + g * LANES..)
+        .and_then(|s| s.first_chunk::<LANES>())
+        .unwrap_or(&[0.0; LANES])
+}
+
 /// [`Warp`] for `8 G` channels (`G` groups of eight), each group one
 /// [`Vectors::warp_products8`] call.
 #[inline(always)]
@@ -101,15 +111,7 @@ fn warp_fixed<V: Vectors, const G: usize>(v: V, job: &Warp<'_>, out: &mut [f32])
     let (hs, ws) = (source.height, source.width);
     let (features, hom) = (source.features, source.homography);
     let inv_c = 1.0 / c as f32;
-    let zeros = [0.0f32; LANES];
-    // Group `g` of a tap's channels (zeros for an index past the map, which the clamp
-    // rules out).
-    let group = |p: usize, g: usize| -> &[f32; LANES] {
-        features
-            .get(p * c + g * LANES..)
-            .and_then(|s| s.first_chunk::<LANES>())
-            .unwrap_or(&zeros)
-    };
+    let group = |p: usize, g: usize| channel_group(features, c, p, g);
     // Blocks of eight pixels where the block path's index arithmetic is exact, then the
     // pixels left over one at a time.
     let blocks = if hs <= BLOCK_AXIS_LIMIT && ws <= BLOCK_AXIS_LIMIT && hs * ws <= BLOCK_PLANE_LIMIT
@@ -219,13 +221,7 @@ fn warp_block<V: Vectors, const G: usize>(
     let (features, hom) = (source.features, source.homography);
     let (rot, trans) = (hom.rot(), hom.trans());
     let inv_c = 1.0 / c as f32;
-    let zeros = [0.0f32; LANES];
-    let group = |p: usize, g: usize| -> &[f32; LANES] {
-        features
-            .get(p * c + g * LANES..)
-            .and_then(|s| s.first_chunk::<LANES>())
-            .unwrap_or(&zeros)
-    };
+    let group = |p: usize, g: usize| channel_group(features, c, p, g);
     // `rotate_pixel`'s operations per lane.
     let xs: Lanes = core::array::from_fn(|k| ((j0 + k) % w) as f32);
     let ys: Lanes = core::array::from_fn(|k| ((j0 + k) / w) as f32);
