@@ -15,7 +15,9 @@
 //! (rounding is monotone, so this is exactly the largest rounded logit). One pass over `j` then
 //! accumulates `sum e_j` and `sum e_j v_j` with `e_j = exp(a k_j - max) <= 1`. The only scratch
 //! is `k_s` and `v_s` gathered contiguously: [`attention_scratch_len`] `= 2 C` elements. The
-//! scratch is written before it is read, so its previous contents never matter.
+//! scratch is written before it is read, so its previous contents never matter. Whole blocks
+//! of eight pixels run side by side, one per vector lane, each lane doing the one-pixel
+//! operations in their order (the same bits); only the pixels left over use the scratch.
 //!
 //! Non-finite inputs never panic; they make the affected pixel's outputs NaN or infinite as the
 //! IEEE arithmetic of the formula dictates.

@@ -5,9 +5,10 @@
 //! are any [`Weights`] precision: each output channel is one [`crate::weights::Row`] and its
 //! elements are dequantised with `Row::at` (for int8: `q * scale` of that output channel).
 //!
-//! Loop order: per output channel, the output row starts at the bias and gets `w * x_row`
-//! added for each input channel, so the inner loop is a contiguous `axpy` over the `N` pixels
-//! and every weight is dequantised once per call. Accumulation is f32 in input-channel order.
+//! Loop order: per chunk of 256 pixels and per output channel, the output run starts at the
+//! bias and gets `w * x_run` added for each input channel, so the inner loop is a contiguous
+//! `axpy` and the chunk's outputs stay in L1. Accumulation is f32 in input-channel order, so
+//! the chunking changes no bit.
 
 use super::check_len;
 use crate::error::{Result, ShapeError};

@@ -4,8 +4,12 @@
 //! The reference loop reads each of a tap's `C` channels from its own plane (`4 C` scattered
 //! loads per candidate); here a tap's channels are one contiguous run, so the warped vector
 //! is four runs of vector multiply-adds and its product with the reference pixel's channels
-//! one more ([`Vectors::warp_products8`], eight channels a register). Other channel counts
-//! (none the network uses) stay on the reference loop, which reads either layout.
+//! one more ([`Vectors::warp_products8`], eight channels a register). Eight reference pixels
+//! at a time ([`warp_block`]) the projection and the taps are vector arithmetic too, and the
+//! eight warped vectors are transposed so that the channel sum is vector adds; the pixels
+//! left over (and maps too large for its float index arithmetic) go one at a time. Other
+//! channel counts (none the network uses) stay on the reference loop, which reads either
+//! layout.
 //!
 //! Sums keep the reference's order (the taps in order per channel, then the channels
 //! ascending from 0), so every variant gives the reference's bits.
