@@ -118,7 +118,9 @@ fn warp_fixed<V: Vectors, const G: usize>(v: V, job: &Warp<'_>, out: &mut [f32])
     let group = |p: usize, g: usize| channel_group(features, c, p, g);
     // Blocks of eight pixels where the block path's index arithmetic is exact, then the
     // pixels left over one at a time.
-    let blocks = if hs <= BLOCK_AXIS_LIMIT && ws <= BLOCK_AXIS_LIMIT && hs * ws <= BLOCK_PLANE_LIMIT
+    let blocks = if hs <= BLOCK_AXIS_LIMIT
+        && ws <= BLOCK_AXIS_LIMIT
+        && hs.saturating_mul(ws) <= BLOCK_PLANE_LIMIT
     {
         n / PIXELS
     } else {
