@@ -52,6 +52,16 @@ pub(crate) fn floor_small(x: f32) -> f32 {
     }
 }
 
+/// The whole number `x` (`0 <= x < 2^23`) as a `u32`, in float arithmetic only: `x + 2^23`
+/// lies where floats are the integers one apart, so its mantissa bits are `x` (a float-to-int
+/// cast is saturating in Rust, and LLVM splits it into scalar branches inside vector loops).
+#[inline(always)]
+pub(crate) fn small_whole_bits(x: f32) -> u32 {
+    const TWO_POW_23: f32 = 8_388_608.0;
+    const MANTISSA: u32 = 0x007F_FFFF;
+    (x + TWO_POW_23).to_bits() & MANTISSA
+}
+
 /// Square root, correctly rounded. Negative arguments give NaN.
 #[inline]
 pub fn sqrt(x: f32) -> f32 {

@@ -25,7 +25,7 @@
 use super::check_len;
 use crate::error::{Result, ShapeError};
 use crate::math;
-use crate::simd::{run_task, Isa, VectorTask, Vectors};
+use crate::simd::{lanes8, run_task, Isa, VectorTask, Vectors};
 
 /// Operator name for registries.
 pub const NAME: &str = "channel_attention";
@@ -156,7 +156,7 @@ impl VectorTask for Attention<'_, '_> {
             pixel_block(
                 vx,
                 (q, k, v),
-                (c, n),
+                (c, n, scale),
                 b * EXP_LANES,
                 f_dif,
                 shared.as_deref_mut(),
@@ -212,19 +212,17 @@ impl VectorTask for Attention<'_, '_> {
 fn pixel_block<V: Vectors>(
     vx: V,
     (q, k, v): (&[f32], &[f32], &[f32]),
-    (c, n): (usize, usize),
+    (c, n, scale): (usize, usize, f32),
     s0: usize,
     f_dif: &mut [f32],
     mut shared: Option<&mut [f32]>,
 ) {
     type Lanes = [f32; EXP_LANES];
     let lanes = |t: &[f32], ch: usize| -> Lanes {
-        let at = ch * n + s0;
-        t.get(at..at + EXP_LANES)
-            .and_then(|r| <&Lanes>::try_from(r).ok().copied())
+        lanes8(t, ch * n + s0)
+            .copied()
             .unwrap_or([f32::NAN; EXP_LANES])
     };
-    let scale = math::rsqrt(c as f32);
     let mut k_max = [f32::NEG_INFINITY; EXP_LANES];
     let mut k_min = [f32::INFINITY; EXP_LANES];
     for ch in 0..c {

@@ -20,7 +20,7 @@
 
 use crate::error::{Error, Result, ShapeError};
 use crate::math;
-use crate::simd::{run_task, Isa, VectorTask, Vectors};
+use crate::simd::{lanes8, run_task, Isa, VectorTask, Vectors};
 
 /// Operator name for registries.
 pub const NAME: &str = "layer_norm";
@@ -164,10 +164,8 @@ impl VectorTask for LayerNorm<'_, '_> {
         // Every index is `ch * n + j` with `ch < c`, `j < n`: inside the validated `c n`
         // slices; a miss (which cannot happen) reads NaN and writes nothing.
         let lanes = |ch: usize, j0: usize| -> [f32; LANES] {
-            let at = ch * n + j0;
-            input
-                .get(at..at + LANES)
-                .and_then(|r| <&[f32; LANES]>::try_from(r).ok().copied())
+            lanes8(input, ch * n + j0)
+                .copied()
                 .unwrap_or([f32::NAN; LANES])
         };
         for b in 0..blocks {

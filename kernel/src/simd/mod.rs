@@ -224,10 +224,16 @@ pub(crate) trait Vectors: Copy {
     /// every instruction set gives the same bits (the caller sums the lanes in order).
     #[inline(always)]
     fn warp_products8(self, r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
-        core::array::from_fn(|c| {
-            r[c] * (w[0] * t[0][c] + w[1] * t[1][c] + w[2] * t[2][c] + w[3] * t[3][c])
-        })
+        let warped = self.warp_sum8(t, w);
+        core::array::from_fn(|c| r[c] * warped[c])
     }
+}
+
+/// The eight values of `values` from `at`, or `None` where they run past its end: the
+/// loads of the operators that put eight pixels in one vector.
+#[inline(always)]
+pub(crate) fn lanes8(values: &[f32], at: usize) -> Option<&[f32; 8]> {
+    values.get(at..).and_then(|s| s.first_chunk())
 }
 
 /// `acc[r N + n] = bias[n] + sum_{j < K} a[r S + j] w[j N + n]` for `r < M`, `n < N`, summed

@@ -41,19 +41,38 @@ impl Vectors for Neon {
         // SAFETY: as in `run_task`: every aarch64 CPU has NEON. Arrays only.
         unsafe { warp_products8_neon(r, t, w) }
     }
+
+    #[inline(always)]
+    fn warp_sum8(self, t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+        // SAFETY: as in `run_task`: every aarch64 CPU has NEON. Arrays only.
+        unsafe { warp_sum8_neon(t, w) }
+    }
 }
 
-/// [`Vectors::warp_products8`] in two registers: multiplies and adds in the portable form's
+/// [`Vectors::warp_sum8`] in two registers: multiplies and adds in the portable form's
 /// order, not fused, so the lanes are its bits.
 #[target_feature(enable = "neon")]
 #[inline]
-fn warp_products8_neon(r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+fn warp_sum8_neon(t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
     let mut out = [0.0f32; 8];
     for half in 0..2 {
         let at = half * Q;
         let term = |k: usize| vmulq_f32(vdupq_n_f32(w[k]), load4(t[k], at));
         let warped = vaddq_f32(vaddq_f32(vaddq_f32(term(0), term(1)), term(2)), term(3));
-        store4(&mut out, at, vmulq_f32(load4(r, at), warped));
+        store4(&mut out, at, warped);
+    }
+    out
+}
+
+/// [`Vectors::warp_products8`]: [`warp_sum8_neon`] times `r`, lane by lane.
+#[target_feature(enable = "neon")]
+#[inline]
+fn warp_products8_neon(r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
+    let warped = warp_sum8_neon(t, w);
+    let mut out = [0.0f32; 8];
+    for half in 0..2 {
+        let at = half * Q;
+        store4(&mut out, at, vmulq_f32(load4(r, at), load4(&warped, at)));
     }
     out
 }

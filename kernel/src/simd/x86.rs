@@ -318,13 +318,8 @@ fn exp8_avx2(x: __m256) -> __m256 {
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 fn warp_products8_avx2(r: &[f32; 8], t: [&[f32; 8]; 4], w: [f32; 4]) -> [f32; 8] {
-    let v = |a: &[f32; 8]| -> __m256 { bytemuck::cast(*a) };
-    let term = |k: usize| _mm256_mul_ps(_mm256_set1_ps(w[k]), v(t[k]));
-    let warped = _mm256_add_ps(
-        _mm256_add_ps(_mm256_add_ps(term(0), term(1)), term(2)),
-        term(3),
-    );
-    bytemuck::cast(_mm256_mul_ps(v(r), warped))
+    let (r, warped): (__m256, __m256) = (bytemuck::cast(*r), bytemuck::cast(warp_sum8_avx2(t, w)));
+    bytemuck::cast(_mm256_mul_ps(r, warped))
 }
 
 /// [`Vectors::warp_sum8`]: the four weighted taps summed in order, not fused.

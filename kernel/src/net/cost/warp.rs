@@ -18,7 +18,7 @@ use super::{Candidates, Source};
 use crate::error::{Result, ShapeError};
 use crate::geometry::MIN_PROJECTED_DEPTH;
 use crate::ops::sample::{dense_bilinear_taps, MapDims};
-use crate::simd::{run_task, Isa, VectorTask, Vectors};
+use crate::simd::{lanes8, run_task, Isa, VectorTask, Vectors};
 
 /// One call's validated inputs: `reference` `(C, h, w)` of `dims`, a pixel-major `source`,
 /// `(depth, h, w)` candidates. The caller ([`super::warp_similarity`]) has checked every
@@ -92,10 +92,7 @@ const LANES: usize = 8;
 /// index past the map, which the taps rule out).
 #[inline(always)]
 fn channel_group(features: &[f32], c: usize, p: usize, g: usize) -> &[f32; LANES] {
-    features
-        .get(p * c + g * LANES..)
-        .and_then(|s| s.first_chunk::<LANES>())
-        .unwrap_or(&[0.0; LANES])
+    lanes8(features, p * c + g * LANES).unwrap_or(&[0.0; LANES])
 }
 
 /// [`Warp`] for `8 G` channels (`G` groups of eight), each group one
@@ -131,40 +128,38 @@ fn warp_fixed<V: Vectors, const G: usize>(v: V, job: &Warp<'_>, out: &mut [f32])
     }
     for j in blocks * PIXELS..n {
         let (y, x) = (j / w, j % w);
-        {
-            let rotated = hom.rotate_pixel(x as f32, y as f32);
-            let mut r = [[0.0f32; LANES]; G];
-            for (ch, slot) in r.iter_mut().flatten().enumerate() {
-                *slot = reference.get(ch * n + j).copied().unwrap_or(0.0);
-            }
-            for l in 0..depth {
-                let idx = l * n + j;
-                let (Some(&offset), Some(slot)) = (candidates.offsets.get(idx), out.get_mut(idx))
-                else {
-                    return Err(ShapeError::Overflow.into());
-                };
-                *slot = match hom.map_rotated(rotated, offset + candidates.base) {
-                    Some([u, v_]) => {
-                        let t = taps(u, v_, hs, ws);
-                        let wts = [t[0].1, t[1].1, t[2].1, t[3].1];
-                        // The reference's running sum from 0, channels ascending.
-                        let mut dot = 0.0f32;
-                        for (g, rg) in r.iter().enumerate() {
-                            let runs = [
-                                group(t[0].0, g),
-                                group(t[1].0, g),
-                                group(t[2].0, g),
-                                group(t[3].0, g),
-                            ];
-                            for p in v.warp_products8(rg, runs, wts) {
-                                dot += p;
-                            }
+        let rotated = hom.rotate_pixel(x as f32, y as f32);
+        let mut r = [[0.0f32; LANES]; G];
+        for (ch, slot) in r.iter_mut().flatten().enumerate() {
+            *slot = reference.get(ch * n + j).copied().unwrap_or(0.0);
+        }
+        for l in 0..depth {
+            let idx = l * n + j;
+            let (Some(&offset), Some(slot)) = (candidates.offsets.get(idx), out.get_mut(idx))
+            else {
+                return Err(ShapeError::Overflow.into());
+            };
+            *slot = match hom.map_rotated(rotated, offset + candidates.base) {
+                Some([u, v_]) => {
+                    let t = taps(u, v_, hs, ws);
+                    let wts = [t[0].1, t[1].1, t[2].1, t[3].1];
+                    // The reference's running sum from 0, channels ascending.
+                    let mut dot = 0.0f32;
+                    for (g, rg) in r.iter().enumerate() {
+                        let runs = [
+                            group(t[0].0, g),
+                            group(t[1].0, g),
+                            group(t[2].0, g),
+                            group(t[3].0, g),
+                        ];
+                        for p in v.warp_products8(rg, runs, wts) {
+                            dot += p;
                         }
-                        dot * inv_c
                     }
-                    None => 0.0,
-                };
-            }
+                    dot * inv_c
+                }
+                None => 0.0,
+            };
         }
     }
     Ok(())
@@ -178,10 +173,6 @@ const BLOCK_AXIS_LIMIT: usize = 1 << 22;
 /// Largest map (pixels) the block path takes: tap indices are computed as floats and read
 /// back through their mantissa bits, which is exact below `2^23`.
 const BLOCK_PLANE_LIMIT: usize = 1 << 23;
-/// `2^23`: floats from here to `2^24` are the integers, one apart.
-const TWO_POW_23: f32 = 8_388_608.0;
-/// The mantissa bits of an `f32`.
-const MANTISSA: u32 = 0x007F_FFFF;
 
 /// One axis of a bilinear sample at `t` over `n` samples (`nf = n as f32`), as
 /// [`crate::ops::interp::LinearTaps::new`] computes it: the lower sample's position as a
@@ -237,17 +228,14 @@ fn warp_block<V: Vectors, const G: usize>(
     // The reference's channels of the eight pixels, channel-major (each one run).
     let mut r = [[[0.0f32; PIXELS]; LANES]; G];
     for (ch, row) in r.iter_mut().flatten().enumerate() {
-        if let Some(run) = reference.get(ch * n + j0..).and_then(|s| s.first_chunk()) {
+        if let Some(run) = lanes8(reference, ch * n + j0) {
             *row = *run;
         }
     }
     for l in 0..depth {
         let at = l * n + j0;
         let (Some(offsets), Some(dst)) = (
-            candidates
-                .offsets
-                .get(at..)
-                .and_then(|s| s.first_chunk::<PIXELS>()),
+            lanes8(candidates.offsets, at),
             out.get_mut(at..)
                 .and_then(|s| s.first_chunk_mut::<PIXELS>()),
         ) else {
@@ -269,11 +257,10 @@ fn warp_block<V: Vectors, const G: usize>(
                 for (b, (&wxb, &oxb)) in wx.iter().zip(&okx).enumerate() {
                     let t = a * 2 + b;
                     let exists = oya && oxb;
-                    // (fy + a) ws + fx + b is an integer below 2^23: exact, and its bits
-                    // above 2^23 are the integer.
+                    // (fy + a) ws + fx + b is a whole number below 2^23, so exact.
                     let at = (fy + a as f32) * wsf + (fx + b as f32);
                     let at = if exists { at } else { 0.0 };
-                    index[t][k] = ((at + TWO_POW_23).to_bits() & MANTISSA) as usize;
+                    index[t][k] = crate::math::small_whole_bits(at) as usize;
                     weight[t][k] = if exists { wya * wxb } else { 0.0 };
                 }
             }

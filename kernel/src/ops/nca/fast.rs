@@ -72,11 +72,6 @@ pub(super) const fn fast_scratch_elems(
         .saturating_add(depth.saturating_mul(TAP_FIELDS))
 }
 
-/// `2^23`: floats from here to `2^24` are the integers, one apart.
-const TWO_POW_23: f32 = 8_388_608.0;
-/// The mantissa bits of an `f32`.
-const MANTISSA: u32 = 0x007F_FFFF;
-
 /// Values per candidate in the depth-tap table: the sample row, its weight and the next
 /// row's weight.
 const TAP_FIELDS: usize = 3;
@@ -464,7 +459,7 @@ fn depth_taps(
         let omega = if valid { nb.omega } else { 0.0 };
         // The row as integer bits: `r + 2^23` holds `r` in its mantissa (r <= D < 2^23), a
         // float add and a mask instead of a saturating cast, so this stays vectorised.
-        *row = f32::from_bits((fl + 1.0 + TWO_POW_23).to_bits() & MANTISSA);
+        *row = f32::from_bits(crate::math::small_whole_bits(fl + 1.0));
         *wl = (1.0 - ft) * omega;
         *wh = ft * omega;
     }
