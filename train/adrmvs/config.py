@@ -61,6 +61,9 @@ class ModelConfig:
     use_drp: bool = True  # False: "w/o DRP", fixed predefined ranges
     aggregation: str = "nca"  # "nca" or "gca" (GoMVS: no offsets, no omega_f)
     use_ndr: bool = True  # False: bilinear upsampling only
+    # Training option, not in the blob: a learned shift of each stage's range heads that only
+    # the depth losses train (drp.py); the export folds it into the heads' biases.
+    learned_range_shift: bool = False
 
     @property
     def fpn_base(self) -> int:

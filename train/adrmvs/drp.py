@@ -15,6 +15,14 @@
 
 The heads' biases are initialised so that the stage starts at a range of
 RANGE_INIT_FRACTION[k] * (d_max - d_min) (0.5, 0.1, 0.025).
+
+Our option, not the paper's (`ModelConfig.learned_range_shift`): one learned scalar `s` per
+stage added to both heads' outputs, R = (softplus(r_1 + s) + softplus(r_2 + s)) span + floor.
+The range loss sees R without `s` (`forward(..., with_raw=True)` returns both), so only the
+depth losses move `s`: the heads keep learning the typical error of D_cur, and `s` widens (or
+narrows) the range as far as the matching gains by it. It is the post-hoc calibration's bias
+shift (calibrate.py) learned during training; the export adds it to both heads' biases, so
+the kernel and the blob are unchanged.
 """
 
 from __future__ import annotations
@@ -76,22 +84,32 @@ class DPM(nn.Module):
 
 
 class DRP(nn.Module):
-    def __init__(self, c: int, init_fraction: float):
+    def __init__(self, c: int, init_fraction: float, learned_shift: bool = False):
         super().__init__()
         self.mfe = MFE(c)
         self.dpm1 = DPM(c, init_fraction)
         self.dpm2 = DPM(c, init_fraction)
+        if learned_shift:
+            self.shift = nn.Parameter(torch.zeros(()))
+        else:
+            self.register_parameter("shift", None)
 
-    def forward(self, n_d, n_m, d_min, d_max, interval, named=None, prefix="drp"):
-        """`n_d`, `n_m` `(B, 3, h, w)`; `d_min`, `d_max`, `interval` `(B,)`. Returns R `(B, h, w)`."""
+    def forward(self, n_d, n_m, d_min, d_max, interval, named=None, prefix="drp",
+                with_raw=False):
+        """`n_d`, `n_m` `(B, 3, h, w)`; `d_min`, `d_max`, `interval` `(B,)`. Returns R `(B, h, w)`;
+        with `with_raw`, `(R, R without the learned shift)` (the same tensor twice without one)."""
         f_d = self.mfe(n_d)
         f_m = self.mfe(n_m)
         r1 = self.dpm1(f_m, f_d, named, prefix + ".dpm1")
         r2 = self.dpm2(f_d, f_m, named, prefix + ".dpm2")
         span = (d_max - d_min).view(-1, 1, 1)
         floor = (RANGE_FLOOR_INTERVALS * interval).view(-1, 1, 1)
-        r = (F.softplus(r1) + F.softplus(r2)) * span + floor
+        raw = (F.softplus(r1) + F.softplus(r2)) * span + floor
+        if self.shift is None:
+            r = raw
+        else:
+            r = (F.softplus(r1 + self.shift) + F.softplus(r2 + self.shift)) * span + floor
         if named is not None:
             named[prefix + ".f_d"] = f_d
             named[prefix + ".f_m"] = f_m
-        return r
+        return (r, raw) if with_raw else r

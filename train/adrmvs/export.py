@@ -35,6 +35,7 @@ from torch import nn
 from safetensors.torch import save_file, load_file
 
 from .config import ModelConfig, config_by_name
+from .drp import DRP
 from .layers import ConvBn2d, ConvBn3d
 from .nca import NCAConv
 from .network import ADRMVS
@@ -77,10 +78,24 @@ def _fold(conv: nn.Module, bn: nn.Module | None, group: int = 1):
     return w, b
 
 
+def _range_shifts(model: ADRMVS) -> dict:
+    """Export name of each range head -> (its stage's learned shift, its state_dict key), for
+    the models trained with `learned_range_shift` (drp.py)."""
+    heads = {}
+    for path, m in model.named_modules():
+        if isinstance(m, DRP) and m.shift is not None:
+            for dpm in ("dpm1", "dpm2"):
+                heads[f"{path}.{dpm}.head"] = (m.shift.detach().double(), f"{path}.shift")
+    return heads
+
+
 def export_tensors(model: ADRMVS):
-    """Returns (tensors: name -> float32 tensor, sources: name -> state_dict keys used)."""
+    """Returns (tensors: name -> float32 tensor, sources: name -> state_dict keys used). A
+    learned range shift is added to both of its stage's head biases (drp.py), so the export
+    has the layout of a model without one."""
     tensors: "OrderedDict[str, torch.Tensor]" = OrderedDict()
     sources: dict[str, list[str]] = {}
+    shifts = _range_shifts(model)
     for name, kind, m, sd in _blocks(model):
         if kind == "convbn":
             w, b = _fold(m.conv, m.bn)
@@ -100,6 +115,11 @@ def export_tensors(model: ADRMVS):
             w = m.weight.detach().double()
             b = m.bias.detach().double() if m.bias is not None else None
             used = [f"{sd}.weight"] + ([f"{sd}.bias"] if m.bias is not None else [])
+            if name in shifts and b is not None:
+                shift, key = shifts[name]
+                b = b + shift
+                if name.endswith(".dpm1.head"):
+                    used.append(key)
         for suffix, t in (("weight", w), ("bias", b)):
             if t is None:
                 continue

@@ -73,7 +73,7 @@ def total_loss(out: dict, batch: dict, use_drp: bool = True, ranges_only: bool =
         if not ranges_only:
             total = total + ld
         if use_drp:
-            lr = range_loss(out["ranges"][k], out["d_cur"][k], gt_half, m_half,
+            lr = range_loss(out["ranges_for_loss"][k], out["d_cur"][k], gt_half, m_half,
                             range_quantiles[k])
             terms[f"l_r{k + 1}"] = lr
             total = total + lr

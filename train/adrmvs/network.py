@@ -52,7 +52,8 @@ class Stage(nn.Module):
     def __init__(self, cfg: ModelConfig, index: int):
         super().__init__()
         if cfg.use_drp:
-            self.drp = DRP(cfg.drp_channels, RANGE_INIT_FRACTION[index])
+            self.drp = DRP(cfg.drp_channels, RANGE_INIT_FRACTION[index],
+                           cfg.learned_range_shift)
         self.reg = NCARegNet(cfg.unet_base_channels, cfg.aggregation)
 
 
@@ -113,7 +114,7 @@ class ADRMVS(nn.Module):
             nm["homography.rot"] = torch.stack([h[0] for h in homs], 1)
             nm["homography.trans"] = torch.stack([h[1] for h in homs], 1)
 
-        ranges, depths, confs, probs, hyps = [], [], [], [], []
+        ranges, range_targets, depths, confs, probs, hyps = [], [], [], [], [], []
         d_curs = []
         weights = None
         for k, stage in enumerate(self.stages()):
@@ -122,7 +123,8 @@ class ADRMVS(nn.Module):
             d_curs.append(d_cur + base)
             if cfg.use_drp:
                 n_d = ops.depth_to_normal(d_cur + base, k_half[:, 0], toward_camera=True)
-                rk = stage.drp(n_d, n_half, d_min, d_max, interval, nm, p + ".drp")
+                rk, rk_loss = stage.drp(n_d, n_half, d_min, d_max, interval, nm, p + ".drp",
+                                        with_raw=True)
                 start, step = drp_candidates(
                     d_cur, rk if self.range_grad_to_matcher else rk.detach(), n_cand)
                 if nm is not None:
@@ -130,6 +132,7 @@ class ADRMVS(nn.Module):
             else:
                 start, step = fixed_candidates(k, d_cur, n_cand, d_min, d_max)
                 rk = step * (n_cand - 1) / 2.0
+                rk_loss = rk
             hyp = ops.uniform_hypotheses(start, step, n_cand)  # offsets
             hyp_abs = hyp + base.unsqueeze(1)
             sims = [correlation(ref, ops.warp_features(feats[:, i], rot, trans, hyp_abs))
@@ -156,6 +159,7 @@ class ADRMVS(nn.Module):
                 if k == 0:
                     nm["view_weights"] = torch.stack(weights, 1)
             ranges.append(rk)
+            range_targets.append(rk_loss)
             depths.append(depth_abs)
             confs.append(conf)
             probs.append(prob)
@@ -174,6 +178,8 @@ class ADRMVS(nn.Module):
             "depth_ref": d_ref,
             "confidence": confs[-1],
             "ranges": ranges,
+            # What the range loss compares with R_gt: R without the learned shift (drp.py).
+            "ranges_for_loss": range_targets,
             "depths": depths,
             "d_cur": d_curs,
             "probs": probs,

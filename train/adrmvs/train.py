@@ -29,7 +29,7 @@ import torch
 
 from .config import config_by_name
 from .data import WhuDataset
-from .loss import image_metrics, mean_metrics, total_loss
+from .loss import image_metrics, mean_metrics, total_loss, valid_mask
 from .network import ADRMVS
 from . import ops
 
@@ -58,7 +58,7 @@ def validate(model, ds, max_samples=None, indices=None):
     `max_samples`, or the samples `indices`), the model on whatever device it is on."""
     model.eval()
     dev = next(model.parameters()).device
-    per, per_mono = [], []
+    per, per_mono, cover = [], [], []
     if indices is None:
         indices = range(len(ds) if max_samples is None else min(len(ds), max_samples))
     for i in indices:
@@ -68,10 +68,29 @@ def validate(model, ds, max_samples=None, indices=None):
         gt = s["depth_gt"]
         d_min, d_max, itv = float(s["d_min"]), float(s["d_max"]), float(s["interval"])
         per.append(image_metrics(out["depth_ref"][0].cpu(), gt, d_min, d_max, itv))
+        cover.append(range_coverage(out, gt, d_min, d_max))
         mono = ops.scale_mono_depth(s["mono_depth"], s["mono_range"][0], s["mono_range"][1],
                                     d_min, d_max)
         per_mono.append(image_metrics(mono, gt, d_min, d_max, itv))
-    return {"model": mean_metrics(per), "mono_prior": mean_metrics(per_mono)}
+    model_metrics = mean_metrics(per)
+    # Images without valid pixels (NaN) are left out, as in mean_metrics.
+    model_metrics["coverage"] = [
+        sum(c[k] for c in cover if c[k] == c[k]) / max(1, sum(c[k] == c[k] for c in cover))
+        for k in range(3)]
+    return {"model": model_metrics, "mono_prior": mean_metrics(per_mono)}
+
+
+def range_coverage(out, gt, d_min, d_max):
+    """Per stage, the share of valid half-resolution pixels whose ground truth lies inside
+    the stage's range, |D_gt - D_cur| < R (NaN without valid pixels)."""
+    gt_half = ops.subsample2(gt.unsqueeze(0))[0]
+    m = valid_mask(gt_half.unsqueeze(0), torch.tensor([d_min]), torch.tensor([d_max]))[0]
+    n = int(m.sum())
+    shares = []
+    for d_cur, r in zip(out["d_cur"], out["ranges"]):
+        inside = (gt_half - d_cur[0].cpu()).abs() < r[0].cpu()
+        shares.append(float(inside[m].double().mean()) if n else float("nan"))
+    return shares
 
 
 def set_train_mode(model, only):
@@ -136,6 +155,11 @@ def build_parser():
     ap.add_argument("--only", choices=["drp"],
                     help="train only these modules (drp: the range heads, loss sum_k L_r^k)")
     ap.add_argument("--grad-clip", type=float, default=10.0)
+    ap.add_argument("--learn-range-shift", action="store_true",
+                    help="learn a per-stage shift of the range heads from the depth losses "
+                         "only (drp.py), instead of calibrating the ranges after training")
+    ap.add_argument("--range-shift-lr", type=float, default=1e-2,
+                    help="learning rate of the learned range shifts (with --learn-range-shift)")
     ap.add_argument("--range-quantile", type=float, nargs=3, default=[0.5, 0.5, 0.5],
                     metavar=("Q1", "Q2", "Q3"),
                     help="per-stage quantile of the range loss (0.5: the paper's |R - R_gt|; "
@@ -150,8 +174,11 @@ def main(argv=None):
     run = Path(args.runs_root) / args.name
     run.mkdir(parents=True, exist_ok=True)
     log = run / "log.jsonl"
+    if args.learn_range_shift and args.no_drp:
+        raise SystemExit("--learn-range-shift needs a model with DRP")
     cfg = config_by_name(args.config, use_drp=not args.no_drp,
-                         aggregation="gca" if args.gca else "nca", use_ndr=not args.no_ndr)
+                         aggregation="gca" if args.gca else "nca", use_ndr=not args.no_ndr,
+                         learned_range_shift=args.learn_range_shift)
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     random.seed(args.seed)
@@ -169,7 +196,15 @@ def main(argv=None):
         drp_ids = {id(p) for p in params}
         for p in model.parameters():
             p.requires_grad_(id(p) in drp_ids)
-    opt = torch.optim.Adam(params, lr=args.lr, betas=(0.9, 0.999))
+    # The range shifts move the ranges by a factor e^s: their own, larger step, so they can
+    # travel the factors of 10 or so the calibration found within a short run.
+    shift_ids = {id(st.drp.shift) for st in model.stages()
+                 if cfg.use_drp and st.drp.shift is not None}
+    groups = [{"params": [p for p in params if id(p) not in shift_ids]}]
+    if shift_ids:
+        groups.append({"params": [p for p in params if id(p) in shift_ids],
+                       "lr": args.range_shift_lr})
+    opt = torch.optim.Adam(groups, lr=args.lr, betas=(0.9, 0.999))
     milestones = [int(args.steps * 0.5), int(args.steps * 8 / 12)]
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones, gamma=0.5)
     step = 0
@@ -222,8 +257,11 @@ def main(argv=None):
             sched.step()
             step += 1
             if step % args.log_every == 0 or step == 1:
-                _log(log, {"step": step, "loss": float(loss.detach()), **terms, "grad_norm": float(gn),
-                           "lr": opt.param_groups[0]["lr"], "elapsed_s": time.time() - t0})
+                rec = {"step": step, "loss": float(loss.detach()), **terms, "grad_norm": float(gn),
+                       "lr": opt.param_groups[0]["lr"], "elapsed_s": time.time() - t0}
+                if shift_ids:
+                    rec["range_shifts"] = [float(st.drp.shift.detach()) for st in model.stages()]
+                _log(log, rec)
             if step % args.ckpt_every == 0 or step == args.steps:
                 save_ckpt(last, model, opt, sched, step, args)
                 save_ckpt(run / f"ckpt_{step:06d}.pt", model, opt, sched, step, args)

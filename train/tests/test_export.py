@@ -114,3 +114,36 @@ def test_golden_file_has_inputs_and_named_intermediates(tmp_path):
         sample[k] = sample[k][0]
     again = golden.golden_tensors(model, sample)
     assert torch.equal(again["depth_ref"], g["depth_ref"])
+
+
+def test_a_learned_range_shift_is_folded_into_the_range_heads(tmp_path):
+    torch.manual_seed(3)
+    cfg = EDGE.with_(learned_range_shift=True)
+    model = ADRMVS(cfg)
+    randomise_bn(model)
+    with torch.no_grad():
+        for st, s in zip(model.stages(), (1.5, -0.4, 0.8)):
+            st.drp.shift.fill_(s)
+    model.eval()
+    tensors, sources = export_tensors(model)
+    used = [k for v in sources.values() for k in v]
+    assert len(used) == len(set(used))
+    want = {k for k in model.state_dict() if not k.endswith("num_batches_tracked")}
+    assert set(used) == want  # the shifts included
+    path = str(tmp_path / "w.safetensors")
+    save_export(model, path)
+    folded, got_cfg = load_export(path)
+    assert got_cfg == EDGE  # a plain model: the kernel needs nothing new
+    s = plane_sample(1, 3, 32, 64, seed=4)
+    with torch.no_grad():
+        a = model(s, named=True)["named"]
+        b = folded(s, named=True)["named"]
+        # Without the shift the ranges differ, so the test can fail.
+        plain = ADRMVS(EDGE)
+        plain.load_state_dict({k: v for k, v in model.state_dict().items()
+                               if not k.endswith(".shift")})
+        c = plain.eval()(s, named=True)["named"]
+    for k in ("stage1.range", "stage2.range", "stage3.range", "depth_ref"):
+        rel = float((a[k] - b[k]).norm() / a[k].norm())
+        assert rel < 1e-5, (k, rel)
+    assert float((a["stage1.range"] - c["stage1.range"]).norm() / a["stage1.range"].norm()) > 0.1

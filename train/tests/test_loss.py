@@ -4,7 +4,9 @@ import math
 
 import torch
 
-from adrmvs.loss import depth_loss, image_metrics, mean_metrics, range_loss, valid_mask
+from adrmvs.loss import (depth_loss, image_metrics, mean_metrics, range_loss, total_loss,
+                         valid_mask)
+from adrmvs.ops import subsample2
 
 
 def test_range_loss_hand_case():
@@ -73,3 +75,29 @@ def test_metrics_hand_case():
     assert abs(avg["mae"] - (m["mae"] + 1.0) / 2) < 1e-9 and avg["images"] == 2
     empty = image_metrics(est, torch.zeros_like(gt), 450.0, 600.0, 0.1)
     assert math.isnan(empty["mae"])
+
+
+def test_only_the_depth_losses_train_a_learned_range_shift():
+    from adrmvs.config import EDGE
+    from adrmvs.network import ADRMVS
+    from adrmvs.synthetic import plane_sample
+
+    torch.manual_seed(5)
+    model = ADRMVS(EDGE.with_(learned_range_shift=True))
+    batch = plane_sample(1, 3, 32, 64, seed=6)
+    out = model(batch)
+    # The range loss compares R without the shift (at shift 0 the two are equal).
+    for r, raw in zip(out["ranges"], out["ranges_for_loss"]):
+        assert torch.allclose(r, raw)
+    _, terms = total_loss(out, batch)
+    shifts = [st.drp.shift for st in model.stages()]
+    range_terms = sum(range_loss(out["ranges_for_loss"][k], out["d_cur"][k],
+                                 subsample2(batch["depth_gt"].float()),
+                                 valid_mask(subsample2(batch["depth_gt"].float()),
+                                            batch["d_min"].float(), batch["d_max"].float()))
+                      for k in range(3))
+    g_range = torch.autograd.grad(range_terms, shifts, retain_graph=True, allow_unused=True)
+    assert all(g is None or float(g.abs()) == 0.0 for g in g_range)
+    total, _ = total_loss(out, batch)
+    g_total = torch.autograd.grad(total, shifts, allow_unused=True)
+    assert any(g is not None and float(g.abs()) > 0.0 for g in g_total)
