@@ -3,7 +3,7 @@
 #   models/<name>.safetensors            float export, BatchNorm folded (python -m adrmvs.export)
 #   models/<name>.{f32,f16,int8}.blob    kernel blobs (quantize convert)
 #   tests/golden/<name>*.safetensors     golden vectors of the trained model (make_goldens)
-# Usage: scripts/release-model.sh train/runs/edge/last.pt [name=edge]
+# Usage: scripts/release-model.sh train/runs/edge-s/calibrated.pt [name=edge]
 set -euo pipefail
 ckpt=${1:?usage: scripts/release-model.sh CHECKPOINT [NAME]}
 name=${2:-edge}

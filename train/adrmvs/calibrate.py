@@ -1,8 +1,8 @@
 """Range calibration: shift the bias of every stage's two DPM range heads so the predicted
 ranges are wider (or narrower), chosen on the validation set.
 
-    python3 -m adrmvs.calibrate --checkpoint runs/edge/ckpt_000600.pt \
-        --val-data ../data/synth-val --out runs/edge/calibrated.pt [--samples 6]
+    python3 -m adrmvs.calibrate --checkpoint runs/edge-s/last.pt \
+        --val-data ../data/synth-val --out runs/edge-s/calibrated.pt [--samples 6]
 
 Why: the range loss's |R - R_gt| term pulls R towards the typical error of D_cur, so a
 trained DRP covers the ground truth at only about half of the pixels (measured on the test

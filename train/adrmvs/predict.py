@@ -1,7 +1,7 @@
 """Run the twin over a WHU-layout dataset and write depth maps where `adr-mvs eval` reads them.
 
     python3 -m adrmvs.predict --data DIR --weights models/edge.safetensors --out DIR
-    python3 -m adrmvs.predict --data DIR --checkpoint runs/edge/last.pt --out DIR
+    python3 -m adrmvs.predict --data DIR --checkpoint runs/edge-s/calibrated.pt --out DIR
 
 Every reference view of the dataset (the samples `WhuDataset` lists: each view with its
 nearest sources) is run whole (no crop, no tiles) and written as
