@@ -10,7 +10,7 @@
 //!   A pixel `(u, v)` (column, row; pixel centres at integer coordinates, as the PyTorch loaders
 //!   index them) sees camera point `z * K^-1 [u, v, 1]`; depth is the camera z.
 //!
-//! [`whu_to_host`] is the only place where the two conventions meet (network-facts 4.1):
+//! [`whu_to_host`] is the only place where the two conventions meet (docs/design-notes.md N7):
 //! `R_wc <- R_wc * diag(1,-1,-1)`, then `T_cw = inverse(T_wc)`, `K` from `f, x0, y0`.
 
 use crate::error::{Result, SimError};
@@ -21,7 +21,8 @@ pub type Mat3 = [[f64; 3]; 3];
 /// A 3-vector.
 pub type Vec3 = [f64; 3];
 
-/// The content of a WHU-format camera text file (network-facts 4.1), in the file's convention.
+/// The content of a WHU-format camera text file (docs/design-notes.md N7), in the file's
+/// convention.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WhuCamera {
     /// Camera->world pose `T_wc` (4x4, row-major). Camera axes X right, Y up, looking along -Z.
@@ -138,7 +139,7 @@ const ROTATION_TOLERANCE: f64 = 1e-3;
 
 /// Converts a WHU camera (camera->world, X right / Y up) to the kernel-side OpenCV camera.
 ///
-/// This is the project's only conversion between the two conventions (network-facts 4.1):
+/// This is the project's only conversion between the two conventions (docs/design-notes.md N7):
 /// `R_wc <- R_wc * diag(1,-1,-1)`, then `R = R_wc^T`, `t = -R_wc^T t_wc`, and
 /// `K = [[f,0,x0],[0,f,y0],[0,0,1]]`. `path` names the source in errors. Fails (naming the
 /// file) if an entry is not finite, `f <= 0`, the bottom row is not `0 0 0 1`, or the rotation
@@ -217,8 +218,8 @@ fn check_rotation(r: &Mat3, path: &Path) -> Result<()> {
 /// 3 depth-range words.
 const WHU_NUMERIC_WORDS: usize = 22;
 
-/// Parses the text of a WHU camera file (network-facts 4.1). `path` names the file in errors,
-/// which carry the 1-based line of the offending word. The pose is returned as stored
+/// Parses the text of a WHU camera file (docs/design-notes.md N7). `path` names the file in
+/// errors, which carry the 1-based line of the offending word. The pose is returned as stored
 /// (camera->world); convert it with [`whu_to_host`]. Checks: the first word is "extrinsic",
 /// at least 22 numeric words follow, every one parses and is finite; `d_min < d_max`,
 /// `interval > 0`. Words after the 22nd are the location record.

@@ -114,7 +114,7 @@ pub struct DepthMap {
 
 /// A unit-normal map in the OpenCV camera frame (x right, y down, z forward), camera-facing
 /// (`n . ray < 0`), row-major, top row first. Decoded as `n = 2 v - 1` and not re-normalised,
-/// as GoMVS decodes its normal files (network-facts 1.9).
+/// as GoMVS decodes its normal files (docs/design-notes.md N5).
 #[derive(Debug, Clone, PartialEq)]
 pub struct NormalMap {
     /// Columns.

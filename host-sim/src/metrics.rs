@@ -1,6 +1,6 @@
 //! Benchmark metrics (MAE, < 0.6 m, < 3-interval) exactly as the aerial MVS papers compute them.
 //!
-//! Definitions (network-facts sec. 4.3, the Ada-MVS variant of the mask):
+//! Definitions (docs/design-notes.md N9, the Ada-MVS variant of the mask):
 //! - mask M: GT finite and inside `[d_min, d_max]` of the view's camera file (so 0 = invalid);
 //! - MAE: mean of |e - g| over the pixels of M with |e - g| < 100 Δ (others are dropped from
 //!   numerator and denominator);

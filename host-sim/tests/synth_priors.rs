@@ -85,7 +85,7 @@ fn depth_to_normal_recovers_a_tilted_plane_facing_the_camera() {
     // A 30-degree plane 550 m away, unit normal pointing away from the camera.
     let t = 30f64.to_radians();
     let n = [t.sin(), 0.0, t.cos()];
-    // f32 depths carry ~3e-8 relative error: about 0.01 degree here (network-facts 1.10).
+    // f32 depths carry ~3e-8 relative error: about 0.01 degree here (docs/design-notes.md N6).
     let depth = plane_depth(&cam, w, h, n, 550.0);
     let normals = depth_to_normal(&depth, &cam);
     let mut worst = 0.0f64;

@@ -1,5 +1,5 @@
-//! Per-pixel C x C channel attention (the DPM, network-facts A1) against an f64 oracle that
-//! builds the full attention matrix.
+//! Per-pixel C x C channel attention (the DPM, docs/architecture.md A1) against an f64 oracle
+//! that builds the full attention matrix.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;

@@ -380,7 +380,7 @@ fn trilinear_sampling_matches_oracle() {
 
 #[test]
 fn trilinear_at_pixel_centres_is_depth_interpolation() {
-    // The GCA gather's reduction (network-facts 1.6.1 step 6): integer x, y make the
+    // The GCA gather's reduction (docs/design-notes.md N4 step 6): integer x, y make the
     // trilinear sample a 1-D interpolation of that pixel's depth column.
     let mut rng = Rng::new(4);
     let (dd, h, w) = (6, 3, 4);

@@ -1,4 +1,5 @@
-"""ADR-MVS PyTorch twin: the float reference of the Rust kernel's network (DESIGN.md sec. 3)."""
+"""ADR-MVS PyTorch twin: the float reference of the Rust kernel's network
+(docs/architecture.md)."""
 
 from .config import ModelConfig, PAPER, EDGE, config_by_name
 

@@ -1,4 +1,4 @@
-"""Candidates, warping, correlation, view weights and fusion (network-facts 1.4, 1.5).
+"""Candidates, warping, correlation, view weights and fusion (docs/design-notes.md N2, N3).
 
 - candidates: per-pixel uniform `start + l * step`, `l = 0..D-1`.
     full model : start = D_cur - R, step = 2 R / (D - 1)   (A11: no clamp)

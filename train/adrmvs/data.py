@@ -1,5 +1,5 @@
-"""Reader of WHU-layout datasets as `adr-mvs synth` writes them (docs/dataset-format.md of the
-host-sim; network-facts 4.1, 4.2). Pure Python + numpy: a small PNG decoder (zlib), PFM, the
+"""Reader of WHU-layout datasets as `adr-mvs synth` writes them (docs/formats.md, its dataset
+part; docs/design-notes.md N7, N8). Pure Python + numpy: a small PNG decoder (zlib), PFM, the
 WHU camera text and `pair.txt`.
 
 - Images: RGB8 (or RGBA8) PNG -> float RGB in [0, 1].

@@ -1,4 +1,4 @@
-"""Depth Range Predictor (paper sec. 3.1; network-facts A1-A4, A15), one per stage.
+"""Depth Range Predictor (paper sec. 3.1; docs/architecture.md A1-A4, A15), one per stage.
 
     MFE f_m (shared by N_d and N_m within a stage; C = drp_channels):
         conv0: ConvBnReLU 3->C, 3x3

@@ -1,4 +1,4 @@
-"""Training loss (paper sec. 3.4, A17) and the benchmark metrics (network-facts 4.3).
+"""Training loss (paper sec. 3.4, A17) and the benchmark metrics (docs/design-notes.md N9).
 
 Per stage k at half resolution, with D_cur^k (scaled mono depth for k = 1, D_pred^{k-1}
 after), R^k the predicted range and D_gt the GT subsampled to half resolution (even pixels,
@@ -85,7 +85,7 @@ def total_loss(out: dict, batch: dict, use_drp: bool = True, ranges_only: bool =
 
 
 def image_metrics(est, gt, d_min, d_max, interval):
-    """network-facts 4.3 for one image (2-D tensors, same size; `est` already at GT size):
+    """docs/design-notes.md N9 for one image (2-D tensors, same size; `est` already at GT size):
     MAE over M with |e - g| < 100 interval (m), and the fractions of M with |e - g| < 0.6 m and
     |e - g| < 3 interval. M: g > 0 and d_min <= g <= d_max. Returns a dict (NaN if M empty)."""
     m = (gt > 0) & (gt >= d_min) & (gt <= d_max)
@@ -105,7 +105,7 @@ def image_metrics(est, gt, d_min, d_max, interval):
 
 
 def mean_metrics(per_image: list[dict]) -> dict:
-    """Arithmetic mean over images (network-facts 4.3 aggregation)."""
+    """Arithmetic mean over images (docs/design-notes.md N9 aggregation)."""
     keys = ("mae", "lt_0.6m", "lt_3int")
     out = {}
     for k in keys:

@@ -1,5 +1,5 @@
 """Normal-guided cost aggregation (paper sec. 3.2) inside GoMVS's 3D U-Net
-(network-facts 1.6, 1.6.1, A6-A8).
+(docs/design-notes.md N4; docs/architecture.md A6-A8).
 
 One NCA layer at an input level of size h x w with stride s (output h' = h // s, w' = w // s;
 output pixel (i, j) is centred at input pixel (s i, s j)):

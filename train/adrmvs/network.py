@@ -1,4 +1,4 @@
-"""ADR-MVS as DESIGN.md sec. 3 describes it: three stages at half resolution, DRP ranges,
+"""ADR-MVS as docs/architecture.md describes it: three stages at half resolution, DRP ranges,
 NCA U-Net, regression read-out, NDR.
 
 Inputs (a batch dict, B samples, V = 1 + N views, view 0 the reference):

@@ -6,7 +6,7 @@ Every function here is small and pure. Layouts are PyTorch's: batch first, chann
 they index, integer values at pixel centres (`0..W-1`), as in the kernel's samplers; the
 conversion to `grid_sample`'s normalised coordinates (`align_corners=True`) is done here, once.
 
-Conventions (OpenCV, network-facts 1.4 / 4.1): camera frame x right, y down, z forward;
+Conventions (OpenCV, docs/design-notes.md N2, N7): camera frame x right, y down, z forward;
 extrinsics world->camera `X_c = R X_w + t` as 4x4 `T`; the ray of pixel (x, y) is
 `((x - cx) / fx, (y - cy) / fy, 1)`.
 """
@@ -70,7 +70,7 @@ def subsample2(x: torch.Tensor) -> torch.Tensor:
 
 
 def scale_intrinsics(k: torch.Tensor, factor: float) -> torch.Tensor:
-    """Corner-aligned K scaling: fx, fy, cx, cy all times `factor` (network-facts 1.2)."""
+    """Corner-aligned K scaling: fx, fy, cx, cy all times `factor` (docs/design-notes.md N1)."""
     k = k.clone()
     k[..., :2, :] = k[..., :2, :] * factor
     return k
@@ -167,7 +167,7 @@ def interp_linear(v: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
 
 
 def pair_homography(k_ref, t_ref, k_src, t_src):
-    """GoMVS `homo_warping` precompute (network-facts 1.4), in float64, returned as float32:
+    """GoMVS `homo_warping` precompute (docs/design-notes.md N2), in float64, returned as float32:
     `Rot = K_s R_s R_r^-1 K_r^-1` `(B, 3, 3)`, `Trans = K_s (t_s - R_s R_r^-1 t_r)` `(B, 3)`."""
     k_ref, t_ref, k_src, t_src = (m.double() for m in (k_ref, t_ref, k_src, t_src))
     r_r, tr = t_ref[:, :3, :3], t_ref[:, :3, 3]
@@ -217,7 +217,7 @@ def warp_features(src_feat, rot, trans, depth):
 
 @torch.no_grad()
 def depth_to_normal(depth: torch.Tensor, k: torch.Tensor, toward_camera: bool = True):
-    """GoMVS / GeoNet least-squares depth-to-normal (network-facts 1.10), computed in float64
+    """GoMVS / GeoNet least-squares depth-to-normal (docs/design-notes.md N6), computed in float64
     with the kernel's formulation (`kernel/src/geometry/normal.rs`): centroid-sheared moments,
     `det >= 1e-5` and the scale-free rule `det > 1e-4 M''00 M''11 M''22` to solve, else the
     identity fallback `n = A^T 1`; unit length; oriented by the centre ray (toward the camera,

@@ -1,6 +1,6 @@
 """Trainer: Adam (0.9, 0.999), lr 1e-3 halved at 50 % and 67 % of the steps (the paper's
 epochs 6 and 8 of 12), resumable checkpoints under train/runs/<name>/, validation metrics as
-network-facts 4.3, a JSON-lines log in train/runs/<name>/log.jsonl.
+docs/design-notes.md N9, a JSON-lines log in train/runs/<name>/log.jsonl.
 
     python3 -m adrmvs.train --data DIR --name NAME [--config edge] [--steps N] ...
 

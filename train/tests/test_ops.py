@@ -208,7 +208,7 @@ def test_pixel_shuffle_3d_index_map_and_confidence_sum4():
 
 def test_gca_gather_matches_naive_loop():
     """NCA with zero offsets and GCA: replicate-clamped 3x3, neighbour-normal ratio, 1-D
-    interpolation along the neighbour's own hypotheses (network-facts 1.6.1). Aerial
+    interpolation along the neighbour's own hypotheses (docs/design-notes.md N4). Aerial
     magnitudes: hypotheses ~510 m above a 500 m base, steps of 20-30 cm; the float64 loop uses
     the literal `rho d - s_k`, the layer its offset form (nca.py step 5). The focal length
     keeps the plane-induced shifts within a few steps, so most samples are inside the list."""

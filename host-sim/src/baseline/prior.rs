@@ -1,5 +1,5 @@
-//! The scaled mono prior (network-facts A5): the relative, inverse-depth-like mono depth `r`
-//! (larger = nearer) mapped per image onto the predefined range,
+//! The scaled mono prior (docs/architecture.md A5): the relative, inverse-depth-like mono
+//! depth `r` (larger = nearer) mapped per image onto the predefined range,
 //! `D = d_min + (d_max - d_min) (r_max - r) / (r_max - r_min)`.
 
 /// Scales a relative prior to depth in `[d_min, d_max]`: the largest finite `r` (nearest) maps

@@ -33,7 +33,7 @@ pub const ERROR_PICTURE_SCALE_M: f64 = 2.0;
 /// Which baseline to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum BaselineKind {
-    /// The mono depth prior scaled to the predefined range (network-facts A5).
+    /// The mono depth prior scaled to the predefined range (docs/architecture.md A5).
     Prior,
     /// A classic ZNCC plane sweep over the predefined range.
     Sweep,

@@ -1,8 +1,8 @@
-//! `adr-mvs demo` (DESIGN.md sec. 5): no arguments, no downloads. Synthesises one small
-//! scene (3 views, 768x384, the test preset's seed) into `<out>/data`, runs the built-in model
-//! over the middle view (view 1, the one both other views overlap) tile by tile, writes the
-//! outputs as `adr-mvs run` does (pictures and a PLY included) and prints the metrics of the
-//! model and, for context, of the scaled mono prior on the same view, plus the arena size.
+//! `adr-mvs demo` (the README's first command): no arguments, no downloads. Synthesises one
+//! small scene (3 views, 768x384, the test preset's seed) into `<out>/data`, runs the built-in
+//! model over the middle view (view 1, the one both other views overlap) tile by tile, writes
+//! the outputs as `adr-mvs run` does (pictures and a PLY included) and prints the metrics of
+//! the model and, for context, of the scaled mono prior on the same view, plus the arena size.
 
 use crate::cli::baseline::prior_depth;
 use crate::cli::eval::{evaluate, prediction_path, report_table};

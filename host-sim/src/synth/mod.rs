@@ -131,7 +131,7 @@ impl SynthConfig {
 /// Prior statistics of one view (Table I's measures).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PriorStats {
-    /// Mono depth MAE (m) after min-max scaling to [d_min, d_max] (network-facts A5).
+    /// Mono depth MAE (m) after min-max scaling to [d_min, d_max] (docs/architecture.md A5).
     pub mono_depth_mae_m: f64,
     /// Mean angular error (degrees) of the mono normal against the GT-depth normal.
     pub normal_mae_deg: f64,

@@ -8,8 +8,8 @@
 //!   low-frequency tilt field plus fine angular noise; independent of image texture, so it stays
 //!   stable in low-texture areas.
 //!
-//! Statistics as Table I: [`crate::baseline::prior::scale_prior`] (network-facts A5) then [`mono_depth_mae`], and
-//! [`normal_mae_deg`] against [`depth_to_normal`] of the GT depth.
+//! Statistics as Table I: [`crate::baseline::prior::scale_prior`] (docs/architecture.md A5)
+//! then [`mono_depth_mae`], and [`normal_mae_deg`] against [`depth_to_normal`] of the GT depth.
 
 use super::noise::{fbm, hash2, Rng};
 use crate::camera::HostCamera;
@@ -49,7 +49,7 @@ impl Default for PriorFaults {
     }
 }
 
-/// GoMVS `depth2normal` in f64 (network-facts 1.10 / 3), oriented to face the camera (A12).
+/// GoMVS `depth2normal` in f64 (docs/design-notes.md N6), oriented to face the camera (A12).
 ///
 /// Per pixel: back-project the 5x5 taps with dilation 2 (`X = d K^-1 [u, v, 1]`, zero outside
 /// the image and where depth is 0), least-squares plane `A n = 1` via `M = A^T A`: if

@@ -137,9 +137,9 @@ impl Intrinsics {
     }
 
     /// Intrinsics for an image resampled by `factor` with the **corner-aligned** convention
-    /// (network-facts 1.2): pixel `i` of the scaled image sits on pixel `i / factor` of the
-    /// original, so all four values scale by `factor` with no half-pixel shift. `0.5` gives the
-    /// half-resolution camera the stride-2 network stages use.
+    /// (docs/design-notes.md N1): pixel `i` of the scaled image sits on pixel `i / factor` of
+    /// the original, so all four values scale by `factor` with no half-pixel shift. `0.5` gives
+    /// the half-resolution camera the stride-2 network stages use.
     ///
     /// # Errors
     /// `InvalidParameter` if `factor` is not finite and positive; `Camera(SingularIntrinsics)` if

@@ -1,4 +1,4 @@
-//! The plane-sweep homography of GoMVS's `homo_warping` (network-facts 1.4).
+//! The plane-sweep homography of GoMVS's `homo_warping` (docs/design-notes.md N2).
 //!
 //! For a (reference, source) pair, `Rot = K_s R_s R_r^-1 K_r^-1` and
 //! `Trans = K_s (t_s - R_s R_r^-1 t_r)` are computed once; a reference pixel `(x, y)` at depth

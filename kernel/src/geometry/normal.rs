@@ -1,4 +1,4 @@
-//! Depth-to-normal: GoMVS's `depth2normal`, the closed form of GeoNet (network-facts 1.10, 3).
+//! Depth-to-normal: GoMVS's `depth2normal`, the closed form of GeoNet (docs/design-notes.md N6).
 //!
 //! Per pixel, the points `X = d K^-1 [x, y, 1]^T` of a 5x5 neighbourhood with dilation 2
 //! (offsets -4, -2, 0, 2, 4 in each axis) are fitted with the plane `n . X = 1` by least
@@ -55,7 +55,7 @@ pub enum NormalOrientation {
     /// give the same orientation.
     AwayFromCamera,
     /// Flipped to face the camera (`n . r < 0`; `-z` for a fronto-parallel plane), the
-    /// Omnidata convention of the monocular normal prior (network-facts A12). The network
+    /// Omnidata convention of the monocular normal prior (docs/architecture.md A12). The network
     /// feeds this form to the MFE.
     TowardCamera,
 }

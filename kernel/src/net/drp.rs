@@ -1,5 +1,5 @@
 //! The depth range predictor of one stage (`train/adrmvs/drp.py`, docs/architecture.md sec. 4
-//! "DRP", network-facts A1-A4, A12, A15).
+//! "DRP", docs/architecture.md A1-A4, A12, A15).
 //!
 //! ```text
 //! N_d   = depth_to_normal(D_cur, K_half), camera-facing

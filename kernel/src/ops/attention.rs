@@ -1,5 +1,5 @@
 //! The Discrepancy Perception Module's per-pixel `C x C` channel attention
-//! (network-facts A1).
+//! (docs/architecture.md A1).
 //!
 //! Inputs are three channel-first `(C, N)` tensors `q`, `k`, `v` (`N` = pixels). For each pixel
 //! `s`, with `q_s, k_s, v_s` its channel vectors:

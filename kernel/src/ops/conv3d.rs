@@ -1,6 +1,7 @@
 //! 3-D convolution over dense `(C, D, H, W)` volumes with a `(kd, 1, 1)` kernel: mixes channels
 //! and depth taps, never neighbouring pixels. This covers GoMVS's pixel-wise view-weight net
-//! (`1x1x1`) and the `(3,1,1)` convolution after each GCA/NCA gather (network-facts 1.5, 1.6).
+//! (`1x1x1`) and the `(3,1,1)` convolution after each GCA/NCA gather (docs/design-notes.md
+//! N3, N4).
 //!
 //! PyTorch `Conv3d` semantics with stride 1 and padding `(pad_d, 0, 0)` (zeros): weight layout
 //! `[out, in, kd, 1, 1]`, output depth `D + 2 pad_d - kd + 1`, output `(C_out, D_out, H, W)`.

@@ -7,7 +7,7 @@
 //! implicit zero, and `t <= -1` or `t >= n` gives 0. NaN or infinite `t` gives 0 (PyTorch's
 //! behaviour there is unspecified; 0 is what an out-of-range sample gives).
 //!
-//! GoMVS's GCA gather reduces to this along depth (network-facts 1.6.1 step 6); the bilinear
+//! GoMVS's GCA gather reduces to this along depth (docs/design-notes.md N4 step 6); the bilinear
 //! and trilinear samplers in [`super::sample`] apply it per axis.
 
 use crate::error::{Result, ShapeError};

@@ -1,6 +1,6 @@
 //! Bilinear sampling of `(C, H, W)` maps and trilinear sampling of `(C, D, H, W)` volumes at
 //! fractional coordinates, PyTorch `grid_sample` with `align_corners=True` and
-//! `padding_mode="zeros"` (network-facts 1.4, A8).
+//! `padding_mode="zeros"` (docs/design-notes.md N2, docs/architecture.md A8).
 //!
 //! Coordinate convention: coordinates are in **pixels**, not normalised. `x` is the column,
 //! `y` the row, `t` the depth slice; integer values are sample centres, `0..W-1`, `0..H-1`,

@@ -3,8 +3,8 @@
 //! Input channel `o r² + a r + b` at pixel `(i, j)` goes to output channel `o` at pixel
 //! `(r i + a, r j + b)`: `a` is the row sub-offset, `b` the column sub-offset. The 3-D form
 //! applies the same map to every depth slice of a `(C r², D, H, W)` volume, as GoMVS's
-//! up-convolution does (network-facts 1.6.1); the 2-D form is the same call with `depth = 1`
-//! (the memory layouts coincide).
+//! up-convolution does (docs/design-notes.md N4); the 2-D form is the same call with
+//! `depth = 1` (the memory layouts coincide).
 
 use super::{check_len, checked_product};
 use crate::error::{Result, ShapeError};

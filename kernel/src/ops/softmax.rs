@@ -4,8 +4,9 @@
 //! - [`softmax_depth`]: `P(l) = exp(x_l - m) / sum_l' exp(x_l' - m)` per pixel with
 //!   `m = max_l x_l`, so every exponent is `<= 0` and nothing overflows for any finite logits
 //!   (1e4 apart, or all equal, are fine).
-//! - [`depth_regression`]: `D_pred = sum_l d_l P(l)` (ADR-MVS's read-out, network-facts A13),
-//!   with hypotheses given per pixel, shared, or uniform per pixel ([`Hypotheses`]).
+//! - [`depth_regression`]: `D_pred = sum_l d_l P(l)` (ADR-MVS's read-out,
+//!   docs/architecture.md A13), with hypotheses given per pixel, shared, or uniform per pixel
+//!   ([`Hypotheses`]).
 //! - [`confidence`]: the maximum probability (GoMVS) or CasMVSNet's 4-neighbour sum
 //!   ([`Confidence::Sum4`], exact indices documented there).
 //! - [`softmax_regression`]: softmax + regression (+ confidence) fused, without storing `P`.
