@@ -10,12 +10,14 @@ mod support;
 
 use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::ops::nca::{
-    nca, nca_geometry, nca_onto_skip, nca_scratch_len, nca_with, Aggregation, NcaLevel, NcaParams,
-    NcaVariant, NcaWeights, VolumeLayout,
+    nca, nca_geometry, nca_onto_skip, nca_onto_skip_with, nca_scratch_len, nca_with, Aggregation,
+    NcaLevel, NcaParams, NcaVariant, NcaWeights, VolumeLayout,
 };
+use adr_mvs_kernel::ops::volume::VolumeElement;
 use adr_mvs_kernel::simd::Isa;
 use adr_mvs_kernel::weights::Weights;
 use common::{assert_close, Rng};
+use half::f16;
 use support::{Dt, WeightSet, ALL_DTYPES};
 
 /// Owned inputs of one layer.
@@ -288,6 +290,128 @@ fn every_variant_matches_the_scalar_reference() {
         }
     }
     assert!(compared >= shapes.len() * ALL_DTYPES.len() * runs.len());
+}
+
+/// The layer with `f16` volumes in and out (and an `f16` skip, separate or in place) on the
+/// variant `isa`: `x` and the skip are the case's values rounded to `f16`; the result is
+/// widened and channel-first.
+fn run_f16(c: &Case, isa: Isa, layouts: (VolumeLayout, VolumeLayout), in_place: bool) -> Vec<f32> {
+    let p = &c.p;
+    let (_, _, oh, ow) = p.output_dims();
+    let in_dims = (p.in_channels, p.depth, p.height, p.width);
+    let out_dims = (p.out_channels, p.depth, oh, ow);
+    let half = |v: &[f32]| -> Vec<f16> { v.iter().map(|&a| VolumeElement::from_f32(a)).collect() };
+    let x = half(&relayout(&c.x, in_dims, layouts.0, false));
+    let skip = c
+        .skip
+        .as_ref()
+        .map(|s| half(&relayout(s, out_dims, layouts.1, false)));
+    let mut scratch = vec![f32::NAN; nca_scratch_len(p).unwrap() + 3];
+    let variant = NcaVariant {
+        isa,
+        input: layouts.0,
+        output: layouts.1,
+    };
+    let (level, weights) = (c.level(), c.weights(Dt::F32));
+    let out = match (&skip, in_place) {
+        (Some(s), true) => {
+            let mut out = s.clone();
+            nca_onto_skip_with(variant, p, &x, &level, &weights, &mut out, &mut scratch).unwrap();
+            out
+        }
+        _ => {
+            let mut out = vec![f16::NAN; p.output_len().unwrap()];
+            nca_with(
+                variant,
+                p,
+                &x,
+                &level,
+                &weights,
+                skip.as_deref(),
+                &mut out,
+                &mut scratch,
+            )
+            .unwrap();
+            out
+        }
+    };
+    let wide: Vec<f32> = out.iter().map(|v| v.to_f32()).collect();
+    relayout(&wide, out_dims, layouts.1, true)
+}
+
+/// `f16` volumes change nothing but the rounding: on every variant and pair of layouts, the
+/// layer reading and writing `f16` gives, to the bit, the `f32` layer's outputs on the same
+/// (rounded) input and skip, each rounded to `f16` once, with a separate skip and in place;
+/// outputs past +-65504 saturate there.
+#[test]
+fn f16_volumes_are_the_f32_layer_rounded_once() {
+    let mut rng = Rng::new(0xF16);
+    let shapes = [
+        // (cin, cout, d, h, w, stride, up, input scale)
+        (1, 4, 48, 6, 10, 1, false, 1.0),
+        (3, 5, 13, 7, 5, 1, false, 1.0),
+        (2, 3, 9, 3, 4, 1, true, 1.0),
+        // An up layer whose skip runs are one eight-lane chunk and a tail.
+        (4, 9, 5, 4, 6, 1, true, 1.0),
+        (8, 2, 5, 3, 4, 1, false, 1.0),
+        (16, 1, 3, 4, 6, 2, false, 1.0),
+        // Outputs far past the f16 range.
+        (4, 9, 8, 4, 4, 1, false, 3e5),
+    ];
+    let cf = VolumeLayout::ChannelFirst;
+    let pm = VolumeLayout::PixelMajor;
+    let mut saturated = 0;
+    for (cin, cout, d, h, w, stride, up, scale) in shapes {
+        let mut c = Case::new(
+            &mut rng,
+            cin,
+            cout,
+            d,
+            h,
+            w,
+            stride,
+            up,
+            Aggregation::Nca,
+            0.8,
+        );
+        // The f32 run sees exactly the values the f16 run stores.
+        let round = |v: &mut Vec<f32>| {
+            for a in v.iter_mut() {
+                *a = <f16 as VolumeElement>::from_f32(*a * scale).to_f32();
+            }
+        };
+        round(&mut c.x);
+        if let Some(s) = c.skip.as_mut() {
+            round(s);
+        }
+        for isa in Isa::available() {
+            let pairs: &[(VolumeLayout, VolumeLayout)] = if isa == Isa::Scalar {
+                &[(cf, cf)]
+            } else {
+                &[(cf, cf), (pm, pm), (cf, pm), (pm, cf)]
+            };
+            for &layouts in pairs {
+                let want = c.run_with(isa, layouts, Dt::F32, f32::NAN);
+                for in_place in [false, true] {
+                    let got = run_f16(&c, isa, layouts, in_place);
+                    for (i, (g, r)) in got.iter().zip(&want).enumerate() {
+                        let r16 = <f16 as VolumeElement>::from_f32(*r).to_f32();
+                        assert_eq!(
+                            g.to_bits(),
+                            r16.to_bits(),
+                            "{} {layouts:?} {cin}->{cout} D{d} up {up} in place {in_place} \
+                             element {i}: {g} against {r} rounded to {r16}",
+                            isa.name()
+                        );
+                        if r.abs() > 65504.0 {
+                            saturated += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(saturated > 0, "no output reached the saturation");
 }
 
 /// Bilinear sample of one `h x w` plane at `(x, y)`, zeros outside (grid_sample, aligned).

@@ -13,6 +13,7 @@ pub mod resize;
 pub mod sample;
 pub mod shuffle;
 pub mod softmax;
+pub mod volume;
 
 use crate::error::{Error, Result, ShapeError};
 

@@ -1,6 +1,6 @@
 //! Normal-guided cost aggregation (NCA, paper sec. 3.2) and its GCA ablation: one layer of
-//! the GoMVS-style 3-D U-Net, gather + `(3,1,1)` convolution fused (network-facts 1.6, 1.6.1,
-//! A6-A8; the PyTorch twin is `train/adrmvs/nca.py`).
+//! the GoMVS-style 3-D U-Net, gather + `(3,1,1)` convolution fused (docs/design-notes.md N4,
+//! docs/architecture.md A6-A8; the PyTorch twin is `train/adrmvs/nca.py`).
 //!
 //! One layer at an input level of `h x w` with stride `s` (output `h / s x w / s`; output pixel
 //! `(i, j)` is centred at input pixel `(s i, s j)`):
@@ -44,6 +44,7 @@
 
 mod fast;
 
+use super::volume::VolumeElement;
 use super::{check_len, checked_product};
 use crate::error::{Error, Result, ShapeError};
 use crate::math;
@@ -347,6 +348,13 @@ fn sample(plane: &[f32], taps: &[(usize, f32); 4]) -> f32 {
     taps[0].1 * at(0) + taps[1].1 * at(1) + taps[2].1 * at(2) + taps[3].1 * at(3)
 }
 
+/// [`sample`] of a stored volume's plane, widened to `f32` tap by tap.
+#[inline(always)]
+fn sample_volume<S: VolumeElement>(plane: &[S], taps: &[(usize, f32); 4]) -> f32 {
+    let at = |n: usize| plane.get(taps[n].0).map_or(0.0, |v| v.to_f32());
+    taps[0].1 * at(0) + taps[1].1 * at(1) + taps[2].1 * at(2) + taps[3].1 * at(3)
+}
+
 /// `rho - 1 = (num - den) / den` from `num - den`, with the twin's tiny-denominator handling
 /// (A6); a non-finite result is 0 (`rho = 1`).
 #[inline(always)]
@@ -611,20 +619,22 @@ pub fn nca_geometry(
 
 /// One NCA / GCA layer: `x` `(C_in, D, h, w)` -> `out` `(C_out, D, h', w')` (module docs),
 /// streamed per output pixel through `scratch` (at least [`nca_scratch_len`] elements, any
-/// contents). `skip` (`out`'s shape) is required by, and only by, an up layer.
+/// contents). `skip` (`out`'s shape) is required by, and only by, an up layer. The volumes
+/// are stored as `f32` or `f16` ([`VolumeElement`]; input and output independently); the
+/// arithmetic is `f32` either way.
 ///
 /// # Errors
 /// `ZeroDimension` / `Unsupported` for invalid params (stride not 1 or 2, an up layer with
 /// stride 2, `h` or `w` not divisible by the stride), `LengthMismatch` for any slice of the
 /// wrong length (or a skip given to / missing from the wrong layer kind),
 /// `ScratchTooSmall`, `Overflow`.
-pub fn nca(
+pub fn nca<I: VolumeElement, O: VolumeElement>(
     params: &NcaParams,
-    x: &[f32],
+    x: &[I],
     level: &NcaLevel<'_>,
     weights: &NcaWeights<'_>,
-    skip: Option<&[f32]>,
-    out: &mut [f32],
+    skip: Option<&[O]>,
+    out: &mut [O],
     scratch: &mut [f32],
 ) -> Result<()> {
     let variant = NcaVariant::channel_first(Isa::best());
@@ -639,14 +649,14 @@ pub fn nca(
 /// As [`nca`]; `Unsupported` for an instruction set this CPU cannot run, or a pixel-major
 /// volume asked of the scalar reference.
 #[allow(clippy::too_many_arguments)]
-pub fn nca_with(
+pub fn nca_with<I: VolumeElement, O: VolumeElement>(
     variant: NcaVariant,
     params: &NcaParams,
-    x: &[f32],
+    x: &[I],
     level: &NcaLevel<'_>,
     weights: &NcaWeights<'_>,
-    skip: Option<&[f32]>,
-    out: &mut [f32],
+    skip: Option<&[O]>,
+    out: &mut [O],
     scratch: &mut [f32],
 ) -> Result<()> {
     let skip = match (params.up, skip) {
@@ -665,12 +675,12 @@ pub fn nca_with(
 ///
 /// # Errors
 /// As [`nca`]; `LengthMismatch` (skip) for a layer that is not an up layer.
-pub fn nca_onto_skip(
+pub fn nca_onto_skip<I: VolumeElement, O: VolumeElement>(
     params: &NcaParams,
-    x: &[f32],
+    x: &[I],
     level: &NcaLevel<'_>,
     weights: &NcaWeights<'_>,
-    out_and_skip: &mut [f32],
+    out_and_skip: &mut [O],
     scratch: &mut [f32],
 ) -> Result<()> {
     let variant = NcaVariant::channel_first(Isa::best());
@@ -681,13 +691,13 @@ pub fn nca_onto_skip(
 ///
 /// # Errors
 /// As [`nca_onto_skip`] and [`nca_with`].
-pub fn nca_onto_skip_with(
+pub fn nca_onto_skip_with<I: VolumeElement, O: VolumeElement>(
     variant: NcaVariant,
     params: &NcaParams,
-    x: &[f32],
+    x: &[I],
     level: &NcaLevel<'_>,
     weights: &NcaWeights<'_>,
-    out_and_skip: &mut [f32],
+    out_and_skip: &mut [O],
     scratch: &mut [f32],
 ) -> Result<()> {
     nca_layer(
@@ -704,11 +714,11 @@ pub fn nca_onto_skip_with(
 
 /// What an up layer adds after its ReLU, as the caller asked for it.
 #[derive(Clone, Copy)]
-enum SkipAdd<'s> {
+enum SkipAdd<'s, O> {
     /// Nothing (every layer but the up layers).
     No,
     /// This volume (`out`'s shape).
-    From(&'s [f32]),
+    From(&'s [O]),
     /// What `out` holds on entry.
     InPlace,
     /// An up layer given no skip (an error).
@@ -719,14 +729,14 @@ enum SkipAdd<'s> {
 
 /// [`nca`] and [`nca_onto_skip`].
 #[allow(clippy::too_many_arguments)]
-fn nca_layer(
+fn nca_layer<I: VolumeElement, O: VolumeElement>(
     variant: NcaVariant,
     params: &NcaParams,
-    x: &[f32],
+    x: &[I],
     level: &NcaLevel<'_>,
     weights: &NcaWeights<'_>,
-    skip: SkipAdd<'_>,
-    out: &mut [f32],
+    skip: SkipAdd<'_, O>,
+    out: &mut [O],
     scratch: &mut [f32],
 ) -> Result<()> {
     let plan = Plan::new(params, level, weights)?;
@@ -828,7 +838,7 @@ fn nca_layer(
             for (k, nb) in nbs.iter().enumerate() {
                 // x is exactly C_in D planes (validated), one sample per plane.
                 for (v, sl) in samples.iter_mut().zip(x.chunks_exact(plane)) {
-                    *v = sample(sl, &nb.taps);
+                    *v = sample_volume(sl, &nb.taps);
                 }
                 for (l, dt) in depth_taps.chunks_exact_mut(DEPTH_TAP_FIELDS).enumerate() {
                     let hyp = c_s + l as f32 * c_t;
@@ -920,12 +930,12 @@ fn nca_layer(
                     let Some(slot) = out.get_mut(at) else {
                         return Err(ShapeError::Overflow.into());
                     };
-                    *slot = acc
-                        + match skip {
-                            SkipAdd::No | SkipAdd::Missing | SkipAdd::Unexpected(_) => 0.0,
-                            SkipAdd::From(s) => s.get(at).copied().unwrap_or(0.0),
-                            SkipAdd::InPlace => *slot,
-                        };
+                    let skipped = match skip {
+                        SkipAdd::No | SkipAdd::Missing | SkipAdd::Unexpected(_) => 0.0,
+                        SkipAdd::From(s) => s.get(at).map_or(0.0, |v| v.to_f32()),
+                        SkipAdd::InPlace => slot.to_f32(),
+                    };
+                    *slot = O::from_f32(acc + skipped);
                 }
             }
         }

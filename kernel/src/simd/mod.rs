@@ -143,12 +143,18 @@ fn requested() -> Option<Isa> {
 
 #[cfg(all(target_arch = "x86_64", feature = "std"))]
 fn avx2_fma_available() -> bool {
-    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    std::is_x86_feature_detected!("avx2")
+        && std::is_x86_feature_detected!("fma")
+        && std::is_x86_feature_detected!("f16c")
 }
 
 #[cfg(all(target_arch = "x86_64", not(feature = "std")))]
 fn avx2_fma_available() -> bool {
-    cfg!(all(target_feature = "avx2", target_feature = "fma"))
+    cfg!(all(
+        target_feature = "avx2",
+        target_feature = "fma",
+        target_feature = "f16c"
+    ))
 }
 
 #[cfg(not(target_arch = "x86_64"))]
@@ -181,6 +187,21 @@ pub(crate) struct GemmDims {
 pub(crate) trait Vectors: Copy {
     /// [`gemm`] after its checks.
     fn gemm_checked(self, a: &[f32], w: &[f32], bias: &[f32], dims: GemmDims, acc: &mut [f32]);
+
+    /// Eight `f16` values (as bits) widened to `f32`, exactly.
+    #[inline(always)]
+    fn widen_f16x8(self, h: &[u16; 8]) -> [f32; 8] {
+        h.map(|b| half::f16::from_bits(b).to_f32())
+    }
+
+    /// Eight values rounded to `f16` bits as
+    /// [`VolumeElement::from_f32`](crate::ops::volume::VolumeElement::from_f32) rounds them
+    /// (to nearest, saturating at +-65504, NaN kept as a NaN).
+    #[inline(always)]
+    fn narrow_f16x8(self, x: &[f32; 8]) -> [u16; 8] {
+        use crate::ops::volume::VolumeElement;
+        x.map(|v| <half::f16 as VolumeElement>::from_f32(v).to_bits())
+    }
 
     /// `e^x` of eight values, each lane [`crate::math::exp`]'s bits (NaN, infinities and
     /// subnormal results included), so an operator may take its exponentials eight at a time

@@ -7,13 +7,14 @@
 
 use super::{GemmDims, VectorTask, Vectors};
 use core::arch::x86_64::{
-    __m256, __m256i, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256, _mm256_andnot_si256,
-    _mm256_blendv_ps, _mm256_castps_si256, _mm256_castsi256_ps, _mm256_cmp_ps, _mm256_cmpeq_epi32,
-    _mm256_cmpgt_epi32, _mm256_cvtepi32_ps, _mm256_cvttps_epi32, _mm256_div_ps, _mm256_fmadd_ps,
-    _mm256_loadu_ps, _mm256_mul_ps, _mm256_permute2f128_ps, _mm256_set1_epi32, _mm256_set1_ps,
+    __m128i, __m256, __m256i, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256,
+    _mm256_andnot_si256, _mm256_blendv_ps, _mm256_castps_si256, _mm256_castsi256_ps, _mm256_cmp_ps,
+    _mm256_cmpeq_epi32, _mm256_cmpgt_epi32, _mm256_cvtepi32_ps, _mm256_cvtph_ps, _mm256_cvtps_ph,
+    _mm256_cvttps_epi32, _mm256_div_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps,
+    _mm256_min_ps, _mm256_mul_ps, _mm256_permute2f128_ps, _mm256_set1_epi32, _mm256_set1_ps,
     _mm256_setzero_ps, _mm256_shuffle_ps, _mm256_slli_epi32, _mm256_srli_epi32, _mm256_storeu_ps,
     _mm256_sub_epi32, _mm256_sub_ps, _mm256_unpackhi_ps, _mm256_unpacklo_ps, _mm256_xor_si256,
-    _CMP_LT_OQ,
+    _CMP_LT_OQ, _MM_FROUND_TO_NEAREST_INT,
 };
 
 /// Lanes of one AVX register of `f32`.
@@ -35,7 +36,7 @@ pub(super) fn run_task<T: VectorTask>(task: T) -> T::Output {
     unsafe { run_task_avx2(task) }
 }
 
-#[target_feature(enable = "avx2,fma")]
+#[target_feature(enable = "avx2,fma,f16c")]
 fn run_task_avx2<T: VectorTask>(task: T) -> T::Output {
     task.run(Avx2Fma { _checked: () })
 }
@@ -46,6 +47,18 @@ impl Vectors for Avx2Fma {
         // SAFETY: `self` exists, so we are inside `run_task_avx2` on a CPU with AVX2 and FMA
         // (the token is made nowhere else and tasks do not keep it past `run`). Slices only.
         unsafe { gemm_avx2(a, w, bias, dims, acc) }
+    }
+
+    #[inline(always)]
+    fn widen_f16x8(self, h: &[u16; 8]) -> [f32; 8] {
+        // SAFETY: as in `gemm_checked`: the token proves AVX2, FMA and F16C. Arrays only.
+        unsafe { widen_f16x8_f16c(h) }
+    }
+
+    #[inline(always)]
+    fn narrow_f16x8(self, x: &[f32; 8]) -> [u16; 8] {
+        // SAFETY: as in `gemm_checked`: the token proves AVX2, FMA and F16C. Arrays only.
+        unsafe { narrow_f16x8_f16c(x) }
     }
 
     #[inline(always)]
@@ -95,6 +108,26 @@ fn lerp8_avx2(a: f32, u: &[f32; 8], b: f32, v: &[f32; 8]) -> [f32; 8] {
         _mm256_mul_ps(_mm256_set1_ps(b), v),
     );
     bytemuck::cast(s)
+}
+
+/// [`Vectors::widen_f16x8`]: one `vcvtph2ps`.
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+fn widen_f16x8_f16c(h: &[u16; 8]) -> [f32; 8] {
+    let h: __m128i = bytemuck::cast(*h);
+    bytemuck::cast(_mm256_cvtph_ps(h))
+}
+
+/// [`Vectors::narrow_f16x8`]: clamped to +-65504 (each `min` / `max` returns its second
+/// operand, the value, when that is NaN, so NaN passes through), then one `vcvtps2ph` to
+/// nearest.
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+fn narrow_f16x8_f16c(x: &[f32; 8]) -> [u16; 8] {
+    let max = crate::ops::volume::F16_MAX;
+    let x: __m256 = bytemuck::cast(*x);
+    let x = _mm256_max_ps(_mm256_set1_ps(-max), _mm256_min_ps(_mm256_set1_ps(max), x));
+    bytemuck::cast(_mm256_cvtps_ph::<_MM_FROUND_TO_NEAREST_INT>(x))
 }
 
 /// `a > b` lane by lane on bit patterns below 2^31 (float magnitudes), where the signed

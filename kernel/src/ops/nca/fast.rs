@@ -35,6 +35,7 @@ use super::{
     NcaVariant, NcaWeights, Neighbour, Plan, SkipAdd, VolumeLayout, DEPTH_TAPS, NEIGHBOURS,
 };
 use crate::error::{Result, ShapeError};
+use crate::ops::volume::{VolumeElement, VolumeFormat};
 use crate::simd::{
     gemm, run_task, GemmDims, Portable, VectorTask, Vectors, GEMM_COL_BLOCK, GEMM_ROW_BLOCK,
 };
@@ -79,12 +80,12 @@ const TAP_FIELDS: usize = 3;
 /// The layer's loop over output pixels on the fast path. The caller (`nca_layer`) has
 /// validated every length and that `scratch` holds [`fast_scratch_elems`] elements.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn run(
+pub(super) fn run<I: VolumeElement, O: VolumeElement>(
     plan: &Plan<'_>,
-    x: &[f32],
+    x: &[I],
     weights: &NcaWeights<'_>,
-    skip: SkipAdd<'_>,
-    out: &mut [f32],
+    skip: SkipAdd<'_, O>,
+    out: &mut [O],
     scratch: &mut [f32],
     variant: NcaVariant,
     (gathered, conv_channels): (usize, usize),
@@ -104,19 +105,19 @@ pub(super) fn run(
 }
 
 /// One call of the layer, as a [`VectorTask`].
-struct FastLayer<'l, 'a> {
+struct FastLayer<'l, 'a, I, O> {
     plan: &'l Plan<'a>,
-    x: &'l [f32],
+    x: &'l [I],
     weights: &'l NcaWeights<'a>,
-    skip: SkipAdd<'l>,
-    out: &'l mut [f32],
+    skip: SkipAdd<'l, O>,
+    out: &'l mut [O],
     scratch: &'l mut [f32],
     variant: NcaVariant,
     gathered: usize,
     conv_channels: usize,
 }
 
-impl VectorTask for FastLayer<'_, '_> {
+impl<I: VolumeElement, O: VolumeElement> VectorTask for FastLayer<'_, '_, I, O> {
     type Output = Result<()>;
 
     #[inline(always)]
@@ -127,7 +128,10 @@ impl VectorTask for FastLayer<'_, '_> {
 
 /// The layer on the kernels of `v` (module docs).
 #[inline(always)]
-fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
+fn layer<V: Vectors, I: VolumeElement, O: VolumeElement>(
+    v: V,
+    task: FastLayer<'_, '_, I, O>,
+) -> Result<()> {
     let FastLayer {
         plan,
         x,
@@ -229,7 +233,7 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
                 VolumeLayout::ChannelFirst => {
                     sample_channel_first(&nbs, x, plane, (c_in, d), samples)
                 }
-                VolumeLayout::PixelMajor => sample_pixel_major(&nbs, x, (c_in, d), samples),
+                VolumeLayout::PixelMajor => sample_pixel_major(v, &nbs, x, (c_in, d), samples),
             }
             for (k, (nb, s_k)) in nbs.iter().zip(samples.chunks_exact(sample_len)).enumerate() {
                 depth_taps(nb, (c_s, c_t, level.depth_base), tap_rows, tap_lo, tap_hi);
@@ -251,13 +255,14 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
                     let vals = row
                         .get(q * out_channels..(q + 1) * out_channels)
                         .ok_or(ShapeError::Overflow)?;
-                    let emit = |slot: &mut f32, at: usize, a: f32| {
+                    let emit = |slot: &mut O, at: usize, a: f32| {
                         let v = if p.relu && a < 0.0 { 0.0 } else { a };
-                        *slot = v + match skip {
+                        let skipped = match skip {
                             SkipAdd::No | SkipAdd::Missing | SkipAdd::Unexpected(_) => 0.0,
-                            SkipAdd::From(s) => s.get(at).copied().unwrap_or(0.0),
-                            SkipAdd::InPlace => *slot,
+                            SkipAdd::From(s) => s.get(at).map_or(0.0, |v| v.to_f32()),
+                            SkipAdd::InPlace => slot.to_f32(),
                         };
+                        *slot = O::from_f32(v + skipped);
                     };
                     match variant.output {
                         VolumeLayout::PixelMajor => {
@@ -266,7 +271,7 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
                             let dst = out
                                 .get_mut(at..at + out_channels)
                                 .ok_or(ShapeError::Overflow)?;
-                            emit_run(dst, vals, skip, at, p.relu);
+                            emit_stored(v, dst, vals, skip, at, p.relu)?;
                         }
                         VolumeLayout::ChannelFirst => {
                             for (o, &a) in vals.iter().enumerate() {
@@ -284,12 +289,96 @@ fn layer<V: Vectors>(v: V, task: FastLayer<'_, '_>) -> Result<()> {
     Ok(())
 }
 
+/// [`emit_run`] into a stored run: an `f32` run as it is, an `f16` run through eight-lane
+/// conversions ([`emit_run_f16`]).
+#[inline(always)]
+fn emit_stored<V: Vectors, O: VolumeElement>(
+    v: V,
+    dst: &mut [O],
+    vals: &[f32],
+    skip: SkipAdd<'_, O>,
+    at: usize,
+    relu: bool,
+) -> Result<()> {
+    // The casts are to the element's own bits (same size and alignment), so they succeed.
+    let cast = |_| ShapeError::Overflow;
+    match O::FORMAT {
+        VolumeFormat::F32 => {
+            let dst: &mut [f32] = bytemuck::try_cast_slice_mut(dst).map_err(cast)?;
+            emit_run(dst, vals, recast(skip)?, at, relu);
+        }
+        VolumeFormat::F16 => {
+            let dst: &mut [u16] = bytemuck::try_cast_slice_mut(dst).map_err(cast)?;
+            emit_run_f16(v, dst, vals, recast(skip)?, at, relu);
+        }
+    }
+    Ok(())
+}
+
+/// `skip` with its volume seen as elements of type `B` (the same bits).
+fn recast<A: bytemuck::Pod, B: bytemuck::Pod>(skip: SkipAdd<'_, A>) -> Result<SkipAdd<'_, B>> {
+    Ok(match skip {
+        SkipAdd::From(s) => {
+            SkipAdd::From(bytemuck::try_cast_slice(s).map_err(|_| ShapeError::Overflow)?)
+        }
+        SkipAdd::InPlace => SkipAdd::InPlace,
+        SkipAdd::No => SkipAdd::No,
+        SkipAdd::Missing => SkipAdd::Missing,
+        SkipAdd::Unexpected(n) => SkipAdd::Unexpected(n),
+    })
+}
+
+/// [`emit_run`] into an `f16` run (as bits): the same sum in `f32`, the skip widened first,
+/// each value rounded once as it is stored, eight at a time. A skip too short for the run
+/// (the caller checked it is not) adds zeros.
+#[inline(always)]
+fn emit_run_f16<V: Vectors>(
+    v: V,
+    dst: &mut [u16],
+    vals: &[f32],
+    skip: SkipAdd<'_, u16>,
+    at: usize,
+    relu: bool,
+) {
+    let act = |a: f32| if relu && a < 0.0 { 0.0 } else { a };
+    let widen1 = |b: u16| half::f16::from_bits(b).to_f32();
+    let n = dst.len().min(vals.len());
+    let (Some(dst), Some(vals)) = (dst.get_mut(..n), vals.get(..n)) else {
+        return;
+    };
+    let from = match skip {
+        SkipAdd::From(s) => s.get(at..at + n),
+        _ => None,
+    };
+    let in_place = matches!(skip, SkipAdd::InPlace);
+    let (d8, d_tail) = dst.as_chunks_mut::<8>();
+    let (v8, v_tail) = vals.as_chunks::<8>();
+    for (q, (d, a)) in d8.iter_mut().zip(v8).enumerate() {
+        let b = match from.and_then(|f| f.get(8 * q..).and_then(|r| r.first_chunk::<8>())) {
+            Some(bits) => v.widen_f16x8(bits),
+            None if in_place => v.widen_f16x8(d),
+            None => [0.0; 8],
+        };
+        let sum: [f32; 8] = core::array::from_fn(|c| act(a[c]) + b[c]);
+        *d = v.narrow_f16x8(&sum);
+    }
+    let done = 8 * d8.len();
+    for (k, (d, &a)) in d_tail.iter_mut().zip(v_tail).enumerate() {
+        let b = match (from, in_place) {
+            (Some(f), _) => f.get(done + k).map_or(0.0, |&x| widen1(x)),
+            (None, true) => widen1(*d),
+            (None, false) => 0.0,
+        };
+        *d = <half::f16 as VolumeElement>::from_f32(act(a) + b).to_bits();
+    }
+}
+
 /// One run of output channels in a pixel-major output, `dst = act(vals) + skip` with the
 /// skip's run at `at`: the cases are told apart once per run rather than per channel, so
 /// each loop is a plain vector loop. A skip shorter than the output (the caller checked it
 /// is not) adds zeros, as the per-element form does.
 #[inline(always)]
-fn emit_run(dst: &mut [f32], vals: &[f32], skip: SkipAdd<'_>, at: usize, relu: bool) {
+fn emit_run(dst: &mut [f32], vals: &[f32], skip: SkipAdd<'_, f32>, at: usize, relu: bool) {
     let act = |a: f32| if relu && a < 0.0 { 0.0 } else { a };
     match skip {
         SkipAdd::From(s) => match s.get(at..at + dst.len()) {
@@ -361,9 +450,9 @@ fn dot_rows(column: &[f32], w: &[f32], bias: f32, dims: GemmDims, d: usize, acc:
 /// `samples[k (D + 2) C + (l + 1) C + c]`. The taps index inside the plane (unused ones are
 /// index 0, weight 0), so the four products are summed without branches, in tap order.
 #[inline(always)]
-fn sample_channel_first(
+fn sample_channel_first<I: VolumeElement>(
     nbs: &[Neighbour; NEIGHBOURS],
-    x: &[f32],
+    x: &[I],
     plane: usize,
     (c_in, d): (usize, usize),
     samples: &mut [f32],
@@ -375,7 +464,7 @@ fn sample_channel_first(
         for (k, nb) in nbs.iter().enumerate() {
             let t = &nb.taps;
             // In range by construction; the clamp lets the bounds check go.
-            let tap = |n: usize| sl[t[n].0.min(plane - 1)];
+            let tap = |n: usize| sl[t[n].0.min(plane - 1)].to_f32();
             let s = t[0].1 * tap(0) + t[1].1 * tap(1) + t[2].1 * tap(2) + t[3].1 * tap(3);
             if let Some(slot) = samples.get_mut(k * sample_len + at) {
                 *slot = s;
@@ -386,11 +475,13 @@ fn sample_channel_first(
 
 /// [`sample_channel_first`] from a pixel-major `(h, w, D, C)` input: each tap's `D C` values
 /// are one contiguous run, so a neighbour's samples are four runs of vector multiply-adds
-/// (in tap order, as the channel-first form).
+/// (in tap order, as the channel-first form). An `f16` input is widened eight values at a
+/// time on the way.
 #[inline(always)]
-fn sample_pixel_major(
+fn sample_pixel_major<V: Vectors, I: VolumeElement>(
+    v: V,
     nbs: &[Neighbour; NEIGHBOURS],
-    x: &[f32],
+    x: &[I],
     (c_in, d): (usize, usize),
     samples: &mut [f32],
 ) {
@@ -402,15 +493,51 @@ fn sample_pixel_major(
         let t = &nb.taps;
         let run = |n: usize| x.get(t[n].0 * cd..(t[n].0 + 1) * cd).unwrap_or(&[]);
         let (r0, r1, r2, r3) = (run(0), run(1), run(2), run(3));
-        let (w0, w1, w2, w3) = (t[0].1, t[1].1, t[2].1, t[3].1);
+        let w = [t[0].1, t[1].1, t[2].1, t[3].1];
         if r0.len() != cd || r1.len() != cd || r2.len() != cd || r3.len() != cd {
             // Taps index inside the map by construction; zeros keep a bad one harmless.
             dst.fill(0.0);
             continue;
         }
-        for ((((o, &a), &b), &c), &e) in dst.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3) {
-            *o = w0 * a + w1 * b + w2 * c + w3 * e;
+        let runs = [r0, r1, r2, r3];
+        match I::FORMAT {
+            VolumeFormat::F32 => match runs.map(|r| bytemuck::try_cast_slice::<I, f32>(r)) {
+                [Ok(a), Ok(b), Ok(c), Ok(e)] => weigh_taps(dst, [a, b, c, e], w),
+                _ => dst.fill(0.0),
+            },
+            VolumeFormat::F16 => match runs.map(|r| bytemuck::try_cast_slice::<I, u16>(r)) {
+                [Ok(a), Ok(b), Ok(c), Ok(e)] => weigh_taps_f16(v, dst, [a, b, c, e], w),
+                _ => dst.fill(0.0),
+            },
         }
+    }
+}
+
+/// `dst = w0 r0 + w1 r1 + w2 r2 + w3 r3`, element by element, in that order.
+#[inline(always)]
+fn weigh_taps(dst: &mut [f32], [r0, r1, r2, r3]: [&[f32]; 4], [w0, w1, w2, w3]: [f32; 4]) {
+    for ((((o, &a), &b), &c), &e) in dst.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3) {
+        *o = w0 * a + w1 * b + w2 * c + w3 * e;
+    }
+}
+
+/// [`weigh_taps`] of `f16` runs (as bits), each widened eight values at a time.
+#[inline(always)]
+fn weigh_taps_f16<V: Vectors>(v: V, dst: &mut [f32], r: [&[u16]; 4], w: [f32; 4]) {
+    let (d8, d_tail) = dst.as_chunks_mut::<8>();
+    let chunks = r.map(|run| run.as_chunks::<8>().0);
+    for (q, o) in d8.iter_mut().enumerate() {
+        let lanes = |n: usize| chunks[n].get(q).map_or([0.0; 8], |c| v.widen_f16x8(c));
+        let (a, b, c, e) = (lanes(0), lanes(1), lanes(2), lanes(3));
+        *o = core::array::from_fn(|k| w[0] * a[k] + w[1] * b[k] + w[2] * c[k] + w[3] * e[k]);
+    }
+    let done = 8 * d8.len();
+    let one = |n: usize, k: usize| {
+        r[n].get(done + k)
+            .map_or(0.0, |&b| half::f16::from_bits(b).to_f32())
+    };
+    for (k, o) in d_tail.iter_mut().enumerate() {
+        *o = w[0] * one(0, k) + w[1] * one(1, k) + w[2] * one(2, k) + w[3] * one(3, k);
     }
 }
 
