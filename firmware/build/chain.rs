@@ -52,6 +52,7 @@ fn config() -> ModelConfig {
         unet_base_channels: C2,
         candidates: [D, 4, 2],
         ndr_channels: C2,
+        volumes: adr_mvs_kernel::ops::volume::VolumeFormat::F32,
     }
 }
 

@@ -300,6 +300,7 @@ fn chain_config() -> ModelConfig {
         unet_base_channels,
         candidates,
         ndr_channels,
+        volumes: adr_mvs_kernel::ops::volume::VolumeFormat::F32,
     }
 }
 

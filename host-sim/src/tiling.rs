@@ -614,6 +614,27 @@ pub struct TileConfig {
     pub features: Features,
 }
 
+/// How the U-Net stores its volumes (`--volumes`; the kernel's `ModelConfig::volumes`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Volumes {
+    /// 4 bytes per value, the values exactly as computed.
+    #[default]
+    F32,
+    /// 2 bytes per value: half the U-Net's memory, each layer's output rounded to 11
+    /// significant bits (the arithmetic stays f32).
+    F16,
+}
+
+impl Volumes {
+    /// The kernel's format.
+    pub fn format(self) -> adr_mvs_kernel::ops::volume::VolumeFormat {
+        match self {
+            Volumes::F32 => adr_mvs_kernel::ops::volume::VolumeFormat::F32,
+            Volumes::F16 => adr_mvs_kernel::ops::volume::VolumeFormat::F16,
+        }
+    }
+}
+
 /// Where a tiled run gets its FPN features.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Features {

@@ -7,7 +7,7 @@
 use adr_mvs_host_sim::cli::run::{run, RunArgs, TileArgs};
 use adr_mvs_host_sim::profile::totals;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use adr_mvs_host_sim::tiling::Features;
+use adr_mvs_host_sim::tiling::{Features, Volumes};
 use adr_mvs_kernel::blob::ModelConfig;
 use adr_mvs_kernel::profile::Block;
 
@@ -65,6 +65,7 @@ fn the_profile_covers_every_block_and_counts_the_unet_macs() {
             source_extra: 64,
             depth_margin: 0.5,
             features: Features::Shared,
+            volumes: Volumes::F32,
         },
         whole_image: true,
         threads: Some(2),

@@ -9,7 +9,7 @@ use adr_mvs_host_sim::cli::run::{run, RunArgs, TileArgs};
 use adr_mvs_host_sim::dataset::load_image;
 use adr_mvs_host_sim::report::{cdf_svg, cumulative_shares, escape, CDF_STEPS};
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use adr_mvs_host_sim::tiling::Features;
+use adr_mvs_host_sim::tiling::{Features, Volumes};
 use std::collections::HashSet;
 use std::process::Command;
 use support::TempDir;
@@ -80,6 +80,7 @@ fn a_run_with_report_writes_a_page_that_renders() {
             source_extra: 64,
             depth_margin: 0.5,
             features: Features::Shared,
+            volumes: Volumes::F32,
         },
         whole_image: false,
         threads: Some(2),

@@ -13,7 +13,7 @@ use adr_mvs_host_sim::dataset::{load_depth_png, load_image, Dataset};
 use adr_mvs_host_sim::legend::{BAR_STRIP_PX, TITLE_PX};
 use adr_mvs_host_sim::seams::CoreGrid;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use adr_mvs_host_sim::tiling::{Features, SceneData, TileConfig};
+use adr_mvs_host_sim::tiling::{Features, SceneData, TileConfig, Volumes};
 use adr_mvs_host_sim::{pfm, SimError};
 use adr_mvs_kernel::blob::ModelConfig;
 use adr_mvs_kernel::net::fpn::ImageStats;
@@ -48,6 +48,7 @@ fn args(data: &Path, out: &Path) -> RunArgs {
             source_extra: 64,
             depth_margin: 0.5,
             features: Features::Shared,
+            volumes: Volumes::F32,
         },
         whole_image: false,
         threads: Some(2),
@@ -398,6 +399,7 @@ fn an_image_size_that_is_not_a_multiple_of_16_is_padded_and_cropped_back() {
         source_extra: 384,
         depth_margin: 0.5,
         features: Features::Shared,
+        volumes: Volumes::F32,
     };
     a.ply = false;
     a.no_pictures = true;

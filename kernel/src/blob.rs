@@ -21,6 +21,7 @@
 //! (every target this kernel is built for: Cortex-M, x86-64, AArch64 in its usual mode).
 
 use crate::error::BlobError;
+use crate::ops::volume::VolumeFormat;
 use crate::weights::{DType, Weights};
 use half::f16;
 
@@ -278,6 +279,12 @@ pub struct ModelConfig {
     pub candidates: [usize; 3],
     /// Channels of the normal-guided depth refinement.
     pub ndr_channels: usize,
+    /// How the U-Net stores its volumes while it runs. A run-time choice, not part of the
+    /// blob: a parsed blob says [`VolumeFormat::F32`]; set it on the weights' config before
+    /// planning the arena ([`ModelConfig::with_volumes`]). [`VolumeFormat::F16`] halves the
+    /// U-Net's memory, the largest part of a stage's, at about 1e-3 relative rounding of
+    /// its activations (docs/memory.md).
+    pub volumes: VolumeFormat,
 }
 
 /// Offsets of the config fields from the start of the config block (each a u32).
@@ -301,6 +308,7 @@ impl ModelConfig {
         unet_base_channels: 8,
         candidates: [48, 32, 8],
         ndr_channels: 8,
+        volumes: VolumeFormat::F32,
     };
 
     /// The edge configuration (train/adrmvs/config.py `EDGE`): half the paper's widths, the
@@ -312,7 +320,13 @@ impl ModelConfig {
         unet_base_channels: 4,
         candidates: [48, 32, 8],
         ndr_channels: 4,
+        volumes: VolumeFormat::F32,
     };
+
+    /// This configuration with the U-Net's volumes stored as `volumes`.
+    pub const fn with_volumes(self, volumes: VolumeFormat) -> Self {
+        ModelConfig { volumes, ..self }
+    }
 
     /// Check every field's range.
     ///
@@ -382,6 +396,7 @@ impl ModelConfig {
                 field(config_field::CANDIDATES + 8)?,
             ],
             ndr_channels: field(config_field::NDR_CHANNELS)?,
+            volumes: VolumeFormat::F32,
         };
         cfg.validate()?;
         check_zero(

@@ -121,6 +121,29 @@ pub(crate) fn emit(name: &'static str, values: &[f32]) {
     let _ = (name, values);
 }
 
+/// [`emit`] of a stored volume: an `f16` one is handed over widened (a copy, made only when a
+/// hook is installed).
+#[inline(always)]
+pub(crate) fn emit_volume<S: crate::ops::volume::VolumeElement>(name: &'static str, values: &[S]) {
+    #[cfg(feature = "std")]
+    if let Some(hook) = HOOK.get() {
+        match bytemuck::try_cast_slice::<S, f32>(values) {
+            Ok(v) if S::FORMAT == crate::ops::volume::VolumeFormat::F32 => {
+                hook(&Activation { name, values: v })
+            }
+            _ => {
+                let wide: std::vec::Vec<f32> = values.iter().map(|v| v.to_f32()).collect();
+                hook(&Activation {
+                    name,
+                    values: &wide,
+                });
+            }
+        }
+    }
+    #[cfg(not(feature = "std"))]
+    let _ = (name, values);
+}
+
 /// Stage `stage`'s name at `index` of [`STAGE_NAMES`] (`"?"` outside them, which the callers'
 /// constant indices rule out).
 #[inline(always)]

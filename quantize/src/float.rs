@@ -227,6 +227,7 @@ pub fn config_from_metadata(md: &HashMap<String, String>) -> Result<ModelConfig,
         unet_base_channels: unet,
         candidates: [c0, c1, c2],
         ndr_channels: ndr,
+        volumes: adr_mvs_kernel::ops::volume::VolumeFormat::F32,
     };
     if let Err(e) = config.validate() {
         let key = match e {

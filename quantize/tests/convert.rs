@@ -42,6 +42,7 @@ const EDGE: ModelConfig = ModelConfig {
     drp_channels: 8,
     unet_base_channels: 4,
     candidates: [48, 32, 8],
+    volumes: adr_mvs_kernel::ops::volume::VolumeFormat::F32,
     ndr_channels: 4,
 };
 

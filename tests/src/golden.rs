@@ -113,6 +113,7 @@ impl GoldenFile {
                 field("candidates2"),
             ],
             ndr_channels: field("ndr_channels"),
+            volumes: adr_mvs_kernel::ops::volume::VolumeFormat::F32,
         };
         config.validate().expect("metadata config is valid");
         config

@@ -47,6 +47,7 @@ const EDGE: ModelConfig = ModelConfig {
     unet_base_channels: 4,
     candidates: [48, 32, 8],
     ndr_channels: 4,
+    volumes: adr_mvs_kernel::ops::volume::VolumeFormat::F32,
 };
 
 const IDENTITY: Mat3d = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];

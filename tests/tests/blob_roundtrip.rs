@@ -83,6 +83,7 @@ fn sample_round_trips() {
         drp_channels: 12,
         unet_base_channels: 4,
         candidates: [32, 16, 4],
+        volumes: adr_mvs_kernel::ops::volume::VolumeFormat::F32,
         ndr_channels: 6,
     };
     for seed in 0..5 {

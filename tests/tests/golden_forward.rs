@@ -27,6 +27,7 @@ use adr_mvs_kernel::net::unet::{unet, unet_plan, UnetDims};
 use adr_mvs_kernel::net::NetworkWeights;
 use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::ops::sample::{MapDims, MapLayout};
+use adr_mvs_kernel::ops::volume::VolumeFormat;
 use adr_mvs_kernel::weights::DType;
 use adr_mvs_tests::golden::tol;
 use adr_mvs_tests::golden::{
@@ -94,6 +95,9 @@ fn network_binding_finds_the_unets_and_ndr_and_names_a_bad_tensor() {
     );
 }
 
+/// Relative L2 error of the U-Net's logits against the twin with f16 volumes.
+const F16_LOGITS_TOL: f64 = 1e-3;
+
 #[test]
 fn unet_logits_match_the_twin_in_every_case() {
     let sets = golden_sets();
@@ -116,28 +120,53 @@ fn unet_logits_match_the_twin_in_every_case() {
             let d = cs[0];
             let lv = StageLevel0::from_golden(&golden, stage, d);
             let view = lv.view();
-            let dims = UnetDims {
-                base: w.reg[stage - 1].base,
-                depth: d,
-                height: h,
-                width: wd,
-                feat_channels: fc,
-            };
-            let bytes = unet_plan(ArenaPlan::new(), &dims).bytes();
-            let mut mem = AlignedBuf::new(&vec![0u8; bytes]);
-            let mut arena = Arena::new(mem.bytes_mut());
-            let mut logits = cost.clone();
-            unet(&w.reg[stage - 1], &dims, &view, &mut logits, &mut arena).unwrap();
-            assert_eq!(
-                arena.high_water(),
-                bytes,
-                "{stem} {case} {p}: plan is exact"
-            );
-            let (want, _) = golden.f32(&format!("{p}.logits"));
-            let (rel, abs) = errors(&logits, &want);
-            println!("{case:<6} {p}.logits rel.L2 {rel:.3e} max|e| {abs:.3e} (arena {bytes} B)");
-            if rel.is_nan() || rel > logits_tol(stem) {
-                failures.push(format!("{stem} {case} {p}.logits: rel. L2 {rel:e}"));
+            let mut f32_bytes = 0;
+            for volumes in [VolumeFormat::F32, VolumeFormat::F16] {
+                let dims = UnetDims {
+                    base: w.reg[stage - 1].base,
+                    depth: d,
+                    height: h,
+                    width: wd,
+                    feat_channels: fc,
+                    volumes,
+                };
+                let bytes = unet_plan(ArenaPlan::new(), &dims).bytes();
+                let mut mem = AlignedBuf::new(&vec![0u8; bytes]);
+                let mut arena = Arena::new(mem.bytes_mut());
+                let mut logits = cost.clone();
+                unet(&w.reg[stage - 1], &dims, &view, &mut logits, &mut arena).unwrap();
+                let v = volumes.name();
+                assert_eq!(
+                    arena.high_water(),
+                    bytes,
+                    "{stem} {case} {p} {v}: plan is exact"
+                );
+                let (want, _) = golden.f32(&format!("{p}.logits"));
+                let (rel, abs) = errors(&logits, &want);
+                println!(
+                    "{case:<6} {p}.logits {v} rel.L2 {rel:.3e} max|e| {abs:.3e} (arena {bytes} B)"
+                );
+                // f16 volumes: each layer's output rounded to 11 bits (docs/memory.md).
+                let tol = match volumes {
+                    VolumeFormat::F32 => logits_tol(stem),
+                    VolumeFormat::F16 => F16_LOGITS_TOL,
+                };
+                if rel.is_nan() || rel > tol {
+                    failures.push(format!("{stem} {case} {p}.logits {v}: rel. L2 {rel:e}"));
+                }
+                match volumes {
+                    VolumeFormat::F32 => f32_bytes = bytes,
+                    // The four volumes (c0, c2, c4 and the working one: 2.25 B D n elements)
+                    // take 2 bytes less per element, up to each buffer's alignment padding.
+                    VolumeFormat::F16 => {
+                        let elems = 9 * dims.base * d * h * wd / 4;
+                        let saved = f32_bytes - bytes;
+                        assert!(
+                            saved.abs_diff(2 * elems) <= 4 * 64,
+                            "{stem} {case} {p}: f16 plan saves {saved} B, volumes {elems} elements"
+                        );
+                    }
+                }
             }
         }
     }
@@ -174,6 +203,7 @@ fn unet_rejects_sizes_not_divisible_by_eight_and_a_short_arena() {
         height: h,
         width: wd,
         feat_channels: fc,
+        volumes: VolumeFormat::F32,
     };
     let mut cost = vec![0.0; d * n];
     let mut mem = AlignedBuf::new(&vec![0u8; 1 << 20]);

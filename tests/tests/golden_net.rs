@@ -54,6 +54,7 @@ fn edge_config() -> ModelConfig {
         unet_base_channels: 4,
         candidates: [48, 32, 8],
         ndr_channels: 4,
+        volumes: adr_mvs_kernel::ops::volume::VolumeFormat::F32,
     }
 }
 

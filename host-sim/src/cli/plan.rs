@@ -182,6 +182,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         )));
     }
     let tiles = args.tiles.config();
+    let config = config.with_volumes(args.tiles.volumes.format());
     let limits = tiles.limits();
     limits.validate()?;
     print!(

@@ -41,6 +41,7 @@ use crate::profile::{BlockKey, Tally};
 use crate::report::{write_report, Method, RunSummary};
 use crate::tiling::{
     default_threads, run_scene, Features, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
+    Volumes,
 };
 use adr_mvs_kernel::net::NetworkWeights;
 use std::io::IsTerminal;
@@ -131,6 +132,11 @@ pub struct TileArgs {
     /// the FPN in each tile's arena, as the firmware does, recomputing source features.
     #[arg(long, value_enum, default_value_t = Features::Shared)]
     pub features: Features,
+    /// How the U-Net stores its volumes: `f16` halves its memory (the largest part of a
+    /// tile's arena) at about 1e-3 relative rounding of its activations; the arithmetic stays
+    /// f32 either way.
+    #[arg(long, value_enum, default_value_t = Volumes::F32)]
+    pub volumes: Volumes,
 }
 
 impl TileArgs {
@@ -194,7 +200,11 @@ impl RunTotals {
 /// Run `adr-mvs run`.
 pub fn run(args: &RunArgs) -> Result<()> {
     let model = ModelBlob::load(args.weights.as_deref())?;
-    let weights = model.weights()?;
+    let mut weights = model.weights()?;
+    weights.model.config = weights
+        .model
+        .config
+        .with_volumes(args.tiles.volumes.format());
     let dataset = if args.fail_fast {
         Dataset::open(&args.data, args.views)?
     } else {

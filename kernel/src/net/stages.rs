@@ -232,6 +232,7 @@ pub const fn stages_plan(
             height,
             width,
             feat_channels: config.feature_channels,
+            volumes: config.volumes,
         };
         stage = unet_plan(stage, &dims);
         joined = joined.join(stage);
@@ -412,6 +413,7 @@ pub fn run_stages(
             height: h,
             width: w,
             feat_channels: config.feature_channels,
+            volumes: config.volumes,
         };
         let reg = weights.reg.get(k).ok_or(ShapeError::Overflow)?;
         {

@@ -20,10 +20,12 @@ use crate::error::{Error, Result, ShapeError};
 use crate::ops::check_len;
 use crate::ops::nca::{
     nca_onto_skip_with, nca_scratch_elems, nca_scratch_len, nca_with, Aggregation, NcaLevel,
-    NcaParams, NcaVariant, VolumeLayout,
+    NcaParams, NcaVariant, NcaWeights, VolumeLayout,
 };
+use crate::ops::volume::{VolumeElement, VolumeFormat};
 use crate::probe;
 use crate::simd::Isa;
+use half::f16;
 
 /// Levels of the pyramid (the input level and three below it).
 pub const UNET_LEVELS: usize = 4;
@@ -46,6 +48,9 @@ pub struct UnetDims {
     pub width: usize,
     /// Channels `F` of the reference features.
     pub feat_channels: usize,
+    /// How the volumes between the layers are stored (the cost in and the logits out are
+    /// `f32` either way).
+    pub volumes: VolumeFormat,
 }
 
 /// Pixels of level `l`.
@@ -69,12 +74,20 @@ pub const fn unet_plan(parent: ArenaPlan, dims: &UnetDims) -> ArenaPlan {
     // Skips c0, c2, c4, then one working volume of level 1's size.
     let mut l = 0;
     while l < 3 {
-        child = child.with::<f32>(volume(dims, l));
+        child = with_volume(child, dims.volumes, volume(dims, l));
         l += 1;
     }
-    child = child.with::<f32>(volume(dims, 1));
+    child = with_volume(child, dims.volumes, volume(dims, 1));
     child = child.with::<f32>(scratch_len(dims));
     parent.join(child)
+}
+
+/// `plan` followed by a volume of `n` elements stored as `format`.
+const fn with_volume(plan: ArenaPlan, format: VolumeFormat, n: usize) -> ArenaPlan {
+    match format {
+        VolumeFormat::F32 => plan.with::<f32>(n),
+        VolumeFormat::F16 => plan.with::<f16>(n),
+    }
 }
 
 /// Elements of the level-`l` volume `(2^l B, D, h_l, w_l)` (conv0, conv2, conv4 outputs).
@@ -244,108 +257,165 @@ pub fn unet(
     let base = level0.depth_base;
     let levels = [*level0, view(l1, base), view(l2, base), view(l3, base)];
 
-    let c0 = s.alloc::<f32>(volume(dims, 0))?;
-    let c2 = s.alloc::<f32>(volume(dims, 1))?;
-    let c4 = s.alloc::<f32>(volume(dims, 2))?;
-    let work = s.alloc::<f32>(volume(dims, 1))?;
-    let scratch = s.alloc::<f32>(scratch_len(dims))?;
+    let volumes = Volumes {
+        weights,
+        dims,
+        levels: &levels,
+        isa: Isa::best(),
+    };
+    match dims.volumes {
+        VolumeFormat::F32 => volumes.run::<f32>(cost_logits, &mut s),
+        VolumeFormat::F16 => volumes.run::<f16>(cost_logits, &mut s),
+    }
+}
 
-    // Layer `i`'s parameters, its input cut to length, its level and weights.
-    let layer = |i: usize| {
+/// The eleven layers over volumes stored as one element type.
+struct Volumes<'v, 'w> {
+    weights: &'v UnetWeights<'w>,
+    dims: &'v UnetDims,
+    levels: &'v [NcaLevel<'v>; UNET_LEVELS],
+    isa: Isa,
+}
+
+impl Volumes<'_, '_> {
+    /// Layer `i`'s parameters, its level and weights.
+    fn layer(&self, i: usize) -> Result<(NcaParams, &NcaLevel<'_>, &NcaWeights<'_>)> {
         let (Some(shape), Some(&l), Some(w)) = (
             UNET_SHAPES.get(i),
             LAYER_LEVEL.get(i),
-            weights.layers.get(i),
+            self.weights.layers.get(i),
         ) else {
             return Err(Error::from(ShapeError::ZeroDimension {
                 what: "unet layer",
             }));
         };
-        let p = layer_params(dims, shape, l);
-        let level = levels.get(l).ok_or(ShapeError::Overflow)?;
+        let p = layer_params(self.dims, shape, l);
+        let level = self.levels.get(l).ok_or(ShapeError::Overflow)?;
         Ok((p, level, w))
-    };
-    // The cost comes in and the logits go out channel-first; on the fast paths the volumes
-    // in between are pixel-major (each pixel's D x C values contiguous for the gather).
-    let isa = Isa::best();
-    let inner = if isa == Isa::Scalar {
-        VolumeLayout::ChannelFirst
-    } else {
-        VolumeLayout::PixelMajor
-    };
-    // On the fast paths the cost volume is transposed to pixel-major `(h, w, D)` into the
-    // working volume (free until conv1 writes it; `B D n / 2 >= D n` for `B >= 2`), so
-    // conv0's gather reads each tap's `D` values as one run instead of one value per plane.
-    let cost_len = dims.depth.checked_mul(n0).ok_or(ShapeError::Overflow)?;
-    let first_input = if inner == VolumeLayout::PixelMajor && work.len() >= cost_len {
-        let cost = cost_logits.get(..cost_len).ok_or(ShapeError::Overflow)?;
-        transpose_to_pixel_major(cost, dims.depth, n0, work);
-        VolumeLayout::PixelMajor
-    } else {
-        VolumeLayout::ChannelFirst
-    };
-    let variant = |i: usize| NcaVariant {
-        isa,
-        input: if i == 0 { first_input } else { inner },
-        output: if i + 1 == UNET_LAYERS {
+    }
+
+    /// The layouts layer `i` reads and writes: the cost comes in and the logits go out
+    /// channel-first; on the fast paths the volumes in between are pixel-major (each pixel's
+    /// `D x C` values contiguous for the gather), and so is the first input when the caller
+    /// transposed the cost.
+    fn variant(&self, i: usize, first_input: VolumeLayout) -> NcaVariant {
+        let inner = self.inner();
+        NcaVariant {
+            isa: self.isa,
+            input: if i == 0 { first_input } else { inner },
+            output: if i + 1 == UNET_LAYERS {
+                VolumeLayout::ChannelFirst
+            } else {
+                inner
+            },
+        }
+    }
+
+    fn inner(&self) -> VolumeLayout {
+        if self.isa == Isa::Scalar {
             VolumeLayout::ChannelFirst
         } else {
-            inner
-        },
-    };
-    let run = |i: usize, x: &[f32], out: &mut [f32], sc: &mut [f32]| {
-        let (p, level, w) = layer(i)?;
+            VolumeLayout::PixelMajor
+        }
+    }
+
+    /// Layer `i` from `x` into `out` (each cut to the layer's length).
+    fn run_layer<I: VolumeElement, O: VolumeElement>(
+        &self,
+        i: usize,
+        first_input: VolumeLayout,
+        x: &[I],
+        out: &mut [O],
+        sc: &mut [f32],
+    ) -> Result<()> {
+        let (p, level, w) = self.layer(i)?;
         let (out_len, sc_len) = (p.output_len()?, nca_scratch_len(&p)?);
         let out = out.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
         let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
         let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
-        nca_with(variant(i), &p, x, level, w, None, out, sc)?;
-        probe::emit(probe::stage_name(weights.stage, probe::UNET_FIRST + i), out);
-        Ok::<(), Error>(())
-    };
-    // An up layer adds onto its skip volume in place.
-    let run_up = |i: usize, x: &[f32], skip: &mut [f32], sc: &mut [f32]| {
-        let (p, level, w) = layer(i)?;
+        nca_with(self.variant(i, first_input), &p, x, level, w, None, out, sc)?;
+        probe::emit_volume(
+            probe::stage_name(self.weights.stage, probe::UNET_FIRST + i),
+            out,
+        );
+        Ok(())
+    }
+
+    /// Up layer `i` from `x` added onto its skip volume in place.
+    fn run_up<S: VolumeElement>(
+        &self,
+        i: usize,
+        x: &[S],
+        skip: &mut [S],
+        sc: &mut [f32],
+    ) -> Result<()> {
+        let (p, level, w) = self.layer(i)?;
         let (out_len, sc_len) = (p.output_len()?, nca_scratch_len(&p)?);
         let skip = skip.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
         let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
         let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
-        nca_onto_skip_with(variant(i), &p, x, level, w, skip, sc)?;
-        probe::emit(
-            probe::stage_name(weights.stage, probe::UNET_FIRST + i),
+        let variant = self.variant(i, self.inner());
+        nca_onto_skip_with(variant, &p, x, level, w, skip, sc)?;
+        probe::emit_volume(
+            probe::stage_name(self.weights.stage, probe::UNET_FIRST + i),
             skip,
         );
-        Ok::<(), Error>(())
-    };
-    if first_input == VolumeLayout::PixelMajor {
-        run(0, work, c0, scratch)?;
-    } else {
-        run(0, cost_logits, c0, scratch)?;
+        Ok(())
     }
-    run(1, c0, work, scratch)?;
-    run(2, work, c2, scratch)?;
-    run(3, c2, work, scratch)?;
-    run(4, work, c4, scratch)?;
-    // conv5 (level 3) and conv6 take the two halves of the first level-2-sized part of the
-    // working volume (level 3 has half of level 2's elements).
-    let (deep_a, deep_b) = work.split_at_mut(volume(dims, 3));
-    run(5, c4, deep_a, scratch)?;
-    run(6, deep_a, deep_b, scratch)?;
-    run_up(7, deep_b, c4, scratch)?;
-    run_up(8, c4, c2, scratch)?;
-    run_up(9, c2, c0, scratch)?;
-    run(10, c0, cost_logits, scratch)
+
+    /// The whole U-Net with its volumes stored as `S`.
+    fn run<S: VolumeElement>(&self, cost_logits: &mut [f32], s: &mut Arena<'_>) -> Result<()> {
+        let dims = self.dims;
+        let c0 = s.alloc::<S>(volume(dims, 0))?;
+        let c2 = s.alloc::<S>(volume(dims, 1))?;
+        let c4 = s.alloc::<S>(volume(dims, 2))?;
+        let work = s.alloc::<S>(volume(dims, 1))?;
+        let scratch = s.alloc::<f32>(scratch_len(dims))?;
+        let n0 = level_pixels(dims, 0);
+        // On the fast paths the cost volume is transposed to pixel-major `(h, w, D)` into the
+        // working volume (free until conv1 writes it; `B D n / 2 >= D n` for `B >= 2`), so
+        // conv0's gather reads each tap's `D` values as one run instead of one value per
+        // plane.
+        let cost_len = dims.depth.checked_mul(n0).ok_or(ShapeError::Overflow)?;
+        if self.inner() == VolumeLayout::PixelMajor && work.len() >= cost_len {
+            let cost = cost_logits.get(..cost_len).ok_or(ShapeError::Overflow)?;
+            transpose_to_pixel_major(cost, dims.depth, n0, work);
+            self.run_layer(0, VolumeLayout::PixelMajor, work, c0, scratch)?;
+        } else {
+            self.run_layer(0, VolumeLayout::ChannelFirst, cost_logits, c0, scratch)?;
+        }
+        let inner = self.inner();
+        self.run_layer(1, inner, c0, work, scratch)?;
+        self.run_layer(2, inner, work, c2, scratch)?;
+        self.run_layer(3, inner, c2, work, scratch)?;
+        self.run_layer(4, inner, work, c4, scratch)?;
+        // conv5 (level 3) and conv6 take the two halves of the first level-2-sized part of
+        // the working volume (level 3 has half of level 2's elements).
+        let (deep_a, deep_b) = work.split_at_mut(volume(dims, 3));
+        self.run_layer(5, inner, c4, deep_a, scratch)?;
+        self.run_layer(6, inner, deep_a, deep_b, scratch)?;
+        self.run_up(7, deep_b, c4, scratch)?;
+        self.run_up(8, c4, c2, scratch)?;
+        self.run_up(9, c2, c0, scratch)?;
+        self.run_layer(10, inner, c0, cost_logits, scratch)
+    }
 }
 
-/// `out[p D + l] = planes[l n + p]`: `depth` planes of `n` values to pixel-major (`out`
-/// holds at least `depth n`; a shorter one is left as it is, which the caller rules out).
-fn transpose_to_pixel_major(planes: &[f32], depth: usize, n: usize, out: &mut [f32]) {
+/// `out[p D + l] = planes[l n + p]`: `depth` planes of `n` values to pixel-major, stored as
+/// `S` (`out` holds at least `depth n`; a shorter one is left as it is, which the caller
+/// rules out).
+fn transpose_to_pixel_major<S: VolumeElement>(
+    planes: &[f32],
+    depth: usize,
+    n: usize,
+    out: &mut [S],
+) {
     let Some(out) = out.get_mut(..depth.saturating_mul(n)) else {
         return;
     };
     for (l, plane) in planes.chunks_exact(n).take(depth).enumerate() {
         for (dst, &v) in out.iter_mut().skip(l).step_by(depth).zip(plane) {
-            *dst = v;
+            *dst = S::from_f32(v);
         }
     }
 }
