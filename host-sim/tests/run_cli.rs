@@ -645,3 +645,45 @@ fn a_camera_fault_in_the_last_scene_costs_only_the_views_that_use_it() {
     assert!(matches!(err, SimError::Parse { .. }), "{err:?}");
     assert!(!out.join("Depths").exists());
 }
+
+/// `--volumes f16`: a smaller arena (the plan follows the format) and depths within a few
+/// millimetres of the f32 run's on average.
+#[test]
+fn f16_volumes_take_less_arena_and_keep_the_depths() {
+    let dir = TempDir::new("f16");
+    let data = dir.0.join("data");
+    tiny_dataset(&data);
+    let mut arena = [0.0; 2];
+    let mut depths: Vec<Vec<f32>> = Vec::new();
+    for (i, volumes) in [Volumes::F32, Volumes::F16].into_iter().enumerate() {
+        let out = dir.0.join(format!("out{i}"));
+        let mut a = args(&data, &out);
+        a.tiles.volumes = volumes;
+        a.no_pictures = true;
+        a.ply = false;
+        run(&a).unwrap();
+        let json = std::fs::read_to_string(out.join("run.json")).unwrap();
+        arena[i] = json_number(&json, "arena_bytes");
+        let mut all = Vec::new();
+        for view in 0..3 {
+            let p = prediction_path(&out, "scene000", view, "000000", "pfm");
+            all.extend(pfm::read(&p).unwrap().data);
+        }
+        depths.push(all);
+    }
+    assert!(
+        arena[1] < 0.8 * arena[0],
+        "arena f16 {} against f32 {}",
+        arena[1],
+        arena[0]
+    );
+    let n = depths[0].len() as f64;
+    let mean: f64 = depths[0]
+        .iter()
+        .zip(&depths[1])
+        .map(|(a, b)| f64::from((a - b).abs()))
+        .sum::<f64>()
+        / n;
+    assert!(mean > 0.0, "f16 volumes changed nothing: not run?");
+    assert!(mean < 0.01, "mean |f16 - f32| {mean} m");
+}
