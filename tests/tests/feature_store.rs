@@ -18,6 +18,7 @@ use adr_mvs_kernel::net::fpn::{fpn_features, fpn_plan};
 use adr_mvs_kernel::net::tile::{Rect, TileGrid, TileSpec};
 use adr_mvs_kernel::net::tiled::{run_tile_on_features, tile_plan_on_features, TileLimits};
 use adr_mvs_kernel::net::NetworkWeights;
+use adr_mvs_kernel::ops::volume::VolumeFormat;
 use adr_mvs_tests::golden::{
     crop, golden_sets, max_abs, whole_forward, GoldenFile, Job, Outs, CASES, TILES_CASE,
 };
@@ -155,6 +156,62 @@ fn fill_store_in_one_arena_gives_the_whole_image_features() {
         )
         .unwrap_err();
         assert!(matches!(e, Error::ArenaTooSmall { .. }), "{e:?}");
+    }
+}
+
+/// With f16 U-Net volumes the tile's arena high-water is still exactly the (smaller) plan,
+/// over garbage-filled memory, and the depths stay within the rounding of the volumes of the
+/// f32 run's.
+#[test]
+fn f16_volumes_keep_the_tile_plan_exact_and_the_depths() {
+    for (stem, _, buf) in golden_sets() {
+        let blob = Blob::parse(buf.bytes()).unwrap();
+        let w32 = NetworkWeights::bind(&blob).unwrap();
+        let mut w16 = NetworkWeights::bind(&blob).unwrap();
+        w16.model.config = w16.model.config.with_volumes(VolumeFormat::F16);
+        for case in CASES {
+            let g = GoldenFile::load(&format!("{stem}-{case}.safetensors"));
+            let job = Job::from_golden(&g);
+            let store = store_with(&w32, &job, 48, false);
+            let (gw, gh) = (job.ww / 2, job.hh / 2);
+            let core = Rect {
+                x0: 0,
+                y0: 0,
+                w: gw,
+                h: gh,
+            };
+            let tile = TileSpec::new(core, gw, gh, 0).unwrap();
+            let limits = TileLimits::square(gw.max(gh), 0, 0, 0.5);
+            let mut runs = Vec::new();
+            for w in [&w32, &w16] {
+                let plan = tile_plan_on_features(&w.model.config, &limits, job.views);
+                let mut mem = AlignedBuf::new(&vec![0xFF; plan.bytes()]);
+                let mut arena = Arena::new(mem.bytes_mut());
+                let mut out = Outs::for_core(&core);
+                run_tile_on_features(
+                    w,
+                    &job.scene(),
+                    &store,
+                    &tile,
+                    &limits,
+                    &mut arena,
+                    &mut out.tile_view(),
+                )
+                .unwrap();
+                if (tile.window.w, tile.window.h) == (gw.max(gh), gw.max(gh)) {
+                    assert_eq!(arena.high_water(), plan.bytes(), "the plan is exact");
+                }
+                assert!(arena.high_water() <= plan.bytes());
+                runs.push((plan.bytes(), out));
+            }
+            let (b32, b16) = (runs[0].0, runs[1].0);
+            assert!(b16 < b32, "{stem} {case}: f16 plan {b16} B, f32 {b32} B");
+            let d = max_abs(&runs[1].1.d_ref, &runs[0].1.d_ref);
+            println!(
+                "{stem} {case}: D_ref max |f16 - f32| = {d:e} m, arena {b16} B against {b32} B"
+            );
+            assert!(d > 0.0 && d < 0.05, "{stem} {case}: D_ref differs by {d} m");
+        }
     }
 }
 
