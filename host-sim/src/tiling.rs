@@ -612,6 +612,8 @@ pub struct TileConfig {
     pub whole_image: bool,
     /// Where the tiles' FPN features come from.
     pub features: Features,
+    /// How the U-Net stores its volumes (the whole-image mode too).
+    pub volumes: Volumes,
 }
 
 /// How the U-Net stores its volumes (`--volumes`; the kernel's `ModelConfig::volumes`).
@@ -670,6 +672,7 @@ impl Default for TileConfig {
             overlap: 12,
             whole_image: false,
             features: Features::Shared,
+            volumes: Volumes::F32,
         }
     }
 }
@@ -1054,6 +1057,10 @@ pub fn run_scene(
 ) -> Result<Stitched> {
     let started = Instant::now();
     scene.validate()?;
+    // The volume format is part of the configuration the plans are made for.
+    let mut weights = *weights;
+    weights.model.config = weights.model.config.with_volumes(config.volumes.format());
+    let weights = &weights;
     let mut out = if config.whole_image {
         run_whole(weights, scene, progress)?
     } else {

@@ -141,6 +141,7 @@ fn run_writes_depths_pictures_points_and_a_json_with_the_arena() {
         overlap: 4,
         whole_image: false,
         features: Features::Shared,
+        volumes: Volumes::F32,
     }
     .limits_for(W, H);
     let planned = tile_plan_on_features(&ModelConfig::EDGE, &limits, 3).bytes();

@@ -17,8 +17,8 @@ use adr_mvs_host_sim::dataset::Dataset;
 use adr_mvs_host_sim::seams::seam_stats;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use adr_mvs_host_sim::tiling::{
-    run_scene, split_core, Features, ModelBlob, SceneData, Stitched, TileConfig, EMBEDDED_MODEL,
-    MIN_CORE,
+    run_scene, split_core, Features, ModelBlob, SceneData, Stitched, TileConfig, Volumes,
+    EMBEDDED_MODEL, MIN_CORE,
 };
 use adr_mvs_host_sim::SimError;
 use adr_mvs_kernel::net::tile::Rect;
@@ -81,6 +81,7 @@ const SMALL: TileConfig = TileConfig {
     overlap: 4,
     whole_image: false,
     features: Features::Shared,
+    volumes: Volumes::F32,
 };
 
 #[test]
@@ -168,6 +169,7 @@ fn one_tile_covering_the_image_equals_the_whole_image_forward() {
         overlap: 8,
         whole_image: false,
         features: Features::Shared,
+        volumes: Volumes::F32,
     };
     let tiled = run(&data, &big, 2);
     assert_covered_and_finite(&tiled);
@@ -197,6 +199,7 @@ fn a_tight_source_budget_splits_tiles_and_still_covers_everything() {
         whole_image: false,
         // Only tiles that run the FPN on their own source windows have a footprint to split.
         features: Features::PerTile,
+        volumes: Volumes::F32,
     };
     let out = run(&data, &tight, 2);
     assert!(out.report.tiles_split > 0, "{:?}", out.report);
@@ -218,6 +221,7 @@ fn a_budget_no_split_can_meet_is_a_typed_error() {
         whole_image: false,
         // Only tiles that run the FPN on their own source windows have a footprint to split.
         features: Features::PerTile,
+        volumes: Volumes::F32,
     };
     let model = ModelBlob::embedded().unwrap();
     let w = model.weights().unwrap();

@@ -135,7 +135,7 @@ pub struct TileArgs {
     /// How the U-Net stores its volumes: `f16` halves its memory (the largest part of a
     /// tile's arena) at about 1e-3 relative rounding of its activations; the arithmetic stays
     /// f32 either way.
-    #[arg(long, value_enum, default_value_t = Volumes::F32)]
+    #[arg(long, value_enum, default_value_t = TileConfig::default().volumes)]
     pub volumes: Volumes,
 }
 
@@ -150,6 +150,7 @@ impl TileArgs {
             overlap: self.overlap.unwrap_or(self.halo / 2),
             whole_image: false,
             features: self.features,
+            volumes: self.volumes,
         }
     }
 }
@@ -200,18 +201,17 @@ impl RunTotals {
 /// Run `adr-mvs run`.
 pub fn run(args: &RunArgs) -> Result<()> {
     let model = ModelBlob::load(args.weights.as_deref())?;
-    let mut weights = model.weights()?;
-    weights.model.config = weights
-        .model
-        .config
-        .with_volumes(args.tiles.volumes.format());
+    let weights = model.weights()?;
     let dataset = if args.fail_fast {
         Dataset::open(&args.data, args.views)?
     } else {
         Dataset::open_lenient(&args.data, args.views)?
     };
     let config = if args.whole_image {
-        TileConfig::whole()
+        TileConfig {
+            volumes: args.tiles.volumes,
+            ..TileConfig::whole()
+        }
     } else {
         args.tiles.config()
     };
