@@ -3,12 +3,15 @@
 docs/memory.md "Tiling".
 
     scripts/tiling-study.py --data DIR --out DIR [--weights FILE] [--threads 2]
-        [--config CORE:HALO:EXTRA[:OVERLAP[:FEATURES]] ...] [--reuse-whole]
+        [--config CORE:HALO:EXTRA[:OVERLAP][:FEATURES][:VOLUMES] ...] [--reuse-whole]
+        [--whole-volumes f32|f16]
 
 Runs `adr-mvs run --whole-image` once, then `adr-mvs run` per tile configuration (core,
 halo and blend overlap in half-resolution pixels, extra source pixels at full resolution;
-the overlap defaults to the CLI's, half the halo; FEATURES is `shared`, the default, or
-`per-tile`, the CLI's --features), and prints one
+the overlap defaults to the CLI's, half the halo; FEATURES is `shared` or `per-tile`, the
+CLI's --features; VOLUMES is `f32` or `f16`, the CLI's --volumes; either left out takes the
+CLI's default; the whole-image run stores its volumes as --whole-volumes says, f32 by default,
+so it is the exact reference), and prints one
 markdown table: arena bytes per worker, tiles, splits, wall time and its ratio to the
 whole-image run at the same thread count, reference-window pixels computed per image pixel
 (the stage work overhead), MAE of each run, the MAE difference to the whole-image run and the
@@ -94,6 +97,8 @@ def main() -> None:
     ap.add_argument("--config", nargs="+", default=["32:16:192", "48:16:192", "48:8:192",
                                                      "64:24:192"])
     ap.add_argument("--size", default="768x384", help="image WxH (for the window overhead)")
+    ap.add_argument("--whole-volumes", choices=["f32", "f16"], default="f32",
+                    help="how the whole-image reference run stores the U-Net's volumes")
     ap.add_argument("--reuse-whole", action="store_true",
                     help="take the whole-image run already in OUT/whole (same data and weights)")
     a = ap.parse_args()
@@ -107,21 +112,29 @@ def main() -> None:
         with open(whole_json) as f:
             whole = json.load(f)
     else:
-        whole = run(a.cli, common + ["--out", whole_dir, "--whole-image", "--json", whole_json])
+        whole = run(a.cli, common + ["--out", whole_dir, "--whole-image", "--volumes",
+                                     a.whole_volumes, "--json", whole_json])
     ref = depth_maps(whole_dir)
     rows = [("whole image", whole, None, 1.0, 0.0, 0.0)]
     for c in a.config:
         fields = c.split(":")
-        features = fields.pop() if not fields[-1].isdigit() else "shared"
-        parts = [int(v) for v in fields]
+        words = [f for f in fields if not f.isdigit()]
+        features = next((w for w in words if w in ("shared", "per-tile")), None)
+        volumes = next((w for w in words if w in ("f32", "f16")), None)
+        if len(words) != (features is not None) + (volumes is not None):
+            raise SystemExit(f"--config {c}: unknown word in {words}")
+        parts = [int(v) for v in fields if v.isdigit()]
         core, halo, extra = parts[:3]
         overlap = parts[3] if len(parts) > 3 else halo // 2
-        tag = f"{core}-{halo}-{extra}-{overlap}-{features}"
+        tag = f"{core}-{halo}-{extra}-{overlap}-{features or 'default'}-{volumes or 'default'}"
         d = os.path.join(a.out, f"tile-{tag}")
-        rep = run(a.cli, common + ["--out", d, "--tile-core", str(core), "--halo", str(halo),
-                                   "--source-extra", str(extra), "--overlap", str(overlap),
-                                   "--features", features,
-                                   "--json", os.path.join(a.out, f"tile-{tag}.json")])
+        flags = ["--out", d, "--tile-core", str(core), "--halo", str(halo),
+                 "--source-extra", str(extra), "--overlap", str(overlap)]
+        if features:
+            flags += ["--features", features]
+        if volumes:
+            flags += ["--volumes", volumes]
+        rep = run(a.cli, common + flags + ["--json", os.path.join(a.out, f"tile-{tag}.json")])
         if len(rows) == 1:
             # The whole-image map scored on this grid: the seam ratio of a map without seams.
             shutil.rmtree(os.path.join(whole_dir, "Tiles"), ignore_errors=True)
@@ -137,7 +150,7 @@ def main() -> None:
         mean = float(np.mean([x.mean() for x in diffs]))
         mx = float(max(x.max() for x in diffs))
         rows.append((f"core {core}, halo {halo}, overlap {overlap}, sources +{extra}, "
-                     f"{features} features", rep,
+                     f"{features or 'default'} features, {volumes or 'default'} volumes", rep,
                      (core, halo),
                      window_overhead(width, height, core, halo), mean, mx))
     print(f"\n{len(ref)} images, {a.threads} threads\n")
