@@ -7,7 +7,7 @@
 use adr_mvs::*;
 use adr_mvs_host_sim::dataset::Dataset;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
-use adr_mvs_host_sim::tiling::{run_scene, Features, ModelBlob, SceneData, TileConfig};
+use adr_mvs_host_sim::tiling::{run_scene, Features, ModelBlob, SceneData, TileConfig, Volumes};
 use adr_mvs_kernel::blob::ModelConfig;
 use adr_mvs_kernel::net::tiled::{tile_plan, tile_plan_on_features, TileLimits};
 use std::ffi::CStr;
@@ -310,6 +310,8 @@ fn tile_loop_gives_host_sims_bits(features: Features) {
             source_extra: 64,
             depth_margin: 0.5,
             features,
+            // The C API runs the blob's configuration: f32 volumes.
+            volumes: Volumes::F32,
             ..TileConfig::default()
         };
         let host = run_scene(

@@ -617,10 +617,9 @@ pub struct TileConfig {
 }
 
 /// How the U-Net stores its volumes (`--volumes`; the kernel's `ModelConfig::volumes`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Volumes {
     /// 4 bytes per value, the values exactly as computed.
-    #[default]
     F32,
     /// 2 bytes per value: half the U-Net's memory, each layer's output rounded to 11
     /// significant bits (the arithmetic stays f32).
@@ -653,26 +652,27 @@ pub enum Features {
 }
 
 impl Default for TileConfig {
-    /// Core 64, halo 24, blend overlap 12, shared features, sources 384 px larger (per-tile
-    /// features only), depth margin 0.5: 28.5 MiB per worker for the edge configuration with
-    /// 3 views (`adr-mvs plan`), chosen by the tiling study on the whole test preset
-    /// (docs/memory.md "Tile configurations on the whole test preset"): within 0.1 cm of a
-    /// whole-image run in MAE, seams at the whole-image map's level, 2.4x its
-    /// multiply-accumulates and 1.5x faster than the earlier default (core 48, 3.2x). The
-    /// 24-pixel halo keeps the U-Net's context (16 pixels cost 1.4 cm). With per-tile
+    /// Core 96, halo 24, blend overlap 12, shared features, f16 U-Net volumes, sources 384 px
+    /// larger (per-tile features only), depth margin 0.5: 29.9 MiB per worker for the edge
+    /// configuration with 3 views (`adr-mvs plan`). The f16 volumes halve the U-Net's memory,
+    /// which pays for the larger core in the 32 MiB budget; on the whole test preset
+    /// (docs/memory.md "f16 volumes and the core-96 default") the MAE is within 0.2 cm of a
+    /// whole-image run, the mean per-pixel difference to it is 19 cm (32 cm at core 64) and
+    /// the work 1.7x a whole-image pass (2.4x at core 64). The 24-pixel halo keeps the U-Net's
+    /// context (16 pixels cost 1.4 cm at core 64). With per-tile
     /// features the source allowance covers the parallax of the test preset and of the large
     /// 3536x3888 synthetic scene (a 74 m baseline: about 270 px over the widened range); the
     /// driver splits any tile that still does not fit.
     fn default() -> Self {
         TileConfig {
-            core: 64,
+            core: 96,
             halo: 24,
             source_extra: 384,
             depth_margin: 0.5,
             overlap: 12,
             whole_image: false,
             features: Features::Shared,
-            volumes: Volumes::F32,
+            volumes: Volumes::F16,
         }
     }
 }

@@ -223,8 +223,10 @@ fn the_binary_prints_the_plan_and_fails_cleanly_on_bad_input() {
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     print!("{text}");
-    let limits = TileConfig::default().limits();
-    let want = tile_plan_on_features(&ModelConfig::EDGE, &limits, 3).bytes();
+    let default = TileConfig::default();
+    let limits = default.limits();
+    let edge = ModelConfig::EDGE.with_volumes(default.volumes.format());
+    let want = tile_plan_on_features(&edge, &limits, 3).bytes();
     assert!(
         text.contains(&format!("equals the kernel's plan: {want} bytes")),
         "{text}"

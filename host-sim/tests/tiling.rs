@@ -158,30 +158,44 @@ fn blending_lowers_the_depth_steps_at_tile_borders() {
 fn one_tile_covering_the_image_equals_the_whole_image_forward() {
     let dir = TempDir::new("whole");
     let data = scene_data(&dir.0, 96, 64);
-    let whole = run(&data, &TileConfig::whole(), 1);
-    assert_covered_and_finite(&whole);
-    // Core = the whole 48 x 32 grid; sources may be the whole image.
-    let big = TileConfig {
-        core: 48,
-        halo: 16,
-        source_extra: 1024,
-        depth_margin: 4.0,
-        overlap: 8,
-        whole_image: false,
-        features: Features::Shared,
-        volumes: Volumes::F32,
-    };
-    let tiled = run(&data, &big, 2);
-    assert_covered_and_finite(&tiled);
-    assert_eq!(tiled.report.tiles, 1);
-    let d = max_abs_diff(&tiled.depth_ref, &whole.depth_ref);
-    println!("one tile vs whole image: max |d D_ref| = {d:.3e} m");
-    assert!(d <= 1e-5, "D_ref differs by {d} m");
-    for k in 0..3 {
-        let d = max_abs_diff(&tiled.depth[k], &whole.depth[k]);
-        assert!(d <= 1e-5, "stage {} depth differs by {d} m", k + 1);
+    // Either volume format, the same in both runs.
+    for volumes in [Volumes::F32, Volumes::F16] {
+        let whole = run(
+            &data,
+            &TileConfig {
+                volumes,
+                ..TileConfig::whole()
+            },
+            1,
+        );
+        assert_covered_and_finite(&whole);
+        // Core = the whole 48 x 32 grid; sources may be the whole image.
+        let big = TileConfig {
+            core: 48,
+            halo: 16,
+            source_extra: 1024,
+            depth_margin: 4.0,
+            overlap: 8,
+            whole_image: false,
+            features: Features::Shared,
+            volumes,
+        };
+        let tiled = run(&data, &big, 2);
+        assert_covered_and_finite(&tiled);
+        assert_eq!(tiled.report.tiles, 1);
+        let d = max_abs_diff(&tiled.depth_ref, &whole.depth_ref);
+        println!("{volumes:?}: one tile vs whole image: max |d D_ref| = {d:.3e} m");
+        assert!(d <= 1e-5, "{volumes:?}: D_ref differs by {d} m");
+        for k in 0..3 {
+            let d = max_abs_diff(&tiled.depth[k], &whole.depth[k]);
+            assert!(
+                d <= 1e-5,
+                "{volumes:?}: stage {} depth differs by {d} m",
+                k + 1
+            );
+        }
+        assert!(max_abs_diff(&tiled.confidence, &whole.confidence) <= 1e-5);
     }
-    assert!(max_abs_diff(&tiled.confidence, &whole.confidence) <= 1e-5);
 }
 
 #[test]
