@@ -60,9 +60,9 @@ rm -rf "$work/data" "$work/host" "$work/scene"
 "$host" synth --scenes 1 --views 3 --width 256 --height 128 --seed 5 --out "$work/data" >/dev/null
 printf '1\n1\n2 0 2\n' >"$work/data/pair.txt"
 # The C loop's tiles (tile_loop.c: core 48, halo 24, overlap 12, sources +384) with the FPN
-# in each tile, as adr_run_tile runs it.
+# in each tile, as adr_run_tile runs it, and the blob's f32 U-Net volumes, as the C API does.
 "$host" run --data "$work/data" --out "$work/host" --no-pictures --tile-core 48 --halo 24 \
-    --overlap 12 --source-extra 384 --features per-tile 2>/dev/null | tail -n 1
+    --overlap 12 --source-extra 384 --features per-tile --volumes f32 2>/dev/null | tail -n 1
 "$target_dir/release/examples/export_scene" "$work/data" 0 "$work/scene"
 "$work/tile_loop" models/edge.f32.blob "$work/scene" "$work/c_depth.pfm"
 
@@ -130,6 +130,7 @@ arm-none-eabi-size "$board/board.elf"
 timeout 300 qemu-system-arm -cpu cortex-m7 -machine mps2-an500 -nographic \
     -semihosting-config enable=on,target=native -kernel "$board/board.elf" </dev/null
 ADR_MVS_ISA=portable "$host" run --data "$board/data" --out "$board/host" --no-pictures \
-    --tile-core 16 --halo 8 --overlap 4 --source-extra 64 --features per-tile 2>/dev/null | tail -n 1
+    --tile-core 16 --halo 8 --overlap 4 --source-extra 64 --features per-tile --volumes f32 \
+    2>/dev/null | tail -n 1
 compare "$board/host/Depths/scene000/1/000000.pfm" "$board/board_depth.f32" "$TOL" \
     "C tile loop on the Cortex-M7"
