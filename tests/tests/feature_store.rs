@@ -159,6 +159,40 @@ fn fill_store_in_one_arena_gives_the_whole_image_features() {
     }
 }
 
+/// One tile whose core is the whole half-resolution grid, run on `store` in 0xFF-filled
+/// memory of exactly its plan: the plan's bytes and the outputs. Where the window is the
+/// planned square, the arena high-water must equal the plan; it never exceeds it.
+fn one_tile_over_the_image(w: &NetworkWeights<'_>, job: &Job, store: &[f32]) -> (usize, Outs) {
+    let (gw, gh) = (job.ww / 2, job.hh / 2);
+    let core = Rect {
+        x0: 0,
+        y0: 0,
+        w: gw,
+        h: gh,
+    };
+    let tile = TileSpec::new(core, gw, gh, 0).unwrap();
+    let limits = TileLimits::square(gw.max(gh), 0, 0, 0.5);
+    let plan = tile_plan_on_features(&w.model.config, &limits, job.views);
+    let mut mem = AlignedBuf::new(&vec![0xFF; plan.bytes()]);
+    let mut arena = Arena::new(mem.bytes_mut());
+    let mut out = Outs::for_core(&core);
+    run_tile_on_features(
+        w,
+        &job.scene(),
+        store,
+        &tile,
+        &limits,
+        &mut arena,
+        &mut out.tile_view(),
+    )
+    .unwrap();
+    if (tile.window.w, tile.window.h) == (gw.max(gh), gw.max(gh)) {
+        assert_eq!(arena.high_water(), plan.bytes(), "the plan is exact");
+    }
+    assert!(arena.high_water() <= plan.bytes());
+    (plan.bytes(), out)
+}
+
 /// With f16 U-Net volumes the tile's arena high-water is still exactly the (smaller) plan,
 /// over garbage-filled memory, and the depths stay within the rounding of the volumes of the
 /// f32 run's.
@@ -173,37 +207,7 @@ fn f16_volumes_keep_the_tile_plan_exact_and_the_depths() {
             let g = GoldenFile::load(&format!("{stem}-{case}.safetensors"));
             let job = Job::from_golden(&g);
             let store = store_with(&w32, &job, 48, false);
-            let (gw, gh) = (job.ww / 2, job.hh / 2);
-            let core = Rect {
-                x0: 0,
-                y0: 0,
-                w: gw,
-                h: gh,
-            };
-            let tile = TileSpec::new(core, gw, gh, 0).unwrap();
-            let limits = TileLimits::square(gw.max(gh), 0, 0, 0.5);
-            let mut runs = Vec::new();
-            for w in [&w32, &w16] {
-                let plan = tile_plan_on_features(&w.model.config, &limits, job.views);
-                let mut mem = AlignedBuf::new(&vec![0xFF; plan.bytes()]);
-                let mut arena = Arena::new(mem.bytes_mut());
-                let mut out = Outs::for_core(&core);
-                run_tile_on_features(
-                    w,
-                    &job.scene(),
-                    &store,
-                    &tile,
-                    &limits,
-                    &mut arena,
-                    &mut out.tile_view(),
-                )
-                .unwrap();
-                if (tile.window.w, tile.window.h) == (gw.max(gh), gw.max(gh)) {
-                    assert_eq!(arena.high_water(), plan.bytes(), "the plan is exact");
-                }
-                assert!(arena.high_water() <= plan.bytes());
-                runs.push((plan.bytes(), out));
-            }
+            let runs = [&w32, &w16].map(|w| one_tile_over_the_image(w, &job, &store));
             let (b32, b16) = (runs[0].0, runs[1].0);
             assert!(b16 < b32, "{stem} {case}: f16 plan {b16} B, f32 {b32} B");
             let d = max_abs(&runs[1].1.d_ref, &runs[0].1.d_ref);
@@ -226,33 +230,7 @@ fn one_tile_on_the_store_over_the_whole_image_is_the_whole_forward() {
             let whole = whole_forward(&w, &job);
 
             let store = store_with(&w, &job, 48, false);
-            let (gw, gh) = (job.ww / 2, job.hh / 2);
-            let core = Rect {
-                x0: 0,
-                y0: 0,
-                w: gw,
-                h: gh,
-            };
-            let tile = TileSpec::new(core, gw, gh, 0).unwrap();
-            let limits = TileLimits::square(gw.max(gh), 0, 0, 0.5);
-            let plan = tile_plan_on_features(&w.model.config, &limits, job.views);
-            let mut mem = AlignedBuf::new(&vec![0xFF; plan.bytes()]);
-            let mut arena = Arena::new(mem.bytes_mut());
-            let mut out = Outs::for_core(&core);
-            run_tile_on_features(
-                &w,
-                &job.scene(),
-                &store,
-                &tile,
-                &limits,
-                &mut arena,
-                &mut out.tile_view(),
-            )
-            .unwrap();
-            if (tile.window.w, tile.window.h) == (gw.max(gh), gw.max(gh)) {
-                assert_eq!(arena.high_water(), plan.bytes(), "the plan is exact");
-            }
-            assert!(arena.high_water() <= plan.bytes());
+            let (_, out) = one_tile_over_the_image(&w, &job, &store);
             let d = max_abs(&out.d_ref, &whole.d_ref);
             println!("{stem} {case}: D_ref max |tile on store - whole| = {d:e} m");
             assert!(d <= 1e-5, "{stem} {case}: D_ref differs by {d} m");
