@@ -294,23 +294,22 @@ impl Volumes<'_, '_> {
         Ok((p, level, w))
     }
 
-    /// The layouts layer `i` reads and writes: the cost comes in and the logits go out
-    /// channel-first; on the fast paths the volumes in between are pixel-major (each pixel's
-    /// `D x C` values contiguous for the gather), and so is the first input when the caller
-    /// transposed the cost.
-    fn variant(&self, i: usize, first_input: VolumeLayout) -> NcaVariant {
-        let inner = self.inner();
+    /// Layer `i` reading `input`: the logits go out channel-first; on the fast paths the
+    /// volumes between the layers are pixel-major (each pixel's `D x C` values contiguous for
+    /// the gather). The input is the previous output's layout, or for conv0 the cost's.
+    fn variant(&self, i: usize, input: VolumeLayout) -> NcaVariant {
         NcaVariant {
             isa: self.isa,
-            input: if i == 0 { first_input } else { inner },
+            input,
             output: if i + 1 == UNET_LAYERS {
                 VolumeLayout::ChannelFirst
             } else {
-                inner
+                self.inner()
             },
         }
     }
 
+    /// The layout of the volumes between the layers.
     fn inner(&self) -> VolumeLayout {
         if self.isa == Isa::Scalar {
             VolumeLayout::ChannelFirst
@@ -319,11 +318,11 @@ impl Volumes<'_, '_> {
         }
     }
 
-    /// Layer `i` from `x` into `out` (each cut to the layer's length).
+    /// Layer `i` from `x` (laid out as `input`) into `out`, each cut to the layer's length.
     fn run_layer<I: VolumeElement, O: VolumeElement>(
         &self,
         i: usize,
-        first_input: VolumeLayout,
+        input: VolumeLayout,
         x: &[I],
         out: &mut [O],
         sc: &mut [f32],
@@ -333,7 +332,7 @@ impl Volumes<'_, '_> {
         let out = out.get_mut(..out_len).ok_or(ShapeError::Overflow)?;
         let sc = sc.get_mut(..sc_len).ok_or(ShapeError::Overflow)?;
         let x = x.get(..p.input_len()?).ok_or(ShapeError::Overflow)?;
-        nca_with(self.variant(i, first_input), &p, x, level, w, None, out, sc)?;
+        nca_with(self.variant(i, input), &p, x, level, w, None, out, sc)?;
         probe::emit_volume(
             probe::stage_name(self.weights.stage, probe::UNET_FIRST + i),
             out,
