@@ -48,6 +48,9 @@ import tempfile
 # differently; the goldens are made with its AVX2 kernels so they regenerate to the bit on
 # any x86-64 machine with AVX2 (tests/conftest.py pins the same). Read at its first use.
 os.environ.setdefault("ONEDNN_MAX_CPU_ISA", "AVX2")
+# The same for the NCA sampler: PyTorch's grid_sample, not the compiled one (adrmvs/csample.py),
+# which rounds differently.
+os.environ.setdefault("ADRMVS_NCA_SAMPLER", "torch")
 
 import torch  # noqa: E402
 from torch import nn  # noqa: E402

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from . import ops
+from . import csample, ops
 from .config import MAX_OFFSET_PX, NCA_K
 from .layers import conv2d, conv3d_k11
 
@@ -139,13 +139,19 @@ class NCAGather(nn.Module):
         base = lv.d_base.view(b, 1, 1, 1, 1)
         q = hyp_c + rm1.unsqueeze(1) * (hyp_c + base)  # (B, D, 9, h', w')
         tau = (q - s_k.unsqueeze(1)) / t_k.unsqueeze(1)
-        # Trilinear sample (x, y, tau) with zeros padding (ops.trilinear_sample), with the grid
-        # built directly: x, y are finite and in range, tau is finite (steps are > 0).
-        gx = ops._norm_coord(px, w).unsqueeze(1).expand(b, d, K2, ho, wo)
-        gy = ops._norm_coord(py, h).unsqueeze(1).expand(b, d, K2, ho, wo)
-        gt = ops._norm_coord(tau, d)
-        grid = torch.stack((gx, gy, gt), dim=-1).reshape(b, -1, 3)
-        g = ops.grid_sample_3d_threaded(x, grid).reshape(b, c, d, K2, ho, wo)
+        # Trilinear sample (x, y, tau) with zeros padding (ops.trilinear_sample): x, y are
+        # finite and in range, tau is finite (steps are > 0). On the CPU the compiled sampler
+        # (csample) computes each neighbour's spatial cell once for all channels and
+        # candidates; elsewhere grid_sample gets the grid built directly.
+        if csample.usable_for(x):
+            g = csample.sample(x, px.reshape(b, -1), py.reshape(b, -1), tau.reshape(b, d, -1))
+        else:
+            gx = ops._norm_coord(px, w).unsqueeze(1).expand(b, d, K2, ho, wo)
+            gy = ops._norm_coord(py, h).unsqueeze(1).expand(b, d, K2, ho, wo)
+            gt = ops._norm_coord(tau, d)
+            grid = torch.stack((gx, gy, gt), dim=-1).reshape(b, -1, 3)
+            g = ops.grid_sample_3d_threaded(x, grid)
+        g = g.reshape(b, c, d, K2, ho, wo)
         if self.mode == "nca":
             f_c = lv.feat[:, :, ::s, ::s][:, :, :ho, :wo].unsqueeze(2)  # (B, F, 1, h', w')
             f_k = ops.bilinear_sample(lv.feat, px, py)  # (B, F, 9, h', w')

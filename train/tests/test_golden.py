@@ -64,7 +64,10 @@ def test_manifest_lists_every_required_set():
 
 
 @pytest.mark.parametrize("stem", _stems())
-def test_whole_case_regenerates(stem):
+def test_whole_case_regenerates(stem, monkeypatch):
+    # The goldens were made with grid_sample (make_goldens pins it); the compiled sampler
+    # rounds differently, by more than this check's tolerance after three stages.
+    monkeypatch.setenv("ADRMVS_NCA_SAMPLER", "torch")
     with open(os.path.join(GOLDEN, "manifest.json")) as f:
         man = json.load(f)[stem]
     want = load_file(os.path.join(GOLDEN, f"{stem}-whole.safetensors"))
