@@ -160,6 +160,11 @@ def build_parser():
                          "only (drp.py), instead of calibrating the ranges after training")
     ap.add_argument("--range-shift-lr", type=float, default=1e-2,
                     help="learning rate of the learned range shifts (with --learn-range-shift)")
+    ap.add_argument("--range-shift-init", type=float, nargs=3, default=None,
+                    metavar=("S1", "S2", "S3"),
+                    help="start values of the learned range shifts (with --learn-range-shift; "
+                         "default 0). ln(g) starts a stage at a calibration gain g, e.g. "
+                         "2.7726 for 16; --range-shift-lr 0 then keeps it fixed")
     ap.add_argument("--range-quantile", type=float, nargs=3, default=[0.5, 0.5, 0.5],
                     metavar=("Q1", "Q2", "Q3"),
                     help="per-stage quantile of the range loss (0.5: the paper's |R - R_gt|; "
@@ -176,6 +181,8 @@ def main(argv=None):
     log = run / "log.jsonl"
     if args.learn_range_shift and args.no_drp:
         raise SystemExit("--learn-range-shift needs a model with DRP")
+    if args.range_shift_init is not None and not args.learn_range_shift:
+        raise SystemExit("--range-shift-init needs --learn-range-shift")
     cfg = config_by_name(args.config, use_drp=not args.no_drp,
                          aggregation="gca" if args.gca else "nca", use_ndr=not args.no_ndr,
                          learned_range_shift=args.learn_range_shift)
@@ -186,6 +193,11 @@ def main(argv=None):
     if args.init:
         model.load_state_dict(torch.load(args.init, map_location="cpu",
                                          weights_only=False)["model"])
+    if args.range_shift_init is not None:
+        # A fresh start only: a resumed run takes its shifts from last.pt below.
+        with torch.no_grad():
+            for st, s0 in zip(model.stages(), args.range_shift_init):
+                st.drp.shift.fill_(s0)
     model.to(dev)
     params = list(model.parameters())
     if args.only == "drp":

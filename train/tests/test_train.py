@@ -51,3 +51,29 @@ def test_auto_device_is_the_gpu_only_where_there_is_one():
     want = "cuda" if torch.cuda.is_available() else "cpu"
     assert train.pick_device("auto").type == want
     assert train.pick_device("cpu").type == "cpu"
+
+
+def test_range_shifts_start_where_asked_and_a_zero_rate_keeps_them(tmp_path, monkeypatch):
+    monkeypatch.setattr(train, "WhuDataset", PlaneSet)
+    args = ["--data", "unused", "--runs-root", str(tmp_path), "--config", "edge", "--crop",
+            "32", "64", "--threads", "1", "--device", "cpu", "--steps", "2", "--log-every",
+            "1", "--learn-range-shift", "--range-shift-init", "2.7726", "0.5", "-0.25"]
+    fixed = train.main(args + ["--name", "fixed", "--range-shift-lr", "0"])
+    ck = torch.load(fixed / "last.pt", map_location="cpu", weights_only=False)
+    shifts = [float(ck["model"][f"stage{k}.drp.shift"]) for k in (1, 2, 3)]
+    assert shifts == [float(torch.tensor(v)) for v in (2.7726, 0.5, -0.25)]
+    logged = [e["range_shifts"] for e in _events(fixed / "log.jsonl") if "range_shifts" in e]
+    assert logged and all(abs(a - b) < 1e-6 for a, b in zip(logged[-1], shifts))
+    # With a learning rate the depth losses move them from there.
+    moving = train.main(args + ["--name", "moving", "--range-shift-lr", "0.1"])
+    ck = torch.load(moving / "last.pt", map_location="cpu", weights_only=False)
+    moved = [float(ck["model"][f"stage{k}.drp.shift"]) for k in (1, 2, 3)]
+    assert max(abs(a - b) for a, b in zip(moved, shifts)) > 1e-3
+
+
+def test_range_shift_init_needs_learned_shifts(tmp_path):
+    import pytest
+
+    with pytest.raises(SystemExit, match="needs --learn-range-shift"):
+        train.main(["--data", "unused", "--name", "x", "--runs-root", str(tmp_path),
+                    "--range-shift-init", "1", "0", "0"])
