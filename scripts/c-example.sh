@@ -56,7 +56,7 @@ echo "-- examples/c/tile_loop.c with ${CC:-cc}"
 
 echo "-- a 256x128 synthetic view: the C loop against adr-mvs run"
 host="$target_dir/release/adr-mvs"
-rm -rf "$work/data" "$work/host" "$work/scene"
+rm -rf "$work/data" "$work/host" "$work/host16" "$work/scene"
 "$host" synth --scenes 1 --views 3 --width 256 --height 128 --seed 5 --out "$work/data" >/dev/null
 printf '1\n1\n2 0 2\n' >"$work/data/pair.txt"
 # The C loop's tiles (tile_loop.c: core 48, halo 24, overlap 12, sources +384) with the FPN
@@ -107,6 +107,13 @@ if worst > tol:
 PY
 }
 compare "$work/host/Depths/scene000/1/000000.pfm" "$work/c_depth.pfm" "$TOL" "C tile loop (host)"
+
+echo "-- the same with f16 U-Net volumes (ADR_VOLUMES_F16) against adr-mvs run --volumes f16"
+"$host" run --data "$work/data" --out "$work/host16" --no-pictures --tile-core 48 --halo 24 \
+    --overlap 12 --source-extra 384 --features per-tile --volumes f16 2>/dev/null | tail -n 1
+"$work/tile_loop" models/edge.f32.blob "$work/scene" "$work/c_depth16.pfm" f16
+compare "$work/host16/Depths/scene000/1/000000.pfm" "$work/c_depth16.pfm" "$TOL" \
+    "C tile loop, f16 volumes (host)"
 
 echo "-- the same loop on QEMU mps2-an500 (Cortex-M7): arm-none-eabi-gcc + the bare-metal staticlib"
 board="$work/board"

@@ -9,6 +9,14 @@
 // Most views a scene may have (the kernel's `MAX_VIEWS`).
 #define ADR_MAX_VIEWS 8
 
+// [`AdrTileLimits::volumes`]: the U-Net keeps its volumes in f32 (the blob's own setting;
+// the value a zero-initialised struct has).
+#define ADR_VOLUMES_F32 0
+
+// [`AdrTileLimits::volumes`]: the U-Net keeps its volumes in f16, about half a stage's
+// memory, so a larger core fits the same arena (the host's default; compute stays f32).
+#define ADR_VOLUMES_F16 1
+
 // What a call returned. Stable numbers: new codes are added, existing ones never change.
 enum AdrStatus
 #if __STDC_VERSION__ >= 202311L
@@ -67,8 +75,9 @@ typedef int32_t AdrStatus;
 
 // What an arena is planned for: square tiles of `core` half-resolution pixels with `halo`
 // around them, sources up to `source_extra` full-resolution pixels larger than the window,
-// footprints followed `depth_margin` range spans past the depth range (the host default:
-// 48, 24, 384, 0.5).
+// footprints followed `depth_margin` range spans past the depth range, and the U-Net's
+// volumes stored as `volumes` (the host default: 96, 24, 384, 0.5, [`ADR_VOLUMES_F16`]).
+// Planning and running must be given the same limits.
 typedef struct AdrTileLimits {
   // Tile core side (half-resolution pixels).
   uint32_t core;
@@ -78,6 +87,9 @@ typedef struct AdrTileLimits {
   uint32_t source_extra;
   // Range spans past `[d_min, d_max]` the source footprints cover.
   float depth_margin;
+  // How the U-Net stores its volumes: [`ADR_VOLUMES_F32`] or [`ADR_VOLUMES_F16`] (any
+  // other value is refused with [`AdrStatus::BadArgument`]).
+  uint32_t volumes;
 } AdrTileLimits;
 
 // Per-channel mean and population standard deviation of one whole RGB image.

@@ -44,10 +44,19 @@ use adr_mvs_kernel::net::tiled::{
 };
 use adr_mvs_kernel::net::weights::STAGES;
 use adr_mvs_kernel::net::NetworkWeights;
+use adr_mvs_kernel::ops::volume::VolumeFormat;
 use ffi::{out_ref, slice, slice_mut, Checked};
 
 /// Most views a scene may have (the kernel's `MAX_VIEWS`).
 pub const ADR_MAX_VIEWS: u32 = 8;
+
+/// [`AdrTileLimits::volumes`]: the U-Net keeps its volumes in f32 (the blob's own setting;
+/// the value a zero-initialised struct has).
+pub const ADR_VOLUMES_F32: u32 = 0;
+
+/// [`AdrTileLimits::volumes`]: the U-Net keeps its volumes in f16, about half a stage's
+/// memory, so a larger core fits the same arena (the host's default; compute stays f32).
+pub const ADR_VOLUMES_F16: u32 = 1;
 
 /// A rectangle of pixels: origin and size.
 #[repr(C)]
@@ -65,8 +74,9 @@ pub struct AdrRect {
 
 /// What an arena is planned for: square tiles of `core` half-resolution pixels with `halo`
 /// around them, sources up to `source_extra` full-resolution pixels larger than the window,
-/// footprints followed `depth_margin` range spans past the depth range (the host default:
-/// 48, 24, 384, 0.5).
+/// footprints followed `depth_margin` range spans past the depth range, and the U-Net's
+/// volumes stored as `volumes` (the host default: 96, 24, 384, 0.5, [`ADR_VOLUMES_F16`]).
+/// Planning and running must be given the same limits.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AdrTileLimits {
@@ -78,6 +88,9 @@ pub struct AdrTileLimits {
     pub source_extra: u32,
     /// Range spans past `[d_min, d_max]` the source footprints cover.
     pub depth_margin: f32,
+    /// How the U-Net stores its volumes: [`ADR_VOLUMES_F32`] or [`ADR_VOLUMES_F16`] (any
+    /// other value is refused with [`AdrStatus::BadArgument`]).
+    pub volumes: u32,
 }
 
 /// A pinhole camera at full resolution: intrinsics and the world-to-camera pose
@@ -232,6 +245,14 @@ fn limits_of(l: &AdrTileLimits) -> Result<TileLimits, AdrStatus> {
     Ok(limits)
 }
 
+fn volumes_of(l: &AdrTileLimits) -> Result<VolumeFormat, AdrStatus> {
+    match l.volumes {
+        ADR_VOLUMES_F32 => Ok(VolumeFormat::F32),
+        ADR_VOLUMES_F16 => Ok(VolumeFormat::F16),
+        _ => Err(AdrStatus::BadArgument),
+    }
+}
+
 fn rect_of(r: &AdrRect) -> Rect {
     Rect {
         x0: usize_of(r.x0),
@@ -274,6 +295,17 @@ fn status(f: impl FnOnce() -> Result<(), AdrStatus>) -> AdrStatus {
 fn weights(blob: &[u8]) -> Result<NetworkWeights<'_>, AdrStatus> {
     let parsed = Blob::parse(blob).map_err(Error::from)?;
     Ok(NetworkWeights::bind(&parsed)?)
+}
+
+/// The blob's weights set up to plan and run tiles within `limits` (their volume format).
+fn weights_for<'a>(
+    blob: &'a [u8],
+    limits: &AdrTileLimits,
+) -> Result<NetworkWeights<'a>, AdrStatus> {
+    let volumes = volumes_of(limits)?;
+    let mut w = weights(blob)?;
+    w.model.config = w.model.config.with_volumes(volumes);
+    Ok(w)
 }
 
 /// Checks that `blob` (`len` bytes, 4-byte aligned) is a valid weight blob for the network:
@@ -328,7 +360,7 @@ unsafe fn arena_bytes(
         // SAFETY: the caller's contract covers every pointer.
         let (bytes, limits, out) =
             unsafe { (slice(blob, len)?, limits.checked()?, out_ref(out_bytes)?) };
-        let w = weights(bytes)?;
+        let w = weights_for(bytes, limits)?;
         let limits = limits_of(limits)?;
         if !(2..=ADR_MAX_VIEWS).contains(&views) {
             return Err(AdrStatus::BadArgument);
@@ -628,7 +660,7 @@ pub unsafe extern "C" fn adr_run_tile(
                 out.checked()?,
             )
         };
-        let weights = weights(bytes)?;
+        let weights = weights_for(bytes, limits)?;
         // SAFETY: as above, for the scene's own pointers.
         let parts = unsafe { SceneParts::of(scene)? };
         let spec = spec_of(grid, tile)?;
@@ -775,7 +807,7 @@ pub unsafe extern "C" fn adr_run_tile_on_features(
                 out.checked()?,
             )
         };
-        let weights = weights(bytes)?;
+        let weights = weights_for(bytes, limits)?;
         // SAFETY: as above, for the scene's own pointers.
         let parts = unsafe { SceneParts::of(scene)? };
         let spec = spec_of(grid, tile)?;

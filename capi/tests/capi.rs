@@ -49,6 +49,7 @@ const LIMITS: AdrTileLimits = AdrTileLimits {
     halo: 8,
     source_extra: 64,
     depth_margin: 0.5,
+    volumes: ADR_VOLUMES_F32,
 };
 
 struct TestScene {
@@ -159,19 +160,38 @@ impl Buffers {
 
 #[test]
 fn a_tile_loop_through_the_c_api_gives_host_sims_bits() {
-    tile_loop_gives_host_sims_bits(Features::PerTile);
+    tile_loop_gives_host_sims_bits(Features::PerTile, Volumes::F32);
 }
 
 #[test]
 fn a_tile_loop_on_a_feature_store_through_the_c_api_gives_host_sims_bits() {
-    tile_loop_gives_host_sims_bits(Features::Shared);
+    tile_loop_gives_host_sims_bits(Features::Shared, Volumes::F32);
+}
+
+#[test]
+fn a_tile_loop_with_f16_volumes_through_the_c_api_gives_host_sims_bits() {
+    tile_loop_gives_host_sims_bits(Features::PerTile, Volumes::F16);
+    tile_loop_gives_host_sims_bits(Features::Shared, Volumes::F16);
 }
 
 /// The C API's row-by-row tile loop (per-tile FPN, or a store filled once and tiles on it)
-/// blended in a C-API band, against host-sim's run of the same scene with `features`.
-fn tile_loop_gives_host_sims_bits(features: Features) {
+/// blended in a C-API band, against host-sim's run of the same scene with `features` and
+/// U-Net `volumes`.
+fn tile_loop_gives_host_sims_bits(features: Features, volumes: Volumes) {
     let shared = features == Features::Shared;
-    let dir = std::env::temp_dir().join(format!("adr-capi-{}-{shared}", std::process::id()));
+    let adr_limits = AdrTileLimits {
+        volumes: match volumes {
+            Volumes::F32 => ADR_VOLUMES_F32,
+            Volumes::F16 => ADR_VOLUMES_F16,
+        },
+        ..LIMITS
+    };
+    let config = ModelConfig::EDGE.with_volumes(volumes.format());
+    let dir = std::env::temp_dir().join(format!(
+        "adr-capi-{}-{shared}-{}",
+        std::process::id(),
+        adr_limits.volumes
+    ));
     let scene = TestScene::new(&dir);
     let blob = TestBlob::committed();
     let (bp, bl) = blob.ptr();
@@ -182,17 +202,17 @@ fn tile_loop_gives_host_sims_bits(features: Features) {
         let limits = TileLimits::square(24, 8, 64, 0.5);
         if shared {
             assert_eq!(
-                adr_tile_arena_bytes_on_features(bp, bl, &LIMITS, 3, &mut arena_len),
+                adr_tile_arena_bytes_on_features(bp, bl, &adr_limits, 3, &mut arena_len),
                 AdrStatus::Ok
             );
-            let want = tile_plan_on_features(&ModelConfig::EDGE, &limits, 3).bytes();
+            let want = tile_plan_on_features(&config, &limits, 3).bytes();
             assert_eq!(arena_len, want);
         } else {
             assert_eq!(
-                adr_tile_arena_bytes(bp, bl, &LIMITS, 3, &mut arena_len),
+                adr_tile_arena_bytes(bp, bl, &adr_limits, 3, &mut arena_len),
                 AdrStatus::Ok
             );
-            assert_eq!(arena_len, tile_plan(&ModelConfig::EDGE, &limits, 3).bytes());
+            assert_eq!(arena_len, tile_plan(&config, &limits, 3).bytes());
         }
         // Garbage in the arena and the band: the library must not depend on their content.
         let mut arena = vec![0xA5u8; arena_len];
@@ -261,7 +281,7 @@ fn tile_loop_gives_host_sims_bits(features: Features) {
                         store_len,
                         &grid,
                         &tile,
-                        &LIMITS,
+                        &adr_limits,
                         arena.as_mut_ptr(),
                         arena_len,
                         &out,
@@ -273,7 +293,7 @@ fn tile_loop_gives_host_sims_bits(features: Features) {
                         &adr_scene,
                         &grid,
                         &tile,
-                        &LIMITS,
+                        &adr_limits,
                         arena.as_mut_ptr(),
                         arena_len,
                         &out,
@@ -310,8 +330,7 @@ fn tile_loop_gives_host_sims_bits(features: Features) {
             source_extra: 64,
             depth_margin: 0.5,
             features,
-            // The C API runs the blob's configuration: f32 volumes.
-            volumes: Volumes::F32,
+            volumes,
             ..TileConfig::default()
         };
         let host = run_scene(
@@ -391,6 +410,34 @@ fn bad_pointers_blobs_cameras_arenas_and_tiles_give_their_codes() {
             adr_tile_arena_bytes(bp, bl, &odd, 3, &mut n),
             AdrStatus::InvalidParameter
         );
+        // Volume formats: f16 plans a smaller arena; an unknown format is refused by the
+        // planners and by both tile runners.
+        let (mut n32, mut n16) = (0usize, 0usize);
+        let f16 = AdrTileLimits {
+            volumes: ADR_VOLUMES_F16,
+            ..LIMITS
+        };
+        assert_eq!(
+            adr_tile_arena_bytes(bp, bl, &LIMITS, 3, &mut n32),
+            AdrStatus::Ok
+        );
+        assert_eq!(
+            adr_tile_arena_bytes(bp, bl, &f16, 3, &mut n16),
+            AdrStatus::Ok
+        );
+        assert!(n16 < n32, "f16 arena {n16} B, f32 {n32} B");
+        let unknown = AdrTileLimits {
+            volumes: 2,
+            ..LIMITS
+        };
+        assert_eq!(
+            adr_tile_arena_bytes(bp, bl, &unknown, 3, &mut n),
+            AdrStatus::BadArgument
+        );
+        assert_eq!(
+            adr_tile_arena_bytes_on_features(bp, bl, &unknown, 3, &mut n),
+            AdrStatus::BadArgument
+        );
         let misaligned = (&mut n as *mut usize).cast::<u8>().add(1).cast::<usize>();
         assert_eq!(
             adr_tile_arena_bytes(bp, bl, &LIMITS, 3, misaligned),
@@ -443,6 +490,20 @@ fn bad_pointers_blobs_cameras_arenas_and_tiles_give_their_codes() {
                 &grid,
                 &wrong_tile,
                 &LIMITS,
+                arena.as_mut_ptr(),
+                arena_len,
+                &o
+            ),
+            AdrStatus::BadArgument
+        );
+        assert_eq!(
+            adr_run_tile(
+                bp,
+                bl,
+                &scene.adr(),
+                &grid,
+                &tile,
+                &unknown,
                 arena.as_mut_ptr(),
                 arena_len,
                 &o

@@ -6,8 +6,9 @@
  *
  * The loop itself is view_loop.c, shared with the bare-metal caller (board/).
  *
- * Usage: tile_loop BLOB SCENE_DIR OUT_PFM
- * Writes D_ref (full resolution, metres) as a PFM; exits 0 on success, 1 on any error,
+ * Usage: tile_loop BLOB SCENE_DIR OUT_PFM [f32|f16]
+ * The last argument is how the U-Net stores its volumes (default f32, the blob's own; f16
+ * plans a smaller arena for the same tiles). Writes D_ref (full resolution, metres) as a PFM; exits 0 on success, 1 on any error,
  * printing the library's status text.
  */
 #include "adr_mvs.h"
@@ -18,7 +19,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* The host default tile configuration (`adr-mvs run` without tile options). */
+/* Tiles as `adr-mvs run --tile-core 48 --halo 24 --overlap 12 --source-extra 384 --features
+ * per-tile` places them (the host's default core is 96, with features shared per image). */
 #define CORE 48
 #define HALO 24
 #define OVERLAP 12
@@ -88,8 +90,11 @@ static int write_pfm(const char *path, const float *map, uint32_t w, uint32_t h)
 }
 
 int main(int argc, char **argv) {
-    if (argc != 4) {
-        fprintf(stderr, "usage: tile_loop BLOB SCENE_DIR OUT_PFM\n");
+    uint32_t volumes = ADR_VOLUMES_F32;
+    if (argc == 5 && strcmp(argv[4], "f16") == 0) {
+        volumes = ADR_VOLUMES_F16;
+    } else if (argc != 4 && !(argc == 5 && strcmp(argv[4], "f32") == 0)) {
+        fprintf(stderr, "usage: tile_loop BLOB SCENE_DIR OUT_PFM [f32|f16]\n");
         return 2;
     }
     const char *dir = argv[2];
@@ -104,12 +109,18 @@ int main(int argc, char **argv) {
     if (s != ADR_STATUS_OK) {
         return fail("blob", s);
     }
-    AdrTileLimits limits = {CORE, HALO, SOURCE_EXTRA, DEPTH_MARGIN};
+    AdrTileLimits limits = {.core = CORE,
+                            .halo = HALO,
+                            .source_extra = SOURCE_EXTRA,
+                            .depth_margin = DEPTH_MARGIN,
+                            .volumes = volumes};
     size_t arena_len = 0;
     s = adr_tile_arena_bytes(blob, blob_len, &limits, VIEWS, &arena_len);
     if (s != ADR_STATUS_OK) {
         return fail("arena size", s);
     }
+    printf("tile_loop: %s volumes, arena %zu bytes\n", volumes == ADR_VOLUMES_F16 ? "f16" : "f32",
+           arena_len);
     uint8_t *arena = aligned_alloc(16, (arena_len + 15) / 16 * 16);
     if (!arena) {
         return 1;

@@ -45,7 +45,11 @@ int main(void) {
     if (s != ADR_STATUS_OK) {
         return fail("blob", s);
     }
-    AdrTileLimits limits = {CORE, HALO, SOURCE_EXTRA, 0.5f};
+    AdrTileLimits limits = {.core = CORE,
+                            .halo = HALO,
+                            .source_extra = SOURCE_EXTRA,
+                            .depth_margin = 0.5f,
+                            .volumes = ADR_VOLUMES_F32};
     size_t arena_len = 0;
     s = adr_tile_arena_bytes(board_blob, blob_len, &limits, SCENE_VIEWS, &arena_len);
     if (s != ADR_STATUS_OK) {
