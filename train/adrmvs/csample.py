@@ -3,7 +3,8 @@
 Why: `torch.profiler` of an edge training step (64 x 128 crop, 1 thread) put PyTorch's 3-D
 `grid_sample` at 58 % of the step, its backward alone at 40 %. The general sampler redoes
 each sample's spatial cell for every depth candidate and channel; an NCA layer's samples
-share their spatial position across both, so the C code computes each cell once.
+share their spatial position across both, so the C code computes each cell once (and each
+sample's depth cell once for all channels).
 
 The values are those of `ops.grid_sample_3d_threaded` on the same points (trilinear, zeros
 padding), up to float rounding: this code takes the voxel coordinates directly instead of
@@ -36,8 +37,12 @@ import torch
 
 _SOURCE = Path(__file__).with_name("csrc") / "nca_sample.c"
 # -march=native: the library is built on the machine that runs it; the plain flags are the
-# fallback for a compiler that does not know the option.
-_FLAG_SETS = (["-O3", "-march=native"], ["-O3"])
+# fallback for a compiler that does not know the option. -ffp-contract=off: no fused
+# multiply-adds the source does not write, so the rounding is the source's on every machine
+# and does not move with the compiler's inlining (with fusion on, a whole training step's
+# offset gradients drifted from grid_sample's by 1.1e-3 relative L2 instead of 3.4e-4).
+_FLAG_SETS = (["-O3", "-march=native", "-ffp-contract=off"], ["-O3", "-ffp-contract=off"],
+              ["-O3"])
 
 _lib = None
 _load_error: str | None = None
@@ -79,10 +84,13 @@ def _load():
         _load_error = str(e)
         return None
     p, i = ctypes.c_void_p, ctypes.c_int64
-    lib.nca_cell_bytes.restype = i
-    lib.nca_cell_bytes.argtypes = []
+    for f in (lib.nca_cell_bytes, lib.nca_depth_cell_bytes):
+        f.restype = i
+        f.argtypes = []
     lib.nca_cells.restype = None
     lib.nca_cells.argtypes = [p, p, p, i, i, i]
+    lib.nca_depth_cells.restype = None
+    lib.nca_depth_cells.argtypes = [p, p, i, i, i, i]
     lib.nca_sample_forward.restype = None
     lib.nca_sample_forward.argtypes = [p, p, p, p, i, i, i, i, i]
     lib.nca_sample_backward.restype = None
@@ -140,6 +148,15 @@ def _cells(lib, px: torch.Tensor, py: torch.Tensor, h: int, w: int) -> torch.Ten
     return cells
 
 
+def _depth_cells(lib, tau: torch.Tensor, threads: int) -> torch.Tensor:
+    """The depth cells of one item's `tau` `(D, M)`, split over candidates."""
+    d, m = tau.shape
+    dcells = torch.empty(d * m * lib.nca_depth_cell_bytes(), dtype=torch.uint8)
+    _run_all([(lib.nca_depth_cells, (_ptr(tau), _ptr(dcells), l0, l1, d, m))
+              for l0, l1 in _split(d, threads)])
+    return dcells
+
+
 class _NcaSample(torch.autograd.Function):
     @staticmethod
     def forward(ctx, vol, px, py, tau):
@@ -151,8 +168,10 @@ class _NcaSample(torch.autograd.Function):
         threads = torch.get_num_threads()
         for i in range(b):
             cells = _cells(lib, px[i], py[i], h, w)
+            dcells = _depth_cells(lib, tau[i], threads)
             _run_all([(lib.nca_sample_forward,
-                       (_ptr(vol[i]), _ptr(cells), _ptr(tau[i]), _ptr(out[i]), u0, u1, d, h * w, m))
+                       (_ptr(vol[i]), _ptr(cells), _ptr(dcells), _ptr(out[i]), u0, u1, d, h * w,
+                        m))
                       for u0, u1 in _split(c * d, threads)])
         ctx.save_for_backward(vol, px, py, tau)
         return out
@@ -169,6 +188,7 @@ class _NcaSample(torch.autograd.Function):
         gpx, gpy, gtau = torch.zeros_like(px), torch.zeros_like(py), torch.zeros_like(tau)
         for i in range(b):
             cells = _cells(lib, px[i], py[i], h, w)
+            dcells = _depth_cells(lib, tau[i], threads)
             # Split by channel where there are enough (disjoint parts of gvol), else by
             # candidate, where neighbouring candidates can write the same voxels: each part
             # then gets its own gvol. gpx, gpy and gtau are per part either way.
@@ -180,7 +200,7 @@ class _NcaSample(torch.autograd.Function):
             bufs = [(torch.zeros_like(vol[i]) if own_vol else gvol[i], torch.zeros(m),
                      torch.zeros(m), torch.zeros(d, m)) for _ in parts]
             _run_all([(lib.nca_sample_backward,
-                       (_ptr(vol[i]), _ptr(cells), _ptr(tau[i]), _ptr(gout[i]), _ptr(gv),
+                       (_ptr(vol[i]), _ptr(cells), _ptr(dcells), _ptr(gout[i]), _ptr(gv),
                         _ptr(gx), _ptr(gy), _ptr(gt), c0, c1, l0, l1, d, h * w, m))
                       for ((c0, c1), (l0, l1)), (gv, gx, gy, gt) in zip(parts, bufs)])
             if own_vol:
