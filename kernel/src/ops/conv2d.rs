@@ -561,7 +561,12 @@ fn tiled<const S: usize>(
     // A block never straddles two groups (it divides the outputs per group), and its
     // weights fit the stack buffer.
     let fits = |n: usize| g.out_per_group.is_multiple_of(n) && n * g.row_len <= MAX_TILED_TAPS;
-    let block = if fits(4) {
+    // 32-bit Arm (the Cortex-M7's 32 single-precision registers): one channel's 16
+    // accumulators already fill half of them, and blocks spilled to the stack (the firmware's
+    // network tile took 25 % more instructions with blocks of four; docs/firmware.md).
+    let block = if cfg!(target_arch = "arm") {
+        1
+    } else if fits(4) {
         4
     } else if fits(2) {
         2

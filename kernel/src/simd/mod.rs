@@ -264,7 +264,9 @@ pub(crate) fn lanes8(values: &[f32], at: usize) -> Option<&[f32; 8]> {
 /// # Errors
 /// `LengthMismatch` if a slice is shorter than the sizes need or `M`, `N` are not whole
 /// blocks (checked before any work).
-#[inline(always)]
+// Always inlined where LLVM had left it out of line in the grown NCA task (x86-64); on 32-bit
+// Arm the inlined copy cost the firmware's U-Net instructions, so LLVM decides there.
+#[cfg_attr(not(target_arch = "arm"), inline(always))]
 pub(crate) fn gemm<V: Vectors>(
     v: V,
     a: &[f32],
