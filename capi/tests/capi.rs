@@ -410,8 +410,8 @@ fn bad_pointers_blobs_cameras_arenas_and_tiles_give_their_codes() {
             adr_tile_arena_bytes(bp, bl, &odd, 3, &mut n),
             AdrStatus::InvalidParameter
         );
-        // Volume formats: f16 plans a smaller arena; an unknown format is refused by the
-        // planners and by both tile runners.
+        // Volume formats: f16 plans a smaller arena; an unknown format is refused by both
+        // planners (and by `adr_run_tile`, below).
         let (mut n32, mut n16) = (0usize, 0usize);
         let f16 = AdrTileLimits {
             volumes: ADR_VOLUMES_F16,
