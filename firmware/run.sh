@@ -15,6 +15,12 @@ TIMEOUT_S="${TIMEOUT_S:-900}"
 # (blob, D_ref, stage depths, stage ranges, confidence, arena; f16, int8, mixed) = 68. A tally below it means
 # checks were dropped or stopped early; raise it when a check is added.
 MIN_PASSED=68
+# Most emulated instructions one network tile may take: the board's benchmark. The checks
+# compare values only, so a speed change built for the host's vectors once made the tile 25 %
+# slower here unnoticed (docs/firmware.md, "A regression caught late"). 8.31 G on 2026-12-22
+# with rustc 1.95; the limit leaves 8 % for toolchain drift. Raise it only with a reason in
+# docs/firmware.md.
+MAX_TILE_INSTRUCTIONS="${MAX_TILE_INSTRUCTIONS:-9000000000}"
 ELF="${CARGO_TARGET_DIR:-target}/thumbv7em-none-eabihf/release/adr-mvs-firmware"
 
 if ! command -v qemu-system-arm >/dev/null 2>&1; then
@@ -60,3 +66,17 @@ if [ "$passed" -lt "$MIN_PASSED" ]; then
     echo "run.sh: only $passed checks passed, want at least $MIN_PASSED" >&2
     exit 1
 fi
+# Every network tile within the instruction budget (QEMU -icount counts; load does not move them).
+tiles=0
+while read -r n; do
+    tiles=$((tiles + 1))
+    if [ "$n" -gt "$MAX_TILE_INSTRUCTIONS" ]; then
+        echo "run.sh: a network tile took $n instructions, above MAX_TILE_INSTRUCTIONS=$MAX_TILE_INSTRUCTIONS" >&2
+        exit 1
+    fi
+done < <(grep -oE 'instructions for the tile: [0-9]+' "$log" | grep -oE '[0-9]+$')
+if [ "$tiles" -eq 0 ]; then
+    echo "run.sh: no 'instructions for the tile' line" >&2
+    exit 1
+fi
+echo "run.sh: $tiles network tiles within $MAX_TILE_INSTRUCTIONS instructions each"
