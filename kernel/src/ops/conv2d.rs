@@ -543,6 +543,15 @@ fn interior_columns(p: &Conv2dParams, out_w: usize) -> (usize, usize) {
     (lo, hi)
 }
 
+/// Most output channels [`tiled`] runs at once: each keeps [`TILE`] accumulators live. On
+/// 32-bit Arm (the Cortex-M7's 32 single-precision registers) one channel's 16 already fill
+/// half of them, and blocks of four spilled to the stack: the firmware's network tile took
+/// 25 % more instructions (docs/firmware.md).
+#[cfg(not(target_arch = "arm"))]
+const MAX_CHANNEL_BLOCK: usize = 4;
+#[cfg(target_arch = "arm")]
+const MAX_CHANNEL_BLOCK: usize = 1;
+
 /// The tiled strategy of [`conv2d`] for horizontal stride `S` (`p.stride_w == S`,
 /// `cols.1 - cols.0 >= TILE`, `row_len <= MAX_TILED_TAPS`): output channels in blocks of
 /// four or two where their group and the tap buffer allow, so each input run loaded for a
@@ -560,13 +569,12 @@ fn tiled<const S: usize>(
 ) -> Result<()> {
     // A block never straddles two groups (it divides the outputs per group), and its
     // weights fit the stack buffer.
-    let fits = |n: usize| g.out_per_group.is_multiple_of(n) && n * g.row_len <= MAX_TILED_TAPS;
-    // 32-bit Arm (the Cortex-M7's 32 single-precision registers): one channel's 16
-    // accumulators already fill half of them, and blocks spilled to the stack (the firmware's
-    // network tile took 25 % more instructions with blocks of four; docs/firmware.md).
-    let block = if cfg!(target_arch = "arm") {
-        1
-    } else if fits(4) {
+    let fits = |n: usize| {
+        n <= MAX_CHANNEL_BLOCK
+            && g.out_per_group.is_multiple_of(n)
+            && n * g.row_len <= MAX_TILED_TAPS
+    };
+    let block = if fits(4) {
         4
     } else if fits(2) {
         2
