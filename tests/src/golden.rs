@@ -8,7 +8,7 @@ use adr_mvs_kernel::geometry::{Camera, DepthRange, Mat3, Mat3d, Vec3d};
 use adr_mvs_kernel::net::forward::{ForwardJob, ForwardOutputs, ViewImage};
 use adr_mvs_kernel::net::fpn::ImageStats;
 use adr_mvs_kernel::net::stages::{MonoKind, MonoRange};
-use adr_mvs_kernel::net::tile::Rect;
+use adr_mvs_kernel::net::tile::{Rect, TileSpec};
 use adr_mvs_kernel::net::tiled::{Scene, TileOutputs};
 use adr_mvs_kernel::ops::nca::NcaLevel;
 use adr_mvs_kernel::weights::DType;
@@ -321,6 +321,18 @@ pub struct Job {
 }
 
 impl Job {
+    /// One tile whose core is the case's whole half-resolution grid, with no halo.
+    pub fn whole_grid_tile(&self) -> TileSpec {
+        let (gw, gh) = (self.ww / 2, self.hh / 2);
+        let core = Rect {
+            x0: 0,
+            y0: 0,
+            w: gw,
+            h: gh,
+        };
+        TileSpec::new(core, gw, gh, 0).unwrap()
+    }
+
     /// The inputs of a golden case.
     pub fn from_golden(g: &GoldenFile) -> Self {
         let (images, is) = g.f32("input.images");

@@ -164,18 +164,12 @@ fn fill_store_in_one_arena_gives_the_whole_image_features() {
 /// planned square, the arena high-water must equal the plan; it never exceeds it.
 fn one_tile_over_the_image(w: &NetworkWeights<'_>, job: &Job, store: &[f32]) -> (usize, Outs) {
     let (gw, gh) = (job.ww / 2, job.hh / 2);
-    let core = Rect {
-        x0: 0,
-        y0: 0,
-        w: gw,
-        h: gh,
-    };
-    let tile = TileSpec::new(core, gw, gh, 0).unwrap();
+    let tile = job.whole_grid_tile();
     let limits = TileLimits::square(gw.max(gh), 0, 0, 0.5);
     let plan = tile_plan_on_features(&w.model.config, &limits, job.views);
     let mut mem = AlignedBuf::new(&vec![0xFF; plan.bytes()]);
     let mut arena = Arena::new(mem.bytes_mut());
-    let mut out = Outs::for_core(&core);
+    let mut out = Outs::for_core(&tile.core);
     run_tile_on_features(
         w,
         &job.scene(),
@@ -414,17 +408,11 @@ fn bad_stores_blocks_views_and_short_arenas_are_typed_errors() {
     ));
     // run_tile_on_features: a store of the wrong length, an arena one byte short.
     let (gw, gh) = (job.ww / 2, job.hh / 2);
-    let core = Rect {
-        x0: 0,
-        y0: 0,
-        w: gw,
-        h: gh,
-    };
-    let tile = TileSpec::new(core, gw, gh, 0).unwrap();
+    let tile = job.whole_grid_tile();
     let limits = TileLimits::square(gw.max(gh), 0, 0, 0.5);
     let plan = tile_plan_on_features(config, &limits, job.views).bytes();
     let mut mem = AlignedBuf::new(&vec![0u8; plan]);
-    let mut out = Outs::for_core(&core);
+    let mut out = Outs::for_core(&tile.core);
     let e = run_tile_on_features(
         &w,
         &sc,

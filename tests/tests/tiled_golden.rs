@@ -41,14 +41,7 @@ fn one_tile_over_the_whole_image_is_the_whole_forward() {
             let g = GoldenFile::load(&format!("{stem}-{case}.safetensors"));
             let job = Job::from_golden(&g);
             let whole = whole_forward(&w, &job);
-            let (gw, gh) = (job.ww / 2, job.hh / 2);
-            let core = Rect {
-                x0: 0,
-                y0: 0,
-                w: gw,
-                h: gh,
-            };
-            let tile = TileSpec::new(core, gw, gh, 0).unwrap();
+            let tile = job.whole_grid_tile();
             let limits = TileLimits {
                 window_w: job.ww,
                 window_h: job.hh,
@@ -61,7 +54,7 @@ fn one_tile_over_the_whole_image_is_the_whole_forward() {
             let plan = tile_plan(&w.model.config, &limits, job.views);
             let mut mem = AlignedBuf::new(&vec![0u8; plan.bytes()]);
             let mut arena = Arena::new(mem.bytes_mut());
-            let mut out = Outs::for_core(&core);
+            let mut out = Outs::for_core(&tile.core);
             let windows = run_tile(
                 &w,
                 &job.scene(),
