@@ -36,6 +36,7 @@ use adr_mvs_kernel::net::tiled::{
 };
 use adr_mvs_kernel::net::weights::STAGES;
 use adr_mvs_kernel::net::NetworkWeights;
+use std::borrow::BorrowMut;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -80,6 +81,32 @@ impl AlignedBytes {
             start,
             len,
         })
+    }
+
+    /// This buffer resized to `len` bytes where its storage already holds them (the bytes
+    /// are then whatever its last user left), else `len` fresh zero bytes
+    /// ([`try_zeroed`](Self::try_zeroed)).
+    ///
+    /// # Errors
+    /// As [`try_zeroed`](Self::try_zeroed).
+    pub fn reuse_or_zeroed<'a>(
+        slot: &'a mut Option<Self>,
+        len: usize,
+        what: &str,
+    ) -> Result<&'a mut Self> {
+        let fits = slot
+            .as_ref()
+            .is_some_and(|b| b.storage.len() >= b.start.saturating_add(len));
+        if !fits {
+            // The old buffer goes first, so the two never need memory at once.
+            *slot = None;
+            *slot = Some(Self::try_zeroed(len, what)?);
+        }
+        let buffer = slot
+            .as_mut()
+            .ok_or_else(|| SimError::Usage(format!("{what}: no buffer")))?;
+        buffer.len = len;
+        Ok(buffer)
     }
 
     /// `len` zero bytes.
@@ -1055,6 +1082,62 @@ pub fn run_scene(
     threads: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Stitched> {
+    run_scene_in(
+        &mut RunMemory::default(),
+        weights,
+        scene,
+        config,
+        threads,
+        progress,
+    )
+}
+
+/// The arenas a run keeps from one view to the next, so only its first view allocates them
+/// and touches their pages (at 768 x 384 the whole-image arena is about 100 MiB, filled with
+/// zeros on allocation): later views of the same size reuse them as their last tile left
+/// them. The kernel's results do not depend on what an arena holds beforehand (its tests run
+/// it on garbage-filled arenas), so a reused arena gives the bits of a fresh one.
+#[derive(Debug, Default)]
+pub struct RunMemory {
+    /// The `--whole-image` arena.
+    whole: Option<AlignedBytes>,
+    /// One arena per tile worker.
+    workers: Vec<Option<AlignedBytes>>,
+}
+
+impl RunMemory {
+    /// The bytes held now (0 before the first view).
+    pub fn bytes(&self) -> usize {
+        let held = |b: &Option<AlignedBytes>| b.as_ref().map_or(0, |b| b.storage.len());
+        held(&self.whole) + self.workers.iter().map(held).sum::<usize>()
+    }
+
+    /// `count` worker arenas of `len` bytes each, reusing the ones held.
+    fn workers(&mut self, count: usize, len: usize) -> Result<Vec<&mut AlignedBytes>> {
+        if self.workers.len() < count {
+            self.workers.resize_with(count, || None);
+        }
+        self.workers
+            .iter_mut()
+            .take(count)
+            .map(|slot| AlignedBytes::reuse_or_zeroed(slot, len, "a worker's arena"))
+            .collect()
+    }
+}
+
+/// [`run_scene`] with the arenas of `memory`, which keeps them for the next call (a run over
+/// many views passes the same one to each).
+///
+/// # Errors
+/// As [`run_scene`].
+pub fn run_scene_in(
+    memory: &mut RunMemory,
+    weights: &NetworkWeights<'_>,
+    scene: &Scene<'_>,
+    config: &TileConfig,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Stitched> {
     let started = Instant::now();
     scene.validate()?;
     // The volume format is part of the configuration the plans are made for.
@@ -1062,9 +1145,9 @@ pub fn run_scene(
     weights.model.config = weights.model.config.with_volumes(config.volumes.format());
     let weights = &weights;
     let mut out = if config.whole_image {
-        run_whole(weights, scene, progress)?
+        run_whole(memory, weights, scene, progress)?
     } else {
-        run_tiled(weights, scene, config, threads.max(1), progress)?
+        run_tiled(memory, weights, scene, config, threads.max(1), progress)?
     };
     if let Some(bad) = out.coverage.iter().position(|&c| c != 1) {
         let gw = scene.width / 2;
@@ -1104,6 +1187,7 @@ pub fn max_arena_bytes() -> usize {
 /// `Usage` if that arena is above [`max_arena_bytes`] (naming the size and pointing at
 /// tiling) or cannot be allocated; the kernel's errors.
 fn run_whole(
+    memory: &mut RunMemory,
     weights: &NetworkWeights<'_>,
     scene: &Scene<'_>,
     progress: &(dyn Fn(usize, usize) + Sync),
@@ -1120,7 +1204,8 @@ fn run_whole(
             limit as f64 / MIB
         )));
     }
-    let mut mem = AlignedBytes::try_zeroed(plan.bytes(), "the whole-image arena")?;
+    let mem =
+        AlignedBytes::reuse_or_zeroed(&mut memory.whole, plan.bytes(), "the whole-image arena")?;
     let mut arena = Arena::new(mem.bytes_mut());
     let len = 3 * h * w;
     let images: Vec<ViewImage<'_>> = scene
@@ -1168,6 +1253,7 @@ fn run_whole(
 }
 
 fn run_tiled(
+    memory: &mut RunMemory,
     weights: &NetworkWeights<'_>,
     scene: &Scene<'_>,
     config: &TileConfig,
@@ -1193,9 +1279,7 @@ fn run_tiled(
     let arena_bytes = plan.bytes();
     // Every worker's one arena, at the plan's exact size, reused for the feature blocks and
     // then for every tile.
-    let mut arenas = (0..threads)
-        .map(|_| AlignedBytes::try_zeroed(arena_bytes, "a worker's arena"))
-        .collect::<Result<Vec<_>>>()?;
+    let mut arenas = memory.workers(threads, arena_bytes)?;
     let store = if shared {
         feature_store(weights, scene, &mut arenas)?
     } else {
@@ -1232,7 +1316,7 @@ fn run_tiled(
     };
 
     std::thread::scope(|s| {
-        for mem in &mut arenas {
+        for mem in arenas.iter_mut() {
             let (store, queue, stitcher, fail) = (&store, &queue, &stitcher, &fail);
             let (done, total, splits) = (&done, &total, &splits);
             s.spawn(move || {
@@ -1342,14 +1426,18 @@ fn run_tiled(
 /// # Errors
 /// `Usage` if the arenas are too small for even the smallest block or the store cannot be
 /// allocated; the kernel's errors.
-pub fn feature_store(
+pub fn feature_store<A: BorrowMut<AlignedBytes> + Send>(
     weights: &NetworkWeights<'_>,
     scene: &Scene<'_>,
-    arenas: &mut [AlignedBytes],
+    arenas: &mut [A],
 ) -> Result<Vec<f32>> {
     let config = &weights.model.config;
     let (w, h, views) = (scene.width, scene.height, scene.views);
-    let budget = arenas.iter().map(|a| a.bytes().len()).min().unwrap_or(0);
+    let budget = arenas
+        .iter()
+        .map(|a| a.borrow().bytes().len())
+        .min()
+        .unwrap_or(0);
     let side = block_side_for(config, budget, w.max(h));
     if side == 0 {
         return Err(SimError::Usage(format!(
@@ -1373,7 +1461,7 @@ pub fn feature_store(
                 let mut features = Vec::new();
                 while let Some((view, block)) = blocks.get(next.fetch_add(1, Ordering::SeqCst)) {
                     features.resize(block_len(config, block.h, block.w), 0.0);
-                    let mut arena = Arena::new(mem.bytes_mut());
+                    let mut arena = Arena::new(mem.borrow_mut().bytes_mut());
                     let placed =
                         compute_block(weights, scene, *view, block, &mut arena, &mut features)
                             .and_then(|()| {

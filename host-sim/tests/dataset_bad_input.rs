@@ -13,11 +13,13 @@ use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use adr_mvs_host_sim::tiling::{parallax_warnings, SceneData};
 use adr_mvs_host_sim::SimError;
 use std::path::{Path, PathBuf};
+use support::TempDir;
 
-/// A fresh, valid 1-scene 2-view dataset in its own folder.
-fn dataset(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("adr-mvs-bad-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+mod support;
+
+/// A fresh, valid 1-scene 2-view dataset in its own folder, removed when dropped.
+fn dataset(tag: &str) -> TempDir {
+    let dir = TempDir::new(tag);
     let cfg = SynthConfig {
         scenes: 1,
         views: 2,

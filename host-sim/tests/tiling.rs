@@ -6,6 +6,7 @@
 //!   whole-image `forward` result (within 1e-5 m);
 //! - a tight source budget forces splits and still covers everything; a budget no split can
 //!   meet gives the typed `TileTooSmall` error;
+//! - arenas kept from another view (`RunMemory`) give the bits of fresh ones;
 //! - a missing or corrupt weight blob gives a typed error naming the file.
 //!
 //! Figures print with `--nocapture`.
@@ -17,8 +18,8 @@ use adr_mvs_host_sim::dataset::Dataset;
 use adr_mvs_host_sim::seams::seam_stats;
 use adr_mvs_host_sim::synth::{write_dataset, SynthConfig};
 use adr_mvs_host_sim::tiling::{
-    run_scene, split_core, Features, ModelBlob, SceneData, Stitched, TileConfig, Volumes,
-    EMBEDDED_MODEL, MIN_CORE,
+    run_scene, run_scene_in, split_core, Features, ModelBlob, RunMemory, SceneData, Stitched,
+    TileConfig, Volumes, EMBEDDED_MODEL, MIN_CORE,
 };
 use adr_mvs_host_sim::SimError;
 use adr_mvs_kernel::net::tile::Rect;
@@ -37,6 +38,45 @@ fn scene_data(dir: &Path, width: usize, height: usize) -> SceneData {
     let ds = Dataset::open(dir, 3).unwrap();
     let sample = ds.samples.iter().find(|s| s.reference.view == 1).unwrap();
     SceneData::from_sample(sample).unwrap()
+}
+
+/// Views 0 and 1 of one synthetic 3-view scene of `width x height`, as scene data.
+fn two_views(dir: &Path, width: usize, height: usize) -> [SceneData; 2] {
+    let cfg = SynthConfig {
+        scenes: 1,
+        width,
+        height,
+        ..SynthConfig::test_preset()
+    };
+    write_dataset(&cfg, dir, |_| {}).unwrap();
+    let ds = Dataset::open(dir, 3).unwrap();
+    [0, 1].map(|v| {
+        let sample = ds.samples.iter().find(|s| s.reference.view == v).unwrap();
+        SceneData::from_sample(sample).unwrap()
+    })
+}
+
+/// Every output of `a` and `b` to the bit.
+fn assert_same_bits(a: &Stitched, b: &Stitched, what: &str) {
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.depth_ref), bits(&b.depth_ref), "{what}: depth_ref");
+    assert_eq!(
+        bits(&a.confidence),
+        bits(&b.confidence),
+        "{what}: confidence"
+    );
+    for k in 0..3 {
+        assert_eq!(
+            bits(&a.depth[k]),
+            bits(&b.depth[k]),
+            "{what}: stage {k} depth"
+        );
+        assert_eq!(
+            bits(&a.range[k]),
+            bits(&b.range[k]),
+            "{what}: stage {k} range"
+        );
+    }
 }
 
 fn run(data: &SceneData, cfg: &TileConfig, threads: usize) -> Stitched {
@@ -103,6 +143,45 @@ fn tiles_cover_every_pixel_once_and_threads_do_not_change_the_result() {
     for k in 0..3 {
         assert_eq!(max_abs_diff(&one.depth[k], &two.depth[k]), 0.0);
         assert_eq!(max_abs_diff(&one.range[k], &two.range[k]), 0.0);
+    }
+}
+
+#[test]
+fn arenas_kept_from_another_view_give_the_bits_of_fresh_ones() {
+    let dir = TempDir::new("reuse");
+    let [first, second] = two_views(&dir.0, 96, 64);
+    let small_dir = TempDir::new("reuse-small");
+    let smaller = scene_data(&small_dir.0, 64, 32);
+    let model = ModelBlob::embedded().unwrap();
+    let w = model.weights().unwrap();
+    let whole = TileConfig {
+        whole_image: true,
+        ..SMALL
+    };
+    let per_tile_f16 = TileConfig {
+        features: Features::PerTile,
+        volumes: Volumes::F16,
+        ..SMALL
+    };
+    for (cfg, name) in [
+        (SMALL, "tiled"),
+        (per_tile_f16, "per-tile, f16"),
+        (whole, "whole image"),
+    ] {
+        let mut memory = RunMemory::default();
+        let fresh = run_scene(&w, &second.scene(), &cfg, 2, &|_, _| {}).unwrap();
+        // The first view leaves its volumes in the arenas; the second runs on top of them.
+        run_scene_in(&mut memory, &w, &first.scene(), &cfg, 2, &|_, _| {}).unwrap();
+        let held = memory.bytes();
+        assert!(held > 0, "{name}: no arena kept");
+        let reused = run_scene_in(&mut memory, &w, &second.scene(), &cfg, 2, &|_, _| {}).unwrap();
+        assert_eq!(memory.bytes(), held, "{name}: same-size view reallocated");
+        assert_same_bits(&fresh, &reused, name);
+        // A smaller image fits in what is held and still gives a fresh run's bits.
+        let small_fresh = run_scene(&w, &smaller.scene(), &cfg, 2, &|_, _| {}).unwrap();
+        let small_reused =
+            run_scene_in(&mut memory, &w, &smaller.scene(), &cfg, 2, &|_, _| {}).unwrap();
+        assert_same_bits(&small_fresh, &small_reused, name);
     }
 }
 

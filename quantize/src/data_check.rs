@@ -10,7 +10,7 @@ use crate::layer_check::{compare_view_layers, LayerCheck};
 use adr_mvs_host_sim::cli::run::run_view;
 use adr_mvs_host_sim::dataset::{Dataset, Sample};
 use adr_mvs_host_sim::metrics::{image_metrics, ImageMetrics, ScoreRange};
-use adr_mvs_host_sim::tiling::{ModelBlob, Stitched, TileConfig};
+use adr_mvs_host_sim::tiling::{ModelBlob, RunMemory, Stitched, TileConfig};
 use adr_mvs_host_sim::SimError;
 use adr_mvs_kernel::net::NetworkWeights;
 use serde_json::json;
@@ -168,8 +168,9 @@ pub fn run_check(
     }
     let samples = || dataset.samples.iter().take(max_views.unwrap_or(usize::MAX));
     let mut views = Vec::new();
+    let mut memory = RunMemory::default();
     for sample in samples() {
-        let a = run_view(&ref_w, sample, tiles, threads)?;
+        let a = run_view(&mut memory, &ref_w, sample, tiles, threads)?;
         views.extend(against_reference(
             &q_w,
             std::slice::from_ref(sample),
@@ -217,9 +218,10 @@ pub fn reference_runs(
     tiles: &TileConfig,
     threads: usize,
 ) -> Result<Vec<Stitched>, SimError> {
+    let mut memory = RunMemory::default();
     samples
         .iter()
-        .map(|s| run_view(reference, s, tiles, threads))
+        .map(|s| run_view(&mut memory, reference, s, tiles, threads))
         .collect()
 }
 
@@ -242,10 +244,14 @@ pub fn against_reference(
             samples.len()
         )));
     }
+    let mut memory = RunMemory::default();
     samples
         .iter()
         .zip(runs)
-        .map(|(s, a)| compare_view(s, a, &run_view(quantised, s, tiles, threads)?))
+        .map(|(s, a)| {
+            let b = run_view(&mut memory, quantised, s, tiles, threads)?;
+            compare_view(s, a, &b)
+        })
         .collect()
 }
 

@@ -15,7 +15,7 @@ use crate::error::{Result, SimError};
 use crate::pfm;
 use crate::report::{write_report, Method};
 use crate::synth::{write_dataset, SynthConfig};
-use crate::tiling::{default_threads, ModelBlob, TileConfig};
+use crate::tiling::{default_threads, ModelBlob, RunMemory, TileConfig};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -80,7 +80,13 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         config.describe()
     );
     crate::profile::start();
-    let out = run_view(&weights, sample, &config, threads)?;
+    let out = run_view(
+        &mut RunMemory::default(),
+        &weights,
+        sample,
+        &config,
+        threads,
+    )?;
     let writing = Instant::now();
     write_outputs(
         &args.out,

@@ -40,8 +40,8 @@ use crate::pointcloud::{back_project, write_ply, PlyFormat};
 use crate::profile::{BlockKey, Tally};
 use crate::report::{write_report, Method, RunSummary};
 use crate::tiling::{
-    default_threads, run_scene, Features, ModelBlob, RunReport, SceneData, Stitched, TileConfig,
-    Volumes,
+    default_threads, run_scene_in, Features, ModelBlob, RunMemory, RunReport, SceneData, Stitched,
+    TileConfig, Volumes,
 };
 use adr_mvs_kernel::net::NetworkWeights;
 use std::io::IsTerminal;
@@ -239,13 +239,15 @@ pub fn run(args: &RunArgs) -> Result<()> {
             error: u.error.clone(),
         });
     }
+    // One set of arenas for the whole run: only the first view pays for their pages.
+    let mut memory = RunMemory::default();
     for sample in &dataset.samples {
         let r = &sample.reference;
         if !done.insert((r.set.clone(), r.view, r.name.clone())) {
             continue; // the same reference in two pair entries
         }
         // Non-finite depths come back as the kernel's `NonFiniteOutput`, naming the stage.
-        let view = run_view(&weights, sample, &config, threads).and_then(|out| {
+        let view = run_view(&mut memory, &weights, sample, &config, threads).and_then(|out| {
             let writing = Instant::now();
             write_outputs(&args.out, r, &out, options)?;
             Ok((out, writing.elapsed().as_secs_f64()))
@@ -452,8 +454,10 @@ pub fn totals_line(t: &RunTotals) -> String {
     )
 }
 
-/// Loads `sample` and runs the network over it with a progress bar on stderr.
+/// Loads `sample` and runs the network over it with a progress bar on stderr, in the arenas
+/// of `memory` (kept for the next view).
 pub fn run_view(
+    memory: &mut RunMemory,
     weights: &NetworkWeights<'_>,
     sample: &Sample,
     config: &TileConfig,
@@ -463,7 +467,7 @@ pub fn run_view(
     let data = SceneData::from_sample(sample)?;
     let label = format!("{}/{}/{}", r.set, r.view, r.name);
     let bar = ViewProgress::new(label);
-    let out = run_scene(weights, &data.scene(), config, threads, &|d, t| {
+    let out = run_scene_in(memory, weights, &data.scene(), config, threads, &|d, t| {
         bar.update(d, t)
     });
     bar.finish();
