@@ -659,3 +659,68 @@ fn fused_readout_gives_the_same_bits_on_every_variant() {
         }
     }
 }
+
+#[test]
+fn readout_in_pixel_blocks_gives_the_bits_of_one_pixel_at_a_time() {
+    // The readout takes eight pixels at a time (one per lane) and the rest one at a time:
+    // 27 pixels (three blocks and a tail of 3) against each pixel read out alone, with NaN,
+    // -inf and huge logits inside the blocks, on every variant and hypothesis kind.
+    let mut rng = Rng::new(43);
+    let n = 27;
+    for &d in &DEPTHS {
+        let mut x = logits(&mut rng, d, n);
+        x[rng.below(8)] = f32::NAN;
+        x[rng.below(d * n)] = f32::NEG_INFINITY;
+        x[rng.below(d * n)] = 1e30;
+        x[rng.below(d * n)] = -1e30;
+        let per_pixel = rng.vec(d * n, 1.0, 90.0);
+        let shared = rng.vec(d, 1.0, 90.0);
+        let (start, step) = (rng.vec(n, 1.0, 9.0), rng.vec(n, 0.1, 2.0));
+        let column = |v: &[f32], j: usize| (0..d).map(|l| v[l * n + j]).collect::<Vec<_>>();
+        for isa in Isa::available() {
+            for kind in 0..3 {
+                let hyp = |j: Option<usize>| -> (Vec<f32>, Vec<f32>) {
+                    match (kind, j) {
+                        (0, Some(j)) => (column(&per_pixel, j), vec![]),
+                        (0, None) => (per_pixel.clone(), vec![]),
+                        (1, _) => (shared.clone(), vec![]),
+                        (_, Some(j)) => (vec![start[j]], vec![step[j]]),
+                        (_, None) => (start.clone(), step.clone()),
+                    }
+                };
+                let read = |x: &[f32], (a, b): &(Vec<f32>, Vec<f32>), n: usize| {
+                    let h = match kind {
+                        0 => Hypotheses::PerPixel(a),
+                        1 => Hypotheses::Shared(a),
+                        _ => Hypotheses::Uniform { start: a, step: b },
+                    };
+                    let (mut depth, mut c) = (vec![0.0; n], vec![0.0; n]);
+                    softmax_regression_with(
+                        isa,
+                        x,
+                        d,
+                        n,
+                        h,
+                        &mut depth,
+                        Some((Confidence::MaxProb, &mut c)),
+                    )
+                    .unwrap();
+                    (depth, c)
+                };
+                let all = read(&x, &hyp(None), n);
+                for j in 0..n {
+                    let alone = read(&column(&x, j), &hyp(Some(j)), 1);
+                    assert!(
+                        same_bits(&all.0[j..=j], &alone.0) && same_bits(&all.1[j..=j], &alone.1),
+                        "{} D={d} kind {kind} pixel {j}: {:?} {:?} alone, {} {} in the block",
+                        isa.name(),
+                        alone.0,
+                        alone.1,
+                        all.0[j],
+                        all.1[j]
+                    );
+                }
+            }
+        }
+    }
+}

@@ -292,44 +292,134 @@ impl VectorTask for Readout<'_, '_> {
             depth,
             mut confidence,
         } = self;
-        // Every index is `l * n + j` with `l < d`, `j < n`: inside the validated volume.
-        for (j, out) in depth.iter_mut().enumerate() {
-            let m = pixel_max(logits, d, n, j);
-            let mut sum = Neumaier::default();
-            let mut num = Neumaier::default();
-            let mut idx = Neumaier::default();
-            for l0 in (0..d).step_by(EXP_LANES) {
-                let lanes = EXP_LANES.min(d - l0);
-                let mut x = [0.0f32; EXP_LANES];
-                for (i, slot) in x.iter_mut().enumerate().take(lanes) {
-                    *slot = logits[(l0 + i) * n + j] - m;
-                }
-                let e8 = v.exp8(x);
-                for (i, &e) in e8.iter().enumerate().take(lanes) {
-                    let l = l0 + i;
-                    sum.add(e);
-                    num.add(e * hypotheses.at(l, j, n));
-                    idx.add(l as f32 * e);
+        // Eight pixels at a time, one per lane, then the pixels left one at a time. `Sum4`
+        // needs each pixel's index sum and a second pass: it is read out one pixel at a time.
+        let kind = confidence.as_ref().map_or(Confidence::MaxProb, |(k, _)| *k);
+        let blocks = match kind {
+            Confidence::MaxProb => n / PIXEL_LANES,
+            Confidence::Sum4 => 0,
+        };
+        for b in 0..blocks {
+            let j0 = b * PIXEL_LANES;
+            let (depths, probs) = readout_block(v, logits, d, n, &hypotheses, j0);
+            for (q, (&depth_q, &inv)) in depths.iter().zip(&probs).enumerate() {
+                depth[j0 + q] = depth_q;
+                if let Some((_, conf)) = confidence.as_mut() {
+                    conf[j0 + q] = inv;
                 }
             }
-            let sum = sum.value();
-            let inv = 1.0 / sum;
-            *out = num.value() / sum;
-            if let Some((kind, conf)) = confidence.as_mut() {
-                conf[j] = match kind {
-                    Confidence::MaxProb => inv,
-                    Confidence::Sum4 => {
-                        let (lo, hi) = sum4_window(idx.value() / sum, d);
-                        let mut s = 0.0f32;
-                        for l in lo..=hi {
-                            s += math::exp(logits[l * n + j] - m) * inv;
-                        }
-                        s
-                    }
-                };
+        }
+        for j in blocks * PIXEL_LANES..n {
+            let (depth_j, conf_j) = readout_pixel(v, logits, d, n, &hypotheses, j, kind);
+            depth[j] = depth_j;
+            if let Some((_, conf)) = confidence.as_mut() {
+                conf[j] = conf_j;
             }
         }
     }
+}
+
+/// Pixels per [`readout_block`].
+const PIXEL_LANES: usize = 8;
+
+/// Depth and `MaxProb` confidence of pixel `j`, or its `Sum4` confidence for `kind` Sum4.
+/// Every index is `l * n + j` with `l < d`, `j < n`: inside the validated volume.
+#[inline(always)]
+fn readout_pixel<V: Vectors>(
+    v: V,
+    logits: &[f32],
+    d: usize,
+    n: usize,
+    hypotheses: &Hypotheses<'_>,
+    j: usize,
+    kind: Confidence,
+) -> (f32, f32) {
+    let m = pixel_max(logits, d, n, j);
+    let mut sum = Neumaier::default();
+    let mut num = Neumaier::default();
+    let mut idx = Neumaier::default();
+    for l0 in (0..d).step_by(EXP_LANES) {
+        let lanes = EXP_LANES.min(d - l0);
+        let mut x = [0.0f32; EXP_LANES];
+        for (i, slot) in x.iter_mut().enumerate().take(lanes) {
+            *slot = logits[(l0 + i) * n + j] - m;
+        }
+        let e8 = v.exp8(x);
+        for (i, &e) in e8.iter().enumerate().take(lanes) {
+            let l = l0 + i;
+            sum.add(e);
+            num.add(e * hypotheses.at(l, j, n));
+            idx.add(l as f32 * e);
+        }
+    }
+    let sum = sum.value();
+    let inv = 1.0 / sum;
+    let conf = match kind {
+        Confidence::MaxProb => inv,
+        Confidence::Sum4 => {
+            let (lo, hi) = sum4_window(idx.value() / sum, d);
+            let mut s = 0.0f32;
+            for l in lo..=hi {
+                s += math::exp(logits[l * n + j] - m) * inv;
+            }
+            s
+        }
+    };
+    (num.value() / sum, conf)
+}
+
+/// [`readout_pixel`]'s depth and `MaxProb` confidence of pixels `j0..j0 + 8`, one per lane:
+/// each lane does that pixel's operations in its order (the maximum, then per candidate the
+/// exponential and the compensated sums), so the bits are those of one pixel at a time, but
+/// each candidate is one contiguous run of the `D x N` volume and the sums are vector
+/// operations. Needs `j0 + 8 <= n`.
+#[inline(always)]
+fn readout_block<V: Vectors>(
+    v: V,
+    logits: &[f32],
+    d: usize,
+    n: usize,
+    hypotheses: &Hypotheses<'_>,
+    j0: usize,
+) -> ([f32; PIXEL_LANES], [f32; PIXEL_LANES]) {
+    let run = |l: usize| -> [f32; PIXEL_LANES] {
+        let at = l * n + j0;
+        logits
+            .get(at..at + PIXEL_LANES)
+            .and_then(|r| r.first_chunk::<PIXEL_LANES>())
+            .copied()
+            .unwrap_or([f32::NAN; PIXEL_LANES])
+    };
+    let mut m = [f32::NEG_INFINITY; PIXEL_LANES];
+    for l in 0..d {
+        let x = run(l);
+        for (a, &b) in m.iter_mut().zip(&x) {
+            *a = nan_max(*a, b);
+        }
+    }
+    let mut sum = Neumaier8::default();
+    let mut num = Neumaier8::default();
+    for l in 0..d {
+        let x = run(l);
+        let e = v.exp8(core::array::from_fn(|q| x[q] - m[q]));
+        let hyp: [f32; PIXEL_LANES] = match hypotheses {
+            Hypotheses::PerPixel(h) => {
+                let at = l * n + j0;
+                h.get(at..at + PIXEL_LANES)
+                    .and_then(|r| r.first_chunk::<PIXEL_LANES>())
+                    .copied()
+                    .unwrap_or([f32::NAN; PIXEL_LANES])
+            }
+            _ => core::array::from_fn(|q| hypotheses.at(l, j0 + q, n)),
+        };
+        sum.add(&e);
+        num.add(&core::array::from_fn(|q| e[q] * hyp[q]));
+    }
+    let (sum, num) = (sum.value(), num.value());
+    (
+        core::array::from_fn(|q| num[q] / sum[q]),
+        core::array::from_fn(|q| 1.0 / sum[q]),
+    )
 }
 
 /// The inclusive index window `[idx - 1, idx + 2] ∩ [0, d - 1]` of [`Confidence::Sum4`] for
@@ -387,6 +477,32 @@ impl Neumaier {
     #[inline(always)]
     fn value(&self) -> f32 {
         self.sum + self.comp
+    }
+}
+
+/// Eight [`Neumaier`] sums side by side, lane by lane the same operations (the branch as a
+/// select: both sides are computed, which has no effect on the bits).
+#[derive(Default, Clone, Copy)]
+struct Neumaier8 {
+    sum: [f32; PIXEL_LANES],
+    comp: [f32; PIXEL_LANES],
+}
+
+impl Neumaier8 {
+    #[inline(always)]
+    fn add(&mut self, x: &[f32; PIXEL_LANES]) {
+        for ((s, c), &x) in self.sum.iter_mut().zip(&mut self.comp).zip(x) {
+            let t = *s + x;
+            let big = (*s - t) + x;
+            let small = (x - t) + *s;
+            *c += if s.abs() >= x.abs() { big } else { small };
+            *s = t;
+        }
+    }
+
+    #[inline(always)]
+    fn value(&self) -> [f32; PIXEL_LANES] {
+        core::array::from_fn(|q| self.sum[q] + self.comp[q])
     }
 }
 
