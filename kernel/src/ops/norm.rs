@@ -149,7 +149,7 @@ impl VectorTask for LayerNorm<'_, '_> {
     /// its order (so the bits are those of one pixel at a time), then the pixels left over
     /// one at a time.
     #[inline(always)]
-    fn run<V: Vectors>(self, _v: V) {
+    fn run<V: Vectors>(self, v: V) {
         let LayerNorm {
             input,
             c,
@@ -186,7 +186,9 @@ impl VectorTask for LayerNorm<'_, '_> {
                     sq[l] += d * d;
                 }
             }
-            let inv_std = sq.map(|q| math::rsqrt(q * inv_c + eps));
+            // `math::rsqrt`'s `1 / sqrt`, the square roots eight at a time (the same bits).
+            let root = v.sqrt8(sq.map(|q| q * inv_c + eps));
+            let inv_std = root.map(|r| 1.0 / r);
             for ch in 0..c {
                 let x = lanes(ch, j0);
                 let (g, bt) = (

@@ -203,6 +203,14 @@ pub(crate) trait Vectors: Copy {
         x.map(|v| <half::f16 as VolumeElement>::from_f32(v).to_bits())
     }
 
+    /// Square roots of eight values, each lane [`crate::math::sqrt`]'s bits: every variant's
+    /// square root is IEEE's, correctly rounded, so this changes no output. (Per value,
+    /// `libm`'s x86-64 `sqrtf` is a legacy-SSE instruction that stalls inside AVX code.)
+    #[inline(always)]
+    fn sqrt8(self, x: [f32; 8]) -> [f32; 8] {
+        x.map(crate::math::sqrt)
+    }
+
     /// `e^x` of eight values, each lane [`crate::math::exp`]'s bits (NaN, infinities and
     /// subnormal results included), so an operator may take its exponentials eight at a time
     /// without changing any output.

@@ -12,9 +12,9 @@ use core::arch::x86_64::{
     _mm256_cmpeq_epi32, _mm256_cmpgt_epi32, _mm256_cvtepi32_ps, _mm256_cvtph_ps, _mm256_cvtps_ph,
     _mm256_cvttps_epi32, _mm256_div_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps,
     _mm256_min_ps, _mm256_mul_ps, _mm256_permute2f128_ps, _mm256_set1_epi32, _mm256_set1_ps,
-    _mm256_setzero_ps, _mm256_shuffle_ps, _mm256_slli_epi32, _mm256_srli_epi32, _mm256_storeu_ps,
-    _mm256_sub_epi32, _mm256_sub_ps, _mm256_unpackhi_ps, _mm256_unpacklo_ps, _mm256_xor_si256,
-    _CMP_LT_OQ, _MM_FROUND_TO_NEAREST_INT,
+    _mm256_setzero_ps, _mm256_shuffle_ps, _mm256_slli_epi32, _mm256_sqrt_ps, _mm256_srli_epi32,
+    _mm256_storeu_ps, _mm256_sub_epi32, _mm256_sub_ps, _mm256_unpackhi_ps, _mm256_unpacklo_ps,
+    _mm256_xor_si256, _CMP_LT_OQ, _MM_FROUND_TO_NEAREST_INT,
 };
 
 /// Lanes of one AVX register of `f32`.
@@ -96,6 +96,19 @@ impl Vectors for Avx2Fma {
         // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
         bytemuck::cast(unsafe { exp8_avx2(bytemuck::cast(x)) })
     }
+
+    #[inline(always)]
+    fn sqrt8(self, x: [f32; 8]) -> [f32; 8] {
+        // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
+        unsafe { sqrt8_avx2(x) }
+    }
+}
+
+/// [`Vectors::sqrt8`]: one `vsqrtps` (IEEE, correctly rounded).
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn sqrt8_avx2(x: [f32; 8]) -> [f32; 8] {
+    bytemuck::cast(_mm256_sqrt_ps(bytemuck::cast(x)))
 }
 
 /// [`Vectors::lerp8`]: two products and their sum, unfused.
@@ -504,7 +517,7 @@ const _: () = assert!(super::GEMM_ROW_BLOCK.is_multiple_of(8) && super::GEMM_COL
 
 #[cfg(all(test, feature = "std"))]
 mod tests {
-    use super::{exp8_avx2, tanh8_avx2};
+    use super::{exp8_avx2, sqrt8_avx2, tanh8_avx2};
     use core::arch::x86_64::__m256;
 
     /// `tanh8_avx2` is `libm::tanhf` to the bit over every 97th bit pattern and the range
@@ -590,5 +603,27 @@ mod tests {
             0x7f80_0000,
         ];
         check(edges, exp8_avx2, libm::expf, "exp");
+    }
+
+    /// `sqrt8_avx2` is `libm::sqrtf` to the bit (both are IEEE's square root), over the same
+    /// sweep: negatives (NaN), zeros of both signs, subnormals and infinity included.
+    #[test]
+    fn sqrt8_is_libm_sqrtf_to_the_bit() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return;
+        }
+        /// `sqrt8_avx2` in `check`'s form.
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn lanes(x: __m256) -> __m256 {
+            bytemuck::cast(sqrt8_avx2(bytemuck::cast(x)))
+        }
+        let edges = [
+            0x0000_0001u32,
+            0x0080_0000,
+            0x3f80_0000,
+            0x7f7f_ffff,
+            0x7f80_0000,
+        ];
+        check(edges, lanes, libm::sqrtf, "sqrt");
     }
 }
