@@ -7,6 +7,7 @@ use adr_mvs_kernel::error::{Error, ShapeError};
 use adr_mvs_kernel::ops::activation::{self, Activation};
 use adr_mvs_kernel::ops::linear::linear;
 use adr_mvs_kernel::ops::norm::{layer_norm, layer_norm_inplace, DEFAULT_EPS};
+use adr_mvs_kernel::simd::Isa;
 use adr_mvs_kernel::weights::Weights;
 use common::{assert_close, Rng};
 use half::f16;
@@ -545,5 +546,51 @@ fn layer_norm_in_pixel_blocks_gives_the_bits_of_one_pixel_at_a_time() {
                 "c={c} element {i}: {a} against {e}"
             );
         }
+    }
+}
+
+#[test]
+fn gelu_on_every_variant_is_the_scalar_gelu_to_the_bit() {
+    // The fast variants take erfc eight values at a time through each `erfcf` range computed
+    // on every lane: every 4099th bit pattern (both signs, NaN and infinities), each range's
+    // threshold and its neighbours, and a tail of 5 past the eight-value blocks.
+    let mut x: Vec<f32> = (0..=u32::MAX / 4099)
+        .map(|i| f32::from_bits(i * 4099))
+        .collect();
+    for t in [
+        0x2380_0000u32,
+        0x3e80_0000,
+        0x3f58_0000,
+        0x3fa0_0000,
+        0x4036_db6d,
+        0x41e0_0000,
+    ] {
+        // erfc's argument is -x / sqrt 2: these x put it on each threshold.
+        let at = f32::from_bits(t) * core::f32::consts::SQRT_2;
+        for d in -2i32..=2 {
+            let b = at.to_bits().wrapping_add_signed(d);
+            x.extend([f32::from_bits(b), -f32::from_bits(b)]);
+        }
+    }
+    x.extend([f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 0.0, -0.0]);
+    while x.len() % 8 != 5 {
+        x.push(1.5);
+    }
+    let want: Vec<f32> = x.iter().map(|&v| adr_mvs_kernel::math::gelu(v)).collect();
+    for isa in Isa::available() {
+        let mut got = x.clone();
+        activation::gelu_inplace_with(isa, &mut got);
+        let bad = got
+            .iter()
+            .zip(&want)
+            .position(|(g, w)| !(g.to_bits() == w.to_bits() || (g.is_nan() && w.is_nan())));
+        assert!(
+            bad.is_none(),
+            "{}: gelu({:e}) = {:e}, scalar {:e}",
+            isa.name(),
+            x[bad.unwrap_or(0)],
+            got[bad.unwrap_or(0)],
+            want[bad.unwrap_or(0)]
+        );
     }
 }

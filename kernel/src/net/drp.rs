@@ -17,6 +17,7 @@ use crate::arena::{Arena, ArenaPlan};
 use crate::error::{Error, Result, ShapeError};
 use crate::geometry::{depth_to_normal, Intrinsics, NormalOrientation};
 use crate::math;
+use crate::ops::activation::gelu_inplace;
 use crate::ops::attention::{attention_scratch_len, channel_attention};
 use crate::ops::check_len;
 use crate::ops::conv2d::{conv2d, Conv2dParams, FusedActivation};
@@ -193,9 +194,7 @@ pub fn dpm_raw(
     // q is free now: the normalised f_dif; k: the MLP output.
     layer_norm(f_dif, c, n, w.norm.gamma, w.norm.beta, LN_EPS, q)?;
     linear(q, c, n, w.fc1.weights, w.fc1.bias, hidden, h)?;
-    for x in h.iter_mut() {
-        *x = math::gelu(*x);
-    }
+    gelu_inplace(h);
     linear(h, hidden, n, w.fc2.weights, w.fc2.bias, c, k)?;
     for (y, &d) in k.iter_mut().zip(f_dif.iter()) {
         *y += d;

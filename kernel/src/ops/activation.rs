@@ -10,6 +10,7 @@
 
 use crate::error::{Result, ShapeError};
 use crate::math;
+use crate::simd::{run_task, Isa, VectorTask, Vectors};
 
 /// An element-wise activation function.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -69,7 +70,7 @@ impl Activation {
             Activation::Sigmoid => map_inplace(x, math::sigmoid),
             Activation::Softplus => map_inplace(x, math::softplus),
             Activation::Tanh => map_inplace(x, math::tanh),
-            Activation::Gelu => map_inplace(x, math::gelu),
+            Activation::Gelu => gelu_inplace_with(Isa::best(), x),
         }
     }
 
@@ -144,4 +145,40 @@ pub fn tanh_inplace(x: &mut [f32]) {
 /// Exact GELU in place.
 pub fn gelu_inplace(x: &mut [f32]) {
     Activation::Gelu.apply_inplace(x);
+}
+
+/// [`gelu_inplace`] on a chosen instruction set: the `erfc` of eight values at a time
+/// (`Vectors::erfc8`, each lane `math::erfc`'s bits) and the rest as [`math::gelu`] writes
+/// it, so every variant gives the same bits. An instruction set this CPU cannot run leaves
+/// `x` as [`math::gelu`] of each value, computed one at a time.
+pub fn gelu_inplace_with(isa: Isa, x: &mut [f32]) {
+    if run_task(isa, Gelu { x: &mut *x }).is_err() {
+        map_inplace(x, math::gelu);
+    }
+}
+
+/// [`gelu_inplace_with`]'s slice, as a [`VectorTask`].
+struct Gelu<'a> {
+    x: &'a mut [f32],
+}
+
+impl VectorTask for Gelu<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<V: Vectors>(self, v: V) {
+        let (blocks, tail) = self.x.as_chunks_mut::<8>();
+        for b in blocks {
+            // math::gelu: 0.5 x erfc(-x / sqrt 2), the same operations lane by lane.
+            let e = v.erfc8(b.map(|x| -x * core::f32::consts::FRAC_1_SQRT_2));
+            for (x, &e) in b.iter_mut().zip(&e) {
+                *x = if *x == f32::NEG_INFINITY {
+                    -0.0
+                } else {
+                    0.5 * *x * e
+                };
+            }
+        }
+        map_inplace(tail, math::gelu);
+    }
 }

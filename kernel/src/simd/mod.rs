@@ -20,6 +20,8 @@
 //! On aarch64 NEON is part of the architecture and always taken. Callers that want a given variant (tests, benchmarks) pass an [`Isa`]; an
 //! unavailable one is refused with a typed error, never run.
 
+#[cfg(target_arch = "x86_64")]
+mod erfc;
 #[cfg(target_arch = "aarch64")]
 mod neon;
 #[cfg(target_arch = "x86_64")]
@@ -209,6 +211,13 @@ pub(crate) trait Vectors: Copy {
     #[inline(always)]
     fn sqrt8(self, x: [f32; 8]) -> [f32; 8] {
         x.map(crate::math::sqrt)
+    }
+
+    /// `erfc x` of eight values, each lane [`crate::math::erfc`]'s bits (as
+    /// [`Vectors::exp8`] for `exp`).
+    #[inline(always)]
+    fn erfc8(self, x: [f32; 8]) -> [f32; 8] {
+        x.map(crate::math::erfc)
     }
 
     /// `e^x` of eight values, each lane [`crate::math::exp`]'s bits (NaN, infinities and

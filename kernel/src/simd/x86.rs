@@ -98,6 +98,12 @@ impl Vectors for Avx2Fma {
     }
 
     #[inline(always)]
+    fn erfc8(self, x: [f32; 8]) -> [f32; 8] {
+        // Portable code over arrays: vectorised because this runs inside `run_task_avx2`.
+        super::erfc::erfc8(self, x)
+    }
+
+    #[inline(always)]
     fn sqrt8(self, x: [f32; 8]) -> [f32; 8] {
         // SAFETY: as in `gemm_checked`: the token proves AVX2 and FMA. Arrays only.
         unsafe { sqrt8_avx2(x) }
@@ -603,6 +609,31 @@ mod tests {
             0x7f80_0000,
         ];
         check(edges, exp8_avx2, libm::expf, "exp");
+    }
+
+    /// `erfc8` inside the AVX2 task is `libm::erfcf` to the bit over the sweep, with every
+    /// range threshold of `erfcf` (and its neighbours, both signs) among the edges.
+    #[test]
+    fn erfc8_is_libm_erfcf_to_the_bit() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return;
+        }
+        /// `erfc8` on the AVX2 kernels, in `check`'s form.
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn lanes(x: __m256) -> __m256 {
+            let v = super::Avx2Fma { _checked: () };
+            bytemuck::cast(super::super::erfc::erfc8(v, bytemuck::cast(x)))
+        }
+        let edges = [
+            0x2380_0000u32,
+            0x3e80_0000,
+            0x3f58_0000,
+            0x3fa0_0000,
+            0x4036_db6d,
+            0x41e0_0000,
+            0x7f80_0000,
+        ];
+        check(edges, lanes, libm::erfcf, "erfc");
     }
 
     /// `sqrt8_avx2` is `libm::sqrtf` to the bit (both are IEEE's square root), over the same
