@@ -28,16 +28,8 @@ use support::TempDir;
 
 /// One synthetic 3-view scene of `width x height`; the middle view's scene data.
 fn scene_data(dir: &Path, width: usize, height: usize) -> SceneData {
-    let cfg = SynthConfig {
-        scenes: 1,
-        width,
-        height,
-        ..SynthConfig::test_preset()
-    };
-    write_dataset(&cfg, dir, |_| {}).unwrap();
-    let ds = Dataset::open(dir, 3).unwrap();
-    let sample = ds.samples.iter().find(|s| s.reference.view == 1).unwrap();
-    SceneData::from_sample(sample).unwrap()
+    let [_, middle] = two_views(dir, width, height);
+    middle
 }
 
 /// Views 0 and 1 of one synthetic 3-view scene of `width x height`, as scene data.

@@ -25,7 +25,7 @@
 use super::check_len;
 use crate::error::{Result, ShapeError};
 use crate::math;
-use crate::simd::{run_task, Isa, VectorTask, Vectors};
+use crate::simd::{lanes8, run_task, Isa, VectorTask, Vectors};
 
 /// Operator name of [`softmax_depth`] for registries.
 pub const SOFTMAX_NAME: &str = "softmax_depth";
@@ -382,14 +382,9 @@ fn readout_block<V: Vectors>(
     hypotheses: &Hypotheses<'_>,
     j0: usize,
 ) -> ([f32; PIXEL_LANES], [f32; PIXEL_LANES]) {
-    let run = |l: usize| -> [f32; PIXEL_LANES] {
-        let at = l * n + j0;
-        logits
-            .get(at..at + PIXEL_LANES)
-            .and_then(|r| r.first_chunk::<PIXEL_LANES>())
-            .copied()
-            .unwrap_or([f32::NAN; PIXEL_LANES])
-    };
+    // Runs inside the validated `d n` volume; a miss (which cannot happen) reads NaN.
+    let lanes = |v: &[f32], l: usize| lanes8(v, l * n + j0).copied().unwrap_or([f32::NAN; 8]);
+    let run = |l: usize| lanes(logits, l);
     let mut m = [f32::NEG_INFINITY; PIXEL_LANES];
     for l in 0..d {
         let x = run(l);
@@ -403,13 +398,7 @@ fn readout_block<V: Vectors>(
         let x = run(l);
         let e = v.exp8(core::array::from_fn(|q| x[q] - m[q]));
         let hyp: [f32; PIXEL_LANES] = match hypotheses {
-            Hypotheses::PerPixel(h) => {
-                let at = l * n + j0;
-                h.get(at..at + PIXEL_LANES)
-                    .and_then(|r| r.first_chunk::<PIXEL_LANES>())
-                    .copied()
-                    .unwrap_or([f32::NAN; PIXEL_LANES])
-            }
+            Hypotheses::PerPixel(h) => lanes(h, l),
             _ => core::array::from_fn(|q| hypotheses.at(l, j0 + q, n)),
         };
         sum.add(&e);
