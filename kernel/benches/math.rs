@@ -6,10 +6,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
 
 use adr_mvs_kernel::math;
+use adr_mvs_kernel::ops::activation;
 use adr_mvs_kernel::ops::attention::{attention_scratch_len, channel_attention};
 use adr_mvs_kernel::ops::softmax::{
     depth_regression, softmax_depth, softmax_regression, Hypotheses,
 };
+use adr_mvs_kernel::simd::Isa;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use micromath::F32Ext;
 use std::hint::black_box;
@@ -45,6 +47,17 @@ fn elementary(c: &mut Criterion) {
                 for (o, &x) in out.iter_mut().zip(black_box(xs)) {
                     *o = f(x);
                 }
+                black_box(&out);
+            })
+        });
+    }
+    // The slice form on every variant (the DPM's MLP takes it): erfc eight at a time on the
+    // vector ones; each iteration copies the inputs in first.
+    for isa in Isa::available() {
+        g.bench_function(format!("gelu_inplace/{}", isa.name()), |b| {
+            b.iter(|| {
+                out.copy_from_slice(black_box(&sym));
+                activation::gelu_inplace_with(isa, &mut out);
                 black_box(&out);
             })
         });
