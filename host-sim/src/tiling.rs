@@ -100,11 +100,11 @@ impl AlignedBytes {
         if !fits {
             // The old buffer goes first, so the two never need memory at once.
             *slot = None;
-            *slot = Some(Self::try_zeroed(len, what)?);
         }
-        let buffer = slot
-            .as_mut()
-            .ok_or_else(|| SimError::Usage(format!("{what}: no buffer")))?;
+        let buffer = match slot {
+            Some(b) => b,
+            None => slot.insert(Self::try_zeroed(len, what)?),
+        };
         buffer.len = len;
         Ok(buffer)
     }

@@ -57,7 +57,7 @@ fn elementary(c: &mut Criterion) {
         g.bench_function(format!("gelu_inplace/{}", isa.name()), |b| {
             b.iter(|| {
                 out.copy_from_slice(black_box(&sym));
-                activation::gelu_inplace_with(isa, &mut out);
+                activation::gelu_inplace_with(isa, &mut out).unwrap();
                 black_box(&out);
             })
         });

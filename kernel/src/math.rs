@@ -135,11 +135,25 @@ pub fn softplus(x: f32) -> f32 {
 /// `gelu(+inf) = +inf`.
 #[inline]
 pub fn gelu(x: f32) -> f32 {
+    gelu_from_erfc(x, erfc(gelu_erfc_arg(x)))
+}
+
+/// The argument [`gelu`] takes the `erfc` of, `-x / sqrt 2`.
+#[inline(always)]
+pub(crate) fn gelu_erfc_arg(x: f32) -> f32 {
+    -x * core::f32::consts::FRAC_1_SQRT_2
+}
+
+/// [`gelu`] of `x` given `e = erfc(gelu_erfc_arg(x))` (so a caller may take the `erfc` of
+/// several values at once).
+#[inline(always)]
+pub(crate) fn gelu_from_erfc(x: f32, e: f32) -> f32 {
     if x == f32::NEG_INFINITY {
         // The limit; the formula would give -inf * 0 = NaN.
-        return -0.0;
+        -0.0
+    } else {
+        0.5 * x * e
     }
-    0.5 * x * erfc(-x * core::f32::consts::FRAC_1_SQRT_2)
 }
 
 #[cfg(test)]

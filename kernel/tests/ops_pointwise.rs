@@ -579,7 +579,7 @@ fn gelu_on_every_variant_is_the_scalar_gelu_to_the_bit() {
     let want: Vec<f32> = x.iter().map(|&v| adr_mvs_kernel::math::gelu(v)).collect();
     for isa in Isa::available() {
         let mut got = x.clone();
-        activation::gelu_inplace_with(isa, &mut got);
+        activation::gelu_inplace_with(isa, &mut got).unwrap();
         let bad = got
             .iter()
             .zip(&want)

@@ -70,7 +70,13 @@ impl Activation {
             Activation::Sigmoid => map_inplace(x, math::sigmoid),
             Activation::Softplus => map_inplace(x, math::softplus),
             Activation::Tanh => map_inplace(x, math::tanh),
-            Activation::Gelu => gelu_inplace_with(Isa::best(), x),
+            // The best instruction set is available by construction; were it not, the
+            // scalar map gives the same bits.
+            Activation::Gelu => {
+                if gelu_inplace_with(Isa::best(), x).is_err() {
+                    map_inplace(x, math::gelu);
+                }
+            }
         }
     }
 
@@ -149,12 +155,12 @@ pub fn gelu_inplace(x: &mut [f32]) {
 
 /// [`gelu_inplace`] on a chosen instruction set: the `erfc` of eight values at a time
 /// (`Vectors::erfc8`, each lane `math::erfc`'s bits) and the rest as [`math::gelu`] writes
-/// it, so every variant gives the same bits. An instruction set this CPU cannot run leaves
-/// `x` as [`math::gelu`] of each value, computed one at a time.
-pub fn gelu_inplace_with(isa: Isa, x: &mut [f32]) {
-    if run_task(isa, Gelu { x: &mut *x }).is_err() {
-        map_inplace(x, math::gelu);
-    }
+/// it, so every variant gives the same bits.
+///
+/// # Errors
+/// `Unsupported` for an instruction set this CPU cannot run; `x` is then untouched.
+pub fn gelu_inplace_with(isa: Isa, x: &mut [f32]) -> Result<()> {
+    run_task(isa, Gelu { x })
 }
 
 /// [`gelu_inplace_with`]'s slice, as a [`VectorTask`].
@@ -169,14 +175,9 @@ impl VectorTask for Gelu<'_> {
     fn run<V: Vectors>(self, v: V) {
         let (blocks, tail) = self.x.as_chunks_mut::<8>();
         for b in blocks {
-            // math::gelu: 0.5 x erfc(-x / sqrt 2), the same operations lane by lane.
-            let e = v.erfc8(b.map(|x| -x * core::f32::consts::FRAC_1_SQRT_2));
+            let e = v.erfc8(b.map(math::gelu_erfc_arg));
             for (x, &e) in b.iter_mut().zip(&e) {
-                *x = if *x == f32::NEG_INFINITY {
-                    -0.0
-                } else {
-                    0.5 * *x * e
-                };
+                *x = math::gelu_from_erfc(*x, e);
             }
         }
         map_inplace(tail, math::gelu);

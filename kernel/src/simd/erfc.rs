@@ -83,7 +83,8 @@ const SB: [f32; 7] = [
     -2.2440952301e+01,
 ];
 
-/// `c[0] + s (c[1] + s (c[2] + ...))`, innermost first, as `erfcf` writes its polynomials.
+/// `c[0] + s (c[1] + s (c[2] + ...))`, innermost first, as `erfcf` writes its polynomials
+/// (its denominators are `1 + s` times one of these).
 #[inline(always)]
 fn horner<const N: usize>(c: &[f32; N], s: f32) -> f32 {
     let mut acc = c[N - 1];
@@ -92,31 +93,6 @@ fn horner<const N: usize>(c: &[f32; N], s: f32) -> f32 {
     }
     acc
 }
-
-/// `1 + s (c[0] + s (c[1] + ...))`: the denominators.
-#[inline(always)]
-fn one_plus(c: &[f32; 8], s: f32, len: usize) -> f32 {
-    let mut acc = c[len - 1];
-    for &k in c[..len - 1].iter().rev() {
-        acc = k + s * acc;
-    }
-    1.0 + s * acc
-}
-
-/// `c` padded to eight coefficients (the padding is never read: `one_plus` takes `len`).
-const fn pad<const N: usize>(c: [f32; N]) -> [f32; 8] {
-    let mut out = [0.0; 8];
-    let mut i = 0;
-    while i < N {
-        out[i] = c[i];
-        i += 1;
-    }
-    out
-}
-
-const QQ8: [f32; 8] = pad(QQ);
-const QA8: [f32; 8] = pad(QA);
-const SB8: [f32; 8] = pad(SB);
 
 /// `erfc` of each lane, `libm::erfcf`'s bits (module docs).
 #[inline(always)]
@@ -133,9 +109,9 @@ pub(super) fn erfc8<V: Vectors>(v: V, x: [f32; 8]) -> [f32; 8] {
         let a = ax[l];
         let s = 1.0 / (a * a);
         let (r, big_s) = if ix[l] < 0x4036_db6d {
-            (horner(&RA, s), one_plus(&SA, s, 8))
+            (horner(&RA, s), 1.0 + s * horner(&SA, s))
         } else {
-            (horner(&RB, s), one_plus(&SB8, s, 7))
+            (horner(&RB, s), 1.0 + s * horner(&SB, s))
         };
         tail_rs[l] = r / big_s;
         let z = f32::from_bits(ix[l] & 0xffff_e000);
@@ -156,7 +132,7 @@ pub(super) fn erfc8<V: Vectors>(v: V, x: [f32; 8]) -> [f32; 8] {
         } else if i < 0x3f58_0000 {
             let z = xv * xv;
             let r = horner(&PP, z);
-            let s = one_plus(&QQ8, z, 5);
+            let s = 1.0 + z * horner(&QQ, z);
             let y = r / s;
             if negative || i < 0x3e80_0000 {
                 1.0 - (xv + xv * y)
@@ -166,7 +142,7 @@ pub(super) fn erfc8<V: Vectors>(v: V, x: [f32; 8]) -> [f32; 8] {
         } else if i < 0x3fa0_0000 {
             let s = a - 1.0;
             let p = horner(&PA, s);
-            let q = one_plus(&QA8, s, 6);
+            let q = 1.0 + s * horner(&QA, s);
             reflect(1.0 - ERX - p / q)
         } else if i < 0x41e0_0000 {
             reflect(x1[l] * x2[l] / a)
